@@ -1,0 +1,33 @@
+# Set-up and the three jobs. Each target creates .venv when it is missing and installs what
+# it needs; torch is pinned to the CPU build that lies on the project's machines, installed
+# before the package so that stable-baselines3 does not pull a multi-GB CUDA build.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+TORCH  := torch==2.13.0
+PIP    := $(BIN)/python -m pip --disable-pip-version-check -q
+
+.PHONY: demo test bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.torch: | $(BIN)/python
+	$(PIP) install "$(TORCH)"
+	touch $@
+
+$(VENV)/.installed-%: pyproject.toml $(VENV)/.torch
+	$(PIP) install -e ".[$*]"
+	touch $@
+
+demo: $(VENV)/.installed-render
+	$(BIN)/escort-env demo
+
+test: $(VENV)/.installed-test,render,train
+	$(BIN)/python -m pytest -q
+
+bench: $(VENV)/.installed-bench
+	$(BIN)/escort-env bench --json benchmarks/results/bench_sim.json
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

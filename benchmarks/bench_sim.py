@@ -1,0 +1,12 @@
+"""Simulator throughput at several batch sizes: ``python benchmarks/bench_sim.py [B ...]``.
+
+The same as ``escort-env bench`` (and ``make bench``); see ``escort_env/bench.py``.
+"""
+
+import sys
+
+from escort_env.bench import main
+
+if __name__ == "__main__":
+    sizes = [int(a) for a in sys.argv[1:]] or [1, 64, 1024]
+    main(sizes, min_time=2.0, json_path=None)

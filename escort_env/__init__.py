@@ -1,0 +1,46 @@
+"""escort_env: cooperative underwater escort by AUV formations (RG-SAPF, Sensors 2025).
+
+The simulation core is ``escort_env.core``; ``make_sim`` builds it from a configuration.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+from .config import EscortConfig, load_config, make_config, with_overrides
+from .core import Obstacle, Sim, SimParams, VehicleParams
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "EscortConfig",
+    "Obstacle",
+    "Sim",
+    "SimParams",
+    "VehicleParams",
+    "load_config",
+    "make_config",
+    "make_sim",
+    "with_overrides",
+]
+
+
+def make_sim(
+    config: EscortConfig | None = None,
+    num_scenes: int = 1,
+    obstacles: Sequence[Obstacle] | Sequence[Sequence[Obstacle]] = (),
+    **overrides: Any,
+) -> Sim:
+    """A ``Sim`` of ``num_scenes`` scenes from a configuration (default: the paper's cube).
+
+    ``overrides`` are passed to ``make_config`` (sections or dotted keys).
+    """
+    cfg = make_config(config, **overrides)
+    return Sim(
+        num_scenes=num_scenes,
+        initial=cfg.initial_conditions(),
+        params=cfg.sim,
+        vehicle=cfg.vehicle,
+        obstacles=obstacles,
+    )

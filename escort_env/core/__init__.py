@@ -1,0 +1,22 @@
+"""The batched simulation core: vehicle model, rigidity graph, formations, obstacles, simulator.
+
+Nothing here imports the rest of the project; the environments, the CLI and the baselines
+stand on it.
+"""
+
+from .dynamics import VehicleParams
+from .formation import Formation, make_formation
+from .obstacles import Obstacle, ObstacleField
+from .sim import InitialConditions, Sim, SimParams, SimState
+
+__all__ = [
+    "VehicleParams",
+    "Formation",
+    "make_formation",
+    "Obstacle",
+    "ObstacleField",
+    "InitialConditions",
+    "Sim",
+    "SimParams",
+    "SimState",
+]

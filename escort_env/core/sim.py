@@ -1,0 +1,606 @@
+"""The batched simulator: B independent scenes of n vehicles each; the only place state advances.
+
+``Sim.step(tau_bar)`` holds the body input ``τ̄`` (B, n, 3) over one control period
+``SimParams.control_dt`` (zero-order hold) and integrates ``SimParams.substeps`` fixed physics
+substeps of the vehicle model (eq. 3, ``dynamics``), with
+
+* actuator saturation: each channel of ``τ̄`` is clipped to ``SimParams.actuator_limits``;
+* a uniform ocean current per scene, added to the kinematics ``ċ`` (``Sim.current``);
+* the pitch safeguard (MATH §6): a hydrostatic restoring moment ``−k sin θ`` (metacentric
+  stability, ``SimParams.pitch_restoring``) and a hard pitch envelope ``|θ| ≤ pitch_limit``
+  enforced by projection after every substep (pitch clamped, the outward pitch rate removed,
+  which only takes kinetic energy out). The hand-point Jacobian has ``1/cos θ``, so the
+  envelope is what keeps every controller's view of the vehicle finite;
+* contact detection at every substep: a vehicle is a sphere of ``collision_radius`` about
+  its centre of mass; contacts with obstacles and between vehicles are reported in the
+  state (``SimState.obstacle_contact``, ``vehicle_contact``, ``collision_count``) — the
+  simulator reports them and lets the fronts decide (terminate, penalise).
+
+Vehicle n − 1 of every scene is the HOV by convention; the simulator treats all vehicles alike.
+
+Seeding: ``reset(seed=s)`` with an int seeds scene b with ``s + b`` (the stable-baselines3
+``VecEnv.seed`` convention), so scene b of a batch is the same scene as a single-scene run
+reset with seed ``s + b``; a sequence gives one seed per scene; ``None`` draws the next
+episode from each scene's own generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Sequence
+
+import numpy as np
+
+from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
+from .obstacles import FAR_DISTANCE, Obstacle, ObstacleField
+
+Array = np.ndarray
+
+__all__ = ["SimParams", "InitialConditions", "SimState", "Sim", "normalize_attitude", "INTEGRATORS"]
+
+INTEGRATORS = ("rk4", "semi_implicit")
+
+#: |position| and |velocity| accepted by ``Sim.set_state`` [m, m/s or rad/s]: far beyond any
+#: scene, small enough that squared distances cannot overflow.
+_MAX_POSITION = 1.0e6
+_MAX_RATE = 1.0e3
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Integration, actuation and safety parameters of the simulator.
+
+    Attributes:
+        control_dt: control period [s]; ``step`` holds τ̄ for this long.
+        substeps: physics substeps per control period; the default 1 ms substep resolves the
+            yaw channel's ≈ 40 ms time constant (I2 / D̄33, MATH §6).
+        integrator: ``"rk4"`` (classical Runge-Kutta) or ``"semi_implicit"`` (damping implicit,
+            kinematics with the updated velocity; one evaluation per substep).
+        actuator_limits: largest |surge force| [N], |pitch torque| [N·m], |yaw torque| [N·m].
+        pitch_limit: pitch envelope [rad], below π/2 (80° by default: |1/cos θ| ≤ 5.8).
+        pitch_restoring: hydrostatic restoring coefficient k [N·m] (weight × metacentric
+            height BG); the moment is −k sin θ. 0 keeps the paper's model.
+        collision_radius: radius of the sphere that stands for a vehicle's hull [m].
+        current: default uniform ocean current [m/s] in the Earth frame.
+    """
+
+    control_dt: float = 0.01
+    substeps: int = 10
+    integrator: str = "rk4"
+    actuator_limits: tuple[float, float, float] = (200.0, 20.0, 5.0)
+    pitch_limit: float = float(np.deg2rad(80.0))
+    pitch_restoring: float = 0.0
+    collision_radius: float = 0.5
+    current: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.control_dt) and self.control_dt > 0):
+            raise ValueError(f"SimParams.control_dt must be a positive number of seconds, got {self.control_dt!r}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
+            raise ValueError(f"SimParams.substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"SimParams.integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        limits = np.asarray(self.actuator_limits, dtype=float)
+        if limits.shape != (3,) or not np.all(np.isfinite(limits)) or np.any(limits <= 0):
+            raise ValueError(
+                "SimParams.actuator_limits must be 3 finite positive numbers "
+                f"(surge N, pitch N·m, yaw N·m), got {self.actuator_limits!r}"
+            )
+        object.__setattr__(self, "actuator_limits", tuple(float(x) for x in limits))
+        if not (0 < self.pitch_limit < np.pi / 2):
+            raise ValueError(f"SimParams.pitch_limit must lie in (0, π/2) rad, got {self.pitch_limit!r}")
+        if not (np.isfinite(self.pitch_restoring) and self.pitch_restoring >= 0):
+            raise ValueError(f"SimParams.pitch_restoring must be finite and >= 0 N·m, got {self.pitch_restoring!r}")
+        if not (np.isfinite(self.collision_radius) and self.collision_radius >= 0):
+            raise ValueError(f"SimParams.collision_radius must be finite and >= 0 m, got {self.collision_radius!r}")
+        current = np.asarray(self.current, dtype=float)
+        if current.shape != (3,) or not np.all(np.isfinite(current)):
+            raise ValueError(f"SimParams.current must be 3 finite numbers in m/s, got {self.current!r}")
+        object.__setattr__(self, "current", tuple(float(x) for x in current))
+
+    @property
+    def physics_dt(self) -> float:
+        """Physics substep [s]."""
+        return self.control_dt / self.substeps
+
+
+@dataclass(frozen=True)
+class InitialConditions:
+    """How ``reset`` draws a scene's initial state (paper §5.1 by default).
+
+    Attributes:
+        hand_positions: desired initial hand positions, (n, 3) [m], absolute.
+        position_noise: half-width of the uniform perturbation added to each coordinate
+            [m] (the paper: ``rand(0, 1) − 0.5``, i.e. 0.5).
+        attitude: ``"random"`` draws pitch and yaw uniformly in [0, 2π) as the paper does
+            (pitch is then folded into the envelope, see ``normalize_attitude``);
+            ``"aligned"`` starts level with yaw ``heading``.
+        heading: initial yaw for ``"aligned"`` [rad].
+        attitude_noise: half-width of a uniform perturbation of pitch and yaw for
+            ``"aligned"`` [rad].
+        initial_surge: initial surge speed v of each vehicle [m/s], n values or one.
+    """
+
+    hand_positions: tuple[tuple[float, float, float], ...]
+    position_noise: float = 0.5
+    attitude: str = "random"
+    heading: float = 0.0
+    attitude_noise: float = 0.0
+    initial_surge: tuple[float, ...] | float = 0.0
+
+    def __post_init__(self) -> None:
+        hp = np.asarray(self.hand_positions, dtype=float)
+        if hp.ndim != 2 or hp.shape[1] != 3 or len(hp) < 1 or not np.all(np.isfinite(hp)):
+            raise ValueError(f"InitialConditions.hand_positions must be finite (n, 3), got shape {hp.shape}")
+        object.__setattr__(self, "hand_positions", tuple(tuple(float(x) for x in row) for row in hp))
+        if self.attitude not in ("random", "aligned"):
+            raise ValueError(f"InitialConditions.attitude must be 'random' or 'aligned', got {self.attitude!r}")
+        for name in ("position_noise", "attitude_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"InitialConditions.{name} must be finite and >= 0, got {value!r}")
+        surge = np.broadcast_to(np.asarray(self.initial_surge, dtype=float), (len(hp),))
+        if not np.all(np.isfinite(surge)):
+            raise ValueError("InitialConditions.initial_surge must be finite")
+        object.__setattr__(self, "initial_surge", tuple(float(x) for x in surge))
+
+    @property
+    def num_vehicles(self) -> int:
+        return len(self.hand_positions)
+
+
+@dataclass(eq=False)
+class SimState:
+    """State of B scenes × n vehicles. Arrays are replaced, never mutated, by ``Sim.step``.
+
+    Attributes:
+        time: per-scene simulation time (B,) [s].
+        steps: control steps since the scene's reset (B,).
+        center: centres of mass (B, n, 3) [m].
+        pitch, yaw: attitudes (B, n) [rad]; |pitch| ≤ pitch_limit, yaw in [−π, π).
+        body_velocity: η = (v, w_θ, w_φ) (B, n, 3) [m/s, rad/s, rad/s].
+        applied_input: τ̄ after saturation during the last step (B, n, 3).
+        obstacle_contact: vehicle touched an obstacle during the last step (B, n).
+        vehicle_contact: vehicle touched another vehicle during the last step (B, n).
+        pitch_limited: the pitch envelope acted on the vehicle during the last step (B, n).
+        obstacle_clearance: least hull-to-surface distance to any obstacle at the end of the
+            last step (B, n) [m] (``FAR_DISTANCE`` without obstacles).
+        collision_count: control steps with any contact since reset (B,).
+    """
+
+    time: Array
+    steps: Array
+    center: Array
+    pitch: Array
+    yaw: Array
+    body_velocity: Array
+    applied_input: Array
+    obstacle_contact: Array
+    vehicle_contact: Array
+    pitch_limited: Array
+    obstacle_clearance: Array
+    collision_count: Array
+
+    def copy(self) -> "SimState":
+        return SimState(**{f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)})
+
+    def scene(self, b: int) -> "SimState":
+        """The state of scene b as a batch of one (copies)."""
+        return SimState(**{f.name: np.array(getattr(self, f.name)[b : b + 1], copy=True) for f in fields(self)})
+
+
+def wrap_angle(angle: Array) -> Array:
+    """Wrap to [−π, π)."""
+    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def normalize_attitude(pitch: Array, yaw: Array, pitch_rate: Array, pitch_limit: float) -> tuple[Array, Array, Array]:
+    """Fold any attitude into the pitch envelope without changing the heading where possible.
+
+    This model has no roll, so an attitude with |θ| > 90° (nose past vertical) points the
+    same way as (π − θ, φ + π); the fold keeps the surge direction u(θ, φ) and its rate
+    (w_θ changes sign). What is left beyond ``pitch_limit`` is clamped.
+
+    Returns:
+        (pitch, yaw, pitch_rate), pitch in [−pitch_limit, pitch_limit], yaw in [−π, π).
+    """
+    theta = wrap_angle(pitch)
+    phi = np.asarray(yaw, dtype=float)
+    w = np.asarray(pitch_rate, dtype=float)
+    flip = np.abs(theta) > np.pi / 2
+    theta = np.where(flip, np.sign(theta) * np.pi - theta, theta)
+    phi = np.where(flip, phi + np.pi, phi)
+    w = np.where(flip, -w, w)
+    return np.clip(theta, -pitch_limit, pitch_limit), wrap_angle(phi), w
+
+
+class Sim:
+    """B independent scenes of n vehicles, stepped together.
+
+    Args:
+        num_scenes: B.
+        initial: how ``reset`` draws each scene (defines n).
+        params: integration, actuation and safety parameters.
+        vehicle: one ``VehicleParams`` for every vehicle, or a sequence of n.
+        obstacles: obstacles shared by all scenes, or one list per scene.
+
+    Per-vehicle rigid-body parameters live in ``inertia_diag`` (B, n, 3), ``damping``
+    (B, n, 3, 3) and ``hand_length`` (B, n); ``set_vehicle_params`` changes them per scene
+    (model mismatch).
+    """
+
+    def __init__(
+        self,
+        num_scenes: int,
+        initial: InitialConditions,
+        params: SimParams | None = None,
+        vehicle: VehicleParams | Sequence[VehicleParams] | None = None,
+        obstacles: Sequence[Obstacle] | Sequence[Sequence[Obstacle]] = (),
+    ) -> None:
+        if isinstance(num_scenes, bool) or not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
+            raise ValueError(f"num_scenes must be an integer >= 1, got {num_scenes!r}")
+        if not isinstance(initial, InitialConditions):
+            raise ValueError(f"initial must be InitialConditions, got {type(initial).__name__}")
+        self.num_scenes = int(num_scenes)
+        self.initial = initial
+        self.num_vehicles = initial.num_vehicles
+        self.params = params if params is not None else SimParams()
+        self.obstacles = ObstacleField.build(obstacles, self.num_scenes)
+        B, n = self.num_scenes, self.num_vehicles
+        self._limits = np.array(self.params.actuator_limits)
+        self.set_current(np.broadcast_to(np.array(self.params.current), (B, 3)))
+        self._obstacle_speed_bound = self.obstacles.speed_bound()
+        self.inertia_diag = np.zeros((B, n, 3))
+        self.damping = np.zeros((B, n, 3, 3))
+        self.hand_length = np.zeros((B, n))
+        self.set_vehicle_params(vehicle if vehicle is not None else VehicleParams())
+        self._pairs = np.triu_indices(n, k=1)
+        self._rngs = [np.random.default_rng() for _ in range(B)]
+        self.state = self._empty_state()
+        self.reset()
+
+    # ------------------------------------------------------------------ parameters
+    def set_vehicle_params(
+        self, vehicle: VehicleParams | Sequence[VehicleParams], mask: Array | None = None
+    ) -> None:
+        """Set rigid-body parameters: one for all vehicles, or n (one per vehicle).
+
+        ``mask`` (B,) selects the scenes to change (all by default).
+        """
+        n = self.num_vehicles
+        per_vehicle = [vehicle] * n if isinstance(vehicle, VehicleParams) else list(vehicle)
+        if len(per_vehicle) != n or not all(isinstance(v, VehicleParams) for v in per_vehicle):
+            raise ValueError(f"vehicle must be a VehicleParams or a sequence of {n} of them")
+        rows = self._mask(mask)
+        self.inertia_diag[rows] = np.stack([v.inertia_diag for v in per_vehicle])
+        self.damping[rows] = np.stack([v.damping_matrix for v in per_vehicle])
+        self.hand_length[rows] = np.array([v.hand_length for v in per_vehicle])
+        self._refresh_implicit_matrices()
+
+    def _refresh_implicit_matrices(self) -> None:
+        # Derived from the parameters once, not at every substep: M̄⁻¹D̄ (with a fast path when
+        # every D̄ is diagonal, the paper's case) and (M̄ + h D̄)⁻¹ for the semi-implicit substep.
+        h = self.params.physics_dt
+        self._damping_rate = self.damping / self.inertia_diag[..., None]
+        off_diagonal = self.damping * (1.0 - np.eye(3))
+        self._diagonal_damping = not np.any(off_diagonal)
+        self._damping_rate_diag = np.diagonal(self._damping_rate, axis1=-2, axis2=-1).copy()
+        system = self.damping * h + self.inertia_diag[..., None] * np.eye(3)
+        self._implicit_inverse = np.linalg.inv(system)
+
+    # ------------------------------------------------------------------ reset / state
+    def _empty_state(self) -> SimState:
+        B, n = self.num_scenes, self.num_vehicles
+        return SimState(
+            time=np.zeros(B),
+            steps=np.zeros(B, dtype=np.int64),
+            center=np.zeros((B, n, 3)),
+            pitch=np.zeros((B, n)),
+            yaw=np.zeros((B, n)),
+            body_velocity=np.zeros((B, n, 3)),
+            applied_input=np.zeros((B, n, 3)),
+            obstacle_contact=np.zeros((B, n), dtype=bool),
+            vehicle_contact=np.zeros((B, n), dtype=bool),
+            pitch_limited=np.zeros((B, n), dtype=bool),
+            obstacle_clearance=np.full((B, n), FAR_DISTANCE),
+            collision_count=np.zeros(B, dtype=np.int64),
+        )
+
+    def _mask(self, mask: Array | None) -> Array:
+        if mask is None:
+            return np.arange(self.num_scenes)
+        m = np.asarray(mask)
+        if m.shape != (self.num_scenes,) or m.dtype != bool:
+            raise ValueError(f"mask must be a boolean array of shape ({self.num_scenes},), got {m.shape} {m.dtype}")
+        return np.flatnonzero(m)
+
+    def _seed_scenes(self, seed: int | Sequence[int] | None, rows: Array) -> None:
+        if seed is None:
+            return
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + int(b) for b in rows]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_scenes:
+                raise ValueError(f"seed must be an int or a sequence of {self.num_scenes} ints, got {len(seeds)}")
+            seeds = [seeds[b] for b in rows]
+        for b, s in zip(rows, seeds):
+            self._rngs[b] = np.random.default_rng(s)
+
+    def set_current(self, current: Array) -> None:
+        """Set the uniform ocean current of every scene, (B, 3) or (3,) [m/s], Earth frame."""
+        arr = np.broadcast_to(np.asarray(current, dtype=float), (self.num_scenes, 3))
+        if not np.all(np.isfinite(arr)) or np.abs(arr).max(initial=0.0) > _MAX_RATE:
+            raise ValueError(f"current must be finite and within ±{_MAX_RATE:g} m/s, shape (B, 3) or (3,)")
+        self.current = arr.copy()
+        self._has_current = bool(np.any(arr != 0.0))
+
+    def rng(self, b: int) -> np.random.Generator:
+        """Scene b's generator (reseeded by ``reset(seed=...)``); other modules draw from it."""
+        return self._rngs[b]
+
+    def reset(self, seed: int | Sequence[int] | None = None, mask: Array | None = None) -> SimState:
+        """Draw new initial states for the scenes in ``mask`` (all by default)."""
+        rows = self._mask(mask)
+        self._seed_scenes(seed, rows)
+        init = self.initial
+        n = self.num_vehicles
+        desired = np.asarray(init.hand_positions)
+        noise = np.empty((len(rows), n, 3))
+        pitch = np.empty((len(rows), n))
+        yaw = np.empty((len(rows), n))
+        for r, b in enumerate(rows):
+            rng = self._rngs[b]
+            noise[r] = rng.uniform(-init.position_noise, init.position_noise, size=(n, 3))
+            if init.attitude == "random":
+                angles = rng.uniform(0.0, 2.0 * np.pi, size=(n, 2))
+            else:
+                angles = np.array([0.0, init.heading]) + rng.uniform(-init.attitude_noise, init.attitude_noise, size=(n, 2))
+            pitch[r], yaw[r] = angles[:, 0], angles[:, 1]
+        eta = np.zeros((len(rows), n, 3))
+        eta[..., 0] = np.asarray(init.initial_surge)
+        pitch, yaw, eta[..., 1] = normalize_attitude(pitch, yaw, eta[..., 1], self.params.pitch_limit)
+        hand = desired + noise
+        center = hand - self.hand_length[rows][..., None] * heading(pitch, yaw)
+        self._write_rows(rows, center=center, pitch=pitch, yaw=yaw, body_velocity=eta)
+        return self.state
+
+    def set_state(
+        self,
+        center: Array,
+        pitch: Array,
+        yaw: Array,
+        body_velocity: Array,
+        mask: Array | None = None,
+        time: Array | float = 0.0,
+    ) -> SimState:
+        """Place the scenes of ``mask`` in a given state (for tests, replays and curricula).
+
+        Arrays are (b, n, 3) / (b, n) for the b selected scenes. Any attitude is accepted and
+        folded into the pitch envelope (``normalize_attitude``).
+        """
+        rows = self._mask(mask)
+        n = self.num_vehicles
+        shapes = {"center": (len(rows), n, 3), "pitch": (len(rows), n), "yaw": (len(rows), n), "body_velocity": (len(rows), n, 3)}
+        values = {"center": center, "pitch": pitch, "yaw": yaw, "body_velocity": body_velocity}
+        arrays = {}
+        for name, shape in shapes.items():
+            arr = np.asarray(values[name], dtype=float)
+            if arr.shape != shape:
+                raise ValueError(f"set_state: {name} must have shape {shape}, got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"set_state: {name} must be finite")
+            arrays[name] = arr
+        if np.abs(arrays["center"]).max(initial=0.0) > _MAX_POSITION:
+            raise ValueError(f"set_state: positions must lie within ±{_MAX_POSITION:g} m")
+        if np.abs(arrays["body_velocity"]).max(initial=0.0) > _MAX_RATE:
+            raise ValueError(f"set_state: body velocities must lie within ±{_MAX_RATE:g} (m/s, rad/s)")
+        eta = arrays["body_velocity"].copy()
+        pitch, yaw, eta[..., 1] = normalize_attitude(arrays["pitch"], arrays["yaw"], eta[..., 1], self.params.pitch_limit)
+        self._write_rows(rows, center=arrays["center"], pitch=pitch, yaw=yaw, body_velocity=eta, time=time)
+        return self.state
+
+    def _write_rows(self, rows: Array, center: Array, pitch: Array, yaw: Array, body_velocity: Array, time: Array | float = 0.0) -> None:
+        s = self.state.copy()
+        s.time[rows] = time
+        s.steps[rows] = 0
+        s.center[rows] = center
+        s.pitch[rows] = pitch
+        s.yaw[rows] = yaw
+        s.body_velocity[rows] = body_velocity
+        s.applied_input[rows] = 0.0
+        s.pitch_limited[rows] = False
+        s.collision_count[rows] = 0
+        obstacle_contact, vehicle_contact, clearance = self._contacts(s.center, s.time)
+        s.obstacle_contact[rows] = obstacle_contact[rows]
+        s.vehicle_contact[rows] = vehicle_contact[rows]
+        s.obstacle_clearance[rows] = clearance[rows]
+        self.state = s
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def hand_position(self) -> Array:
+        """Hand points p = c + L u (eq. 5), (B, n, 3) [m]."""
+        s = self.state
+        return hand_position(s.center, s.pitch, s.yaw, self.hand_length)
+
+    @property
+    def hand_velocity(self) -> Array:
+        """ṗ = T η + current (eq. 6 plus the drift of the water), (B, n, 3) [m/s]."""
+        s = self.state
+        return hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.current[:, None, :]
+
+    @property
+    def kinetic_energy(self) -> Array:
+        """½ ηᵀM̄η per vehicle (B, n) [J]."""
+        return kinetic_energy(self.state.body_velocity, self.inertia_diag)
+
+    # ------------------------------------------------------------------ stepping
+    def validate_input(self, tau_bar: Array) -> Array:
+        """Check τ̄: shape (B, n, 3), finite. Returns it as float64."""
+        expected = (self.num_scenes, self.num_vehicles, 3)
+        arr = np.asarray(tau_bar, dtype=float)
+        if arr.shape != expected:
+            raise ValueError(
+                f"tau_bar must have shape {expected} (scenes, vehicles, [surge N, pitch N·m, yaw N·m]), got {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+            raise ValueError(f"tau_bar must be finite; found {arr[tuple(bad)]} at index {bad}")
+        return arr
+
+    # The integration state is packed in one (B, n, 8) array, [c (3), θ, φ, η (3)], so that a
+    # Runge-Kutta stage is one array operation rather than one per field: at small B numpy's
+    # per-call overhead, not arithmetic, is what the step costs.
+    _C, _PITCH, _YAW, _ETA = slice(0, 3), 3, 4, slice(5, 8)
+
+    def _derivative(self, x: Array, accel_input: Array) -> Array:
+        """ẋ of the packed state under the held input; ``accel_input`` is M̄⁻¹τ̄ (B, n, 3)."""
+        out = np.empty_like(x)
+        pitch, yaw = x[..., 3], x[..., 4]
+        eta = x[..., 5:8]
+        surge = eta[..., 0]
+        horizontal = surge * np.cos(pitch)
+        out[..., 0] = horizontal * np.cos(yaw)
+        out[..., 1] = horizontal * np.sin(yaw)
+        out[..., 2] = surge * np.sin(pitch)
+        if self._has_current:
+            out[..., 0:3] += self.current[:, None, :]
+        out[..., 3:5] = eta[..., 1:3]
+        if self._diagonal_damping:
+            out[..., 5:8] = accel_input - self._damping_rate_diag * eta
+        else:
+            D = self._damping_rate
+            out[..., 5:8] = accel_input - (
+                D[..., :, 0] * eta[..., 0, None] + D[..., :, 1] * eta[..., 1, None] + D[..., :, 2] * eta[..., 2, None]
+            )
+        if self.params.pitch_restoring > 0:
+            out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[..., 1]
+        return out
+
+    def _rk4(self, x: Array, accel_input: Array, h: float) -> Array:
+        k1 = self._derivative(x, accel_input)
+        k2 = self._derivative(x + (0.5 * h) * k1, accel_input)
+        k3 = self._derivative(x + (0.5 * h) * k2, accel_input)
+        k4 = self._derivative(x + h * k3, accel_input)
+        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    def _semi_implicit(self, x: Array, accel_input: Array, h: float) -> Array:
+        # (M̄ + hD̄) η⁺ = M̄ η + h (τ̄ + τ_ext): damping implicit, unconditionally stable;
+        # then the pose with the new velocity.
+        rhs = self.inertia_diag * (x[..., 5:8] + h * accel_input)
+        if self.params.pitch_restoring > 0:
+            rhs[..., 1] -= h * self.params.pitch_restoring * np.sin(x[..., 3])
+        inv = self._implicit_inverse
+        out = np.empty_like(x)
+        eta = out[..., 5:8]
+        eta[...] = inv[..., :, 0] * rhs[..., 0, None] + inv[..., :, 1] * rhs[..., 1, None] + inv[..., :, 2] * rhs[..., 2, None]
+        out[..., 3] = x[..., 3] + h * eta[..., 1]
+        out[..., 4] = x[..., 4] + h * eta[..., 2]
+        horizontal = eta[..., 0] * np.cos(out[..., 3])
+        out[..., 0] = x[..., 0] + h * horizontal * np.cos(out[..., 4])
+        out[..., 1] = x[..., 1] + h * horizontal * np.sin(out[..., 4])
+        out[..., 2] = x[..., 2] + h * eta[..., 0] * np.sin(out[..., 3])
+        if self._has_current:
+            out[..., 0:3] += h * self.current[:, None, :]
+        return out
+
+    def _project_pitch(self, x: Array) -> Array:
+        """Enforce |θ| ≤ pitch_limit in place; returns where it acted (B, n)."""
+        limit = self.params.pitch_limit
+        over = np.abs(x[..., 3]) > limit
+        if np.any(over):
+            outward = over & (x[..., 6] * x[..., 3] > 0)
+            np.clip(x[..., 3], -limit, limit, out=x[..., 3])
+            x[..., 6] = np.where(outward, 0.0, x[..., 6])
+        return over
+
+    def _contacts(self, center: Array, time: Array) -> tuple[Array, Array, Array]:
+        """Obstacle contact (B, n), vehicle contact (B, n) and obstacle clearance (B, n)."""
+        obstacle_contact, clearance = self._obstacle_clearance(center, time)
+        vehicle_contact, _ = self._vehicle_gaps(center)
+        return obstacle_contact, vehicle_contact, clearance
+
+    def _obstacle_clearance(self, center: Array, time: Array) -> tuple[Array, Array]:
+        if not self.obstacles.num_slots:
+            clearance = np.full((self.num_scenes, self.num_vehicles), FAR_DISTANCE)
+            return np.zeros(clearance.shape, dtype=bool), clearance
+        distance, _ = self.obstacles.signed_distance(center, time)
+        clearance = distance.min(axis=-1) - self.params.collision_radius
+        return clearance < 0.0, clearance
+
+    def _vehicle_gaps(self, center: Array) -> tuple[Array, Array]:
+        """Vehicle contact (B, n) and hull-to-hull gap of every pair (B, P) [m]."""
+        i, j = self._pairs
+        B, n = self.num_scenes, self.num_vehicles
+        hit = np.zeros((B, n), dtype=bool)
+        if not len(i):
+            return hit, np.zeros((B, 0))
+        d = center[:, i, :] - center[:, j, :]
+        gap = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2) - 2.0 * self.params.collision_radius
+        close = gap < 0.0
+        if np.any(close):
+            rows, pairs = np.nonzero(close)
+            hit[rows, i[pairs]] = True
+            hit[rows, j[pairs]] = True
+        return hit, gap
+
+    def _contacts_during_step(self, centers: list[Array], times: list[Array]) -> tuple[Array, Array, Array]:
+        """Contacts at every substep instant, checked exactly only where one is possible.
+
+        Signed distances are 1-Lipschitz, so at substep k a vehicle's clearance is at least its
+        clearance at the end minus the chord length it travelled from k to the end (plus what
+        the obstacle moved). Where that bound stays positive for every substep no contact can
+        have happened, and the per-substep queries are skipped; elsewhere they are all run.
+        """
+        end = centers[-1]
+        obstacle_contact, clearance = self._obstacle_clearance(end, times[-1])
+        vehicle_contact, gap = self._vehicle_gaps(end)
+        if len(centers) == 1:
+            return obstacle_contact, vehicle_contact, clearance
+        chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip(centers[:-1], centers[1:])]
+        travel = np.sum(chords, axis=0)  # (B, n), ≥ distance from any substep to the end
+        obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
+        near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
+        i, j = self._pairs
+        near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+        if near_obstacle or near_vehicle:
+            for center, time in zip(centers[:-1], times[:-1]):
+                if near_obstacle:
+                    obstacle_contact |= self._obstacle_clearance(center, time)[0]
+                if near_vehicle:
+                    vehicle_contact |= self._vehicle_gaps(center)[0]
+        return obstacle_contact, vehicle_contact, clearance
+
+    def step(self, tau_bar: Array) -> SimState:
+        """Advance every scene by one control period under the held input ``tau_bar`` (B, n, 3)."""
+        tau = np.clip(self.validate_input(tau_bar), -self._limits, self._limits)
+        s = self.state
+        h = self.params.physics_dt
+        advance = self._rk4 if self.params.integrator == "rk4" else self._semi_implicit
+        accel_input = tau / self.inertia_diag
+        x = np.concatenate((s.center, s.pitch[..., None], s.yaw[..., None], s.body_velocity), axis=-1)
+        pitch_limited = np.zeros_like(s.pitch_limited)
+        centers, times = [], []
+        for k in range(self.params.substeps):
+            x = advance(x, accel_input, h)
+            pitch_limited |= self._project_pitch(x)
+            centers.append(x[..., 0:3])
+            times.append(s.time + (k + 1) * h)
+        obstacle_contact, vehicle_contact, clearance = self._contacts_during_step(centers, times)
+        any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
+        self.state = SimState(
+            time=s.time + self.params.control_dt,
+            steps=s.steps + 1,
+            center=x[..., 0:3].copy(),
+            pitch=x[..., 3].copy(),
+            yaw=wrap_angle(x[..., 4]),
+            body_velocity=x[..., 5:8].copy(),
+            applied_input=tau,
+            obstacle_contact=obstacle_contact,
+            vehicle_contact=vehicle_contact,
+            pitch_limited=pitch_limited,
+            obstacle_clearance=clearance,
+            collision_count=s.collision_count + any_contact,
+        )
+        return self.state

@@ -1,0 +1,1 @@
+"""Training scripts: residual policies on top of the expert, and their evaluation."""
