@@ -12,6 +12,7 @@ import json
 import os
 import platform
 import time
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -101,7 +102,8 @@ def main(batch_sizes: Sequence[int], min_time: float, json_path: str | None) -> 
     report = run_bench(batch_sizes, min_time)
     print(format_report(report))
     if json_path:
-        with open(json_path, "w") as fh:
-            json.dump(report, fh, indent=2)
+        path = Path(json_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(report, indent=2))
         print(f"wrote {json_path}")
     return report

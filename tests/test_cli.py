@@ -14,7 +14,7 @@ def test_demo_prints_a_summary(capsys):
 
 
 def test_bench_reports_rates(tmp_path, capsys):
-    path = tmp_path / "bench.json"
+    path = tmp_path / "new_dir" / "bench.json"
     assert main(["bench", "--scenes", "1", "4", "--min-time", "0.05", "--json", str(path)]) == 0
     report = json.loads(path.read_text())
     assert [r["num_scenes"] for r in report["results"]] == [1, 4]
