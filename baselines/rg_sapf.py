@@ -1,0 +1,140 @@
+"""The RG-SAPF expert: the rigidity-graph formation law of eq. 46 with adaptive ϕ̂, batched.
+
+For the controlled vehicles c (the escorts, or all n when the HOV is controlled too):
+
+    β   = ‖p̃‖² − d²,   d_v = d ḋ,   g = −k_v β + d_v
+    λ   = (R_c R_cᵀ + λ_d² I)⁻¹ g                       regularised R_c⁺ (MATH §6.3)
+    v_f = R_cᵀ λ + 1 ⊗ w                                (46b)
+    τ   = −k_a (ṗ − v_f) + Y(ṗ, v_f, v̇_f) ϕ̂ − R_cᵀ β     (46a),  ϕ̂̇ = −Γ Yᵀ ṽ  (46d)
+
+* all n controlled (the paper's full law): ``R_c = R`` and ``w = v_d = v_t + k_t e_t`` (46c);
+* escorts only, the HOV on its own autopilot: ``R_c`` is R without the HOV's columns and
+  ``w = ṗ_n``, the HOV's measured velocity. Because ``R (1 ⊗ ṗ_n) = 0``,
+  ``R_c v_f,c + R_n ṗ_n = g`` holds exactly, so ``β̇ = −2 k_v β`` as in the full law; with
+  the HOV pinned, R_c still has full row rank 3n − 6 for a rigid framework.
+
+``v̇_f`` is taken in closed form from measured quantities (MATH §3):
+``Ġ = S ⊙ (Ṗ P̃ᵀ + P̃ Ṗᵀ)``, ``λ̇ = G⁻¹ (ġ − Ġ λ)``, ``ġ = −k_v β̇ + d/dt(d ḋ)``,
+``β̇ = 2 (R ṗ − d_v)``, ``v̇_f = R_cᵀ λ̇ + Ṙ_cᵀ λ + 1 ⊗ ẇ`` with
+``ẇ = v̇_t + k_t (v_t − ṗ_n)``.
+
+Everything is batched over scenes; there is no Python loop over scenes, vehicles or edges.
+``RGAPFExpert`` (``baselines.apf``) is this class with the traditional APF planner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from escort_env.core.adaptive import GAIN_PRESETS, Gains, adaptive_tracking, pitch_guard
+from escort_env.core.formation import Formation
+from escort_env.core.guidance import ExpertInput
+from escort_env.core.rigidity import incidence_matrix
+from escort_env.core.target import desired_velocity
+
+Array = np.ndarray
+
+__all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
+
+
+def formation_reference(
+    p: Array, p_dot: Array, edges: Array, controlled: Array, d: Array, d_dot: Array, dv_dot: Array,
+    w: Array, w_dot: Array, k_v: float, damping: float,
+) -> tuple[Array, Array, Array, Array]:
+    """v_f, v̇_f and R_cᵀβ of the controlled vehicles, and β.
+
+    Args:
+        p, p_dot: hand positions and velocities of all n vehicles (B, n, 3).
+        edges: (l, 2).
+        controlled: indices of the m controlled vehicles (m,).
+        d, d_dot, dv_dot: desired distances, their rates, and d/dt(d ḋ) (B, l).
+        w, w_dot: common translation velocity and its rate (B, 3).
+        k_v: distance gain; damping: λ_d of the regularised solve [m].
+
+    Returns:
+        v_f (B, m, 3), v̇_f (B, m, 3), R_cᵀβ (B, m, 3), β (B, l).
+    """
+    n = p.shape[-2]
+    H = incidence_matrix(edges, n)
+    Hc_t = H[:, controlled].T  # (m, l)
+    S = H[:, controlled] @ Hc_t  # (l, l), H_c H_cᵀ
+    i, j = edges[:, 0], edges[:, 1]
+    P = p[:, i] - p[:, j]  # p̃ (B, l, 3)
+    Pd = p_dot[:, i] - p_dot[:, j]  # relative velocities
+    beta = np.sum(P * P, axis=-1) - d**2
+    dv = d * d_dot
+    g = -k_v * beta + dv
+    beta_dot = 2.0 * (np.sum(P * Pd, axis=-1) - dv)
+    g_dot = -k_v * beta_dot + dv_dot
+    G = S * np.matmul(P, np.swapaxes(P, -1, -2)) + damping**2 * np.eye(len(edges))
+    cross = np.matmul(Pd, np.swapaxes(P, -1, -2))
+    G_dot = S * (cross + np.swapaxes(cross, -1, -2))
+    lam = np.linalg.solve(G, g[..., None])[..., 0]
+    lam_dot = np.linalg.solve(G, (g_dot - np.einsum("bkl,bl->bk", G_dot, lam))[..., None])[..., 0]
+    v_f = np.matmul(Hc_t, lam[..., None] * P) + w[:, None, :]
+    v_f_dot = np.matmul(Hc_t, lam_dot[..., None] * P + lam[..., None] * Pd) + w_dot[:, None, :]
+    rt_beta = np.matmul(Hc_t, beta[..., None] * P)
+    return v_f, v_f_dot, rt_beta, beta
+
+
+class RGSAPFExpert:
+    """Batched RG-SAPF formation controller (eq. 46).
+
+    Args:
+        formation: the nominal formation (its edges and the HOV index n − 1).
+        num_scenes: B.
+        control_dt: control period [s] (ϕ̂ is integrated over it).
+        gains: a ``Gains`` or a preset name (``"default"``: stable at 10 ms; ``"paper"``: the
+            paper's gains, stable at 1-2 ms only).
+        control_target: also drive the HOV (the paper's full law over all n); otherwise the
+            escorts only, around an HOV that follows its own autopilot.
+        actuator_limits: τ̄ is clipped to these (surge N, pitch N·m, yaw N·m).
+    """
+
+    planner_method = "sapf"
+
+    def __init__(self, formation: Formation, num_scenes: int, control_dt: float, gains: Gains | str = "default",
+                 control_target: bool = False, actuator_limits: tuple[float, float, float] | None = None) -> None:
+        if isinstance(gains, str):
+            if gains not in GAIN_PRESETS:
+                raise ValueError(f"unknown gain preset {gains!r}; expected one of {sorted(GAIN_PRESETS)}")
+            gains = GAIN_PRESETS[gains]
+        self.formation = formation
+        self.gains = gains
+        self.num_scenes = num_scenes
+        self.control_dt = control_dt
+        self.control_target = control_target
+        n = formation.num_vehicles
+        self.controlled = np.arange(n) if control_target else np.arange(n - 1)
+        self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
+        self.phi_hat = np.zeros((num_scenes, len(self.controlled), 12))
+        self.last_beta = np.zeros((num_scenes, len(formation.edges)))
+
+    def reset(self, mask: Array | None = None) -> None:
+        """ϕ̂ ← 0 (the paper's ϕ̂(0) = 0) for the scenes in ``mask`` (all by default)."""
+        if mask is None:
+            self.phi_hat[:] = 0.0
+        else:
+            self.phi_hat[np.asarray(mask)] = 0.0
+
+    def act(self, obs: ExpertInput) -> Array:
+        """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""
+        g = self.gains
+        hov = self.formation.target_index
+        p, p_dot = obs.hand_position, obs.hand_velocity
+        v_d, v_d_dot = desired_velocity(obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel, p[:, hov], p_dot[:, hov], g.k_t)
+        w = v_d if self.control_target else p_dot[:, hov]
+        v_f, v_f_dot, rt_beta, beta = formation_reference(
+            p, p_dot, self.formation.edges, self.controlled, obs.distance, obs.distance_rate, obs.dv_rate,
+            w, v_d_dot, g.k_v, g.pinv_damping,
+        )
+        self.last_beta = beta
+        c = self.controlled
+        tau_bar, self.phi_hat = adaptive_tracking(
+            obs.pitch[:, c], obs.yaw[:, c], obs.body_velocity[:, c], p_dot[:, c], obs.hand_length[:, c],
+            v_f, v_f_dot, self.phi_hat, g.k_a, g.gamma, self.control_dt, extra=-rt_beta,
+        )
+        tau_bar = pitch_guard(tau_bar, obs.pitch[:, c], obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
+        if self.limits is not None:
+            tau_bar = np.clip(tau_bar, -self.limits, self.limits)
+        return tau_bar

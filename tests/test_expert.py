@@ -1,0 +1,139 @@
+"""The RG-SAPF expert (eq. 46): closed-form v̇_f, the rigidity constraint, closed-loop convergence."""
+
+import numpy as np
+import pytest
+
+import escort_env
+from baselines import RGAPFExpert, RGSAPFExpert, formation_reference
+from escort_env.core.adaptive import pitch_guard
+from escort_env.core.formation import cube_formation
+from escort_env.core.guidance import Route
+from escort_env.core.rigidity import rigidity_matrix
+from escort_env.rollout import Rollout, edge_errors
+
+
+def _trajectory(rng):
+    f = cube_formation()
+    p0 = f.offsets + rng.normal(scale=0.5, size=(9, 3))
+    v, a = rng.normal(size=(2, 9, 3))
+    d0 = f.nominal_distances
+
+    def at(t):
+        s, sd, sdd = 1 + 0.1 * np.sin(t), 0.1 * np.cos(t), -0.1 * np.sin(t)
+        p, pd = (p0 + v * t + 0.5 * a * t * t)[None], (v + a * t)[None]
+        return p, pd, (s * d0)[None], (sd * d0)[None], ((sd**2 + s * sdd) * d0**2)[None]
+
+    return f, at
+
+
+@pytest.mark.parametrize("controlled", [np.arange(9), np.arange(8)], ids=["all", "escorts"])
+def test_closed_form_vf_rate_matches_finite_differences(rng, controlled):
+    f, at = _trajectory(rng)
+    w = lambda t: np.array([[0.3 * np.sin(t), 0.2, 0.1 * t]])  # noqa: E731
+    w_dot = lambda t: np.array([[0.3 * np.cos(t), 0.0, 0.1]])  # noqa: E731
+
+    def vf(t):
+        p, pd, d, dd, dvd = at(t)
+        return formation_reference(p, pd, f.edges, controlled, d, dd, dvd, w(t), w_dot(t), 2.0, 1e-2)
+
+    t, h = 0.7, 1e-6
+    _, v_f_dot, _, _ = vf(t)
+    fd = (vf(t + h)[0] - vf(t - h)[0]) / (2 * h)
+    np.testing.assert_allclose(v_f_dot, fd, atol=1e-6 * np.abs(v_f_dot).max())
+
+
+def test_formation_velocity_solves_the_rigidity_equation(rng):
+    """R v_f = −k_v β + d_v (46b), for the full law and for escorts around a moving HOV."""
+    f, at = _trajectory(rng)
+    p, pd, d, dd, dvd = at(0.3)
+    R = rigidity_matrix(p, f.edges)[0]
+    # full law: any translation w leaves R v_f unchanged
+    v_f, _, rt_beta, beta = formation_reference(p, pd, f.edges, np.arange(9), d, dd, dvd, np.ones((1, 3)), np.zeros((1, 3)), 2.0, 1e-4)
+    g = -2.0 * beta[0] + d[0] * dd[0]
+    np.testing.assert_allclose(R @ v_f[0].ravel(), g, atol=1e-6 * np.abs(g).max())
+    np.testing.assert_allclose(rt_beta[0].ravel(), R.T @ beta[0], atol=1e-9)
+    # escorts only: with the HOV moving at its measured velocity the constraint still holds
+    v_e, _, _, beta = formation_reference(p, pd, f.edges, np.arange(8), d, dd, dvd, pd[:, 8], np.zeros((1, 3)), 2.0, 1e-4)
+    full = np.concatenate((v_e[0], pd[0, 8:9]))
+    np.testing.assert_allclose(R @ full.ravel(), g, atol=1e-6 * np.abs(g).max())
+
+
+def test_pitch_guard_only_acts_beyond_its_angle():
+    tau = np.array([[1.0, 5.0, 0.3], [1.0, 5.0, 0.3], [1.0, -5.0, 0.3]])
+    out = pitch_guard(tau, np.array([0.5, 1.2, 1.2]), np.array([0.0, 0.4, 0.4]), 1.0, 50.0, 10.0)
+    np.testing.assert_array_equal(out[0], tau[0])
+    assert out[1, 1] == pytest.approx(-50.0 * 0.2 - 10.0 * 0.4)  # outward demand dropped, spring + damper
+    assert out[2, 1] == pytest.approx(-5.0 - 50.0 * 0.2 - 10.0 * 0.4)  # inward demand kept
+    np.testing.assert_array_equal(out[:, [0, 2]], tau[:, [0, 2]])
+
+
+def spiral_rollout(preset, control_dt, substeps, seeds, attitude="random", control_target=False):
+    route = Route(kind="spiral")
+    start = route.reference(np.zeros(1))[0][0]
+    cfg = escort_env.make_config(sim={"control_dt": control_dt, "substeps": substeps},
+                                 initial={"start": tuple(start), "attitude": attitude})
+    sim = escort_env.make_sim(cfg, num_scenes=len(seeds))
+    formation = cfg.build_formation()
+    expert = RGSAPFExpert(formation, len(seeds), control_dt, preset, control_target=control_target,
+                          actuator_limits=cfg.sim.actuator_limits)
+    rollout = Rollout(sim, formation, route, expert)
+    rollout.reset()
+    sim.reset(seed=list(seeds))
+    rollout.guide = rollout.guidance.reset(sim.hand_position[:, 8], sim.state.time)
+    return rollout, formation
+
+
+def settle_time(errors, dt, tol=0.1):
+    """Per scene: the time from which every edge error stays below tol (inf if never)."""
+    above = (errors > tol).any(axis=-1)  # (T, B)
+    out = []
+    for b in range(above.shape[1]):
+        idx = np.flatnonzero(above[:, b])
+        out.append(0.0 if idx.size == 0 else (np.inf if idx[-1] == len(above) - 1 else (idx[-1] + 1) * dt))
+    return np.array(out)
+
+
+def test_paper_gains_at_1ms_converge_within_two_seconds_from_level_starts():
+    """MATH §3: the paper's gains at a 1 ms control period, closed-form v̇_f, full law."""
+    rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1, 2], attitude="aligned", control_target=True)
+    h = rollout.run(4000).arrays()
+    err = edge_errors(h["hand_position"], h["distance"], f.edges)
+    assert np.all(settle_time(err, 0.001) < 1.5)
+    track = np.linalg.norm(h["waypoint"] - h["hand_position"][:, :, 8], axis=-1)
+    assert track.max() < 1.5 and np.all(np.isfinite(err))
+
+
+def test_default_gains_at_10ms_converge_from_the_papers_random_attitudes():
+    """Pitch and yaw drawn in [0, 2π) as the paper does; escorts around the autopiloted HOV.
+
+    Measured settling times (seeds 0-3): 5.8, 14.6, 2.8, 3.4 s — vehicles that start facing
+    away from the spiral must turn around first, which the paper's 4 s does not allow for.
+    """
+    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3])
+    h = rollout.run(2000).arrays()
+    err = edge_errors(h["hand_position"], h["distance"], f.edges)
+    settle = settle_time(err, 0.01)
+    assert np.all(settle < 20.0), settle
+    track = np.linalg.norm(h["waypoint"] - h["hand_position"][:, :, 8], axis=-1)
+    assert track.max() < 5.0 and track[-1].max() < 1.0
+    assert not np.any(h["contact"])
+
+
+@pytest.mark.parametrize("preset, control_dt, converges", [("paper", 0.005, True), ("paper", 0.02, False),
+                                                           ("default", 0.02, True), ("default", 0.05, False)])
+def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
+    """The table in ``GAIN_PRESETS``' docs: where each preset settles (level starts, 5 s)."""
+    substeps = int(round(control_dt / 0.001))
+    rollout, f = spiral_rollout(preset, control_dt, substeps, seeds=[0, 1], attitude="aligned",
+                                control_target=preset == "paper")
+    h = rollout.run(int(round(5.0 / control_dt))).arrays()
+    err = edge_errors(h["hand_position"], h["distance"], f.edges)
+    assert np.all(np.isfinite(err))
+    assert bool(np.all(settle_time(err, control_dt) < 5.0)) is converges
+
+
+def test_rg_apf_differs_by_configuration_only():
+    assert RGAPFExpert.planner_method == "apf" and RGSAPFExpert.planner_method == "sapf"
+    assert RGAPFExpert.act is RGSAPFExpert.act
+    with pytest.raises(ValueError, match="unknown gain preset"):
+        RGSAPFExpert(cube_formation(), 1, 0.01, gains="fast")
