@@ -9,8 +9,10 @@ the CLI and the benchmarks run. Nothing here imports ``baselines``: the policy i
 
 from __future__ import annotations
 
+import dataclasses
+import time as _time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -19,11 +21,15 @@ from .core.formation import Formation
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput, ReconfigParams, Route
 from .core.planner import PlannerParams
 from .core.sim import Sim
+from .core.metrics import MetricParams, episode_metrics
 from .core.target import TargetAutopilot
+
+if TYPE_CHECKING:
+    from .scenarios import Scenario
 
 Array = np.ndarray
 
-__all__ = ["FormationPolicy", "Rollout", "History"]
+__all__ = ["FormationPolicy", "Rollout", "History", "run_scenario", "edge_errors"]
 
 
 class FormationPolicy(Protocol):
@@ -40,6 +46,7 @@ class History:
 
     time: list = field(default_factory=list)
     hand_position: list = field(default_factory=list)
+    center: list = field(default_factory=list)
     waypoint: list = field(default_factory=list)
     distance: list = field(default_factory=list)
     applied_input: list = field(default_factory=list)
@@ -112,6 +119,7 @@ class Rollout:
             s = self.sim.state
             history.time.append(s.time.copy())
             history.hand_position.append(self.sim.hand_position)
+            history.center.append(s.center)
             history.waypoint.append(self.guide.waypoint)
             history.distance.append(self.guide.distance)
             history.applied_input.append(s.applied_input)
@@ -125,3 +133,60 @@ def edge_errors(hand_position: Array, distance: Array, edges: Array) -> Array:
     """|‖p_i − p_j‖ − d_ij| for (..., n, 3) positions and (..., l) distances, (..., l) [m]."""
     e = np.asarray(edges)
     return np.abs(np.linalg.norm(hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :], axis=-1) - distance)
+
+
+PolicyFactory = Callable[[Formation, int, float, tuple], FormationPolicy]
+
+
+def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequence[int],
+                 metric_params: MetricParams | None = None, progress: bool = False) -> tuple[list[dict], dict[str, Array]]:
+    """Run one episode of ``scenario`` per seed, all seeds as one batch.
+
+    Args:
+        scenario: what to run.
+        make_policy: ``(formation, num_scenes, control_dt, actuator_limits) -> policy``; a
+            policy's ``planner_method`` attribute (``"sapf"``/``"apf"``), if any, selects the
+            planner.
+        seeds: one per scene.
+        progress: show a tqdm progress bar (if tqdm is installed).
+
+    Returns:
+        (metrics per seed with the DESIGN.md keys, the recorded (T, B, ...) arrays).
+    """
+    from .core.sim import Sim
+
+    seeds = list(seeds)
+    cfg = scenario.with_config()
+    formation = cfg.build_formation()
+    sim = Sim(len(seeds), cfg.initial_conditions(), cfg.sim, cfg.vehicle, scenario.obstacles_for(seeds))
+    policy = make_policy(formation, len(seeds), cfg.sim.control_dt, cfg.sim.actuator_limits)
+    planner = scenario.planner
+    method = getattr(policy, "planner_method", None)
+    if method is not None and method != planner.method:
+        planner = dataclasses.replace(planner, method=method)
+    rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig)
+    rollout.reset()
+    sim.reset(seed=seeds)
+    rollout.guide = rollout.guidance.reset(sim.hand_position[:, formation.target_index], sim.state.time)
+    steps = int(round(scenario.duration / cfg.sim.control_dt))
+    history = History()
+    chunks = range(0, steps, 100)
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            chunks = tqdm(chunks, desc=scenario.name, unit="x100 steps")
+        except ImportError:
+            pass
+    wall = _time.perf_counter()
+    for start in chunks:
+        rollout.run(min(100, steps - start), history)
+    wall = _time.perf_counter() - wall
+    arrays = history.arrays()
+    goal = np.broadcast_to(np.array(scenario.route.goal), (len(seeds), 3)) if scenario.route.has_goal else None
+    metrics = episode_metrics(
+        arrays["time"], arrays["hand_position"], arrays["center"], arrays["waypoint"], arrays["distance"],
+        formation.edges, arrays["applied_input"], arrays["obstacle_clearance"], arrays["contact"],
+        cfg.sim.control_dt, sim.obstacles.num_slots > 0, goal, wall, metric_params,
+    )
+    return metrics, arrays

@@ -1,0 +1,255 @@
+"""The named scenarios of the paper (§5-6) and a seeded random obstacle field, as data.
+
+A ``Scenario`` is a configuration, a route, obstacles, a duration and planner settings.
+Where the paper gives no number the choice is written in the scenario's docstring. Any
+scenario can be written as a YAML/JSON file with the same schema (``Scenario.from_file``):
+
+    name: my_scene
+    duration: 120.0
+    config: {formation: {name: cube}, sim: {control_dt: 0.01}}
+    route: {kind: goal, goal: [60, 60, 30]}
+    start: [5, 5, 30]
+    obstacles:
+      - {kind: sphere, center: [30, 30, 30], radius: 6}
+      - {kind: cylinder, center: [45, 20, 25], radius: 3, height: 60, velocity: [0, 0.2, 0]}
+    planner: {method: sapf, max_speed: 1.0}
+    reconfig: {enabled: true}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import yaml
+
+from .config import EscortConfig, from_dict, make_config
+from .core.guidance import ReconfigParams, Route
+from .core.obstacles import Obstacle
+from .core.planner import PlannerParams
+
+__all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
+
+
+@dataclass(frozen=True)
+class RandomField:
+    """A seeded random obstacle field between start and goal.
+
+    Attributes:
+        count: number of spherical obstacles.
+        radius_range: (min, max) radius [m].
+        box_min, box_max: corners of the region the centres are drawn in [m].
+        keep_clear: no obstacle surface within this distance of the start or the goal [m].
+    """
+
+    count: int = 8
+    radius_range: tuple[float, float] = (2.0, 5.0)
+    box_min: tuple[float, float, float] = (15.0, 15.0, 15.0)
+    box_max: tuple[float, float, float] = (50.0, 50.0, 45.0)
+    keep_clear: float = 12.0
+
+    def draw(self, rng: np.random.Generator, start: np.ndarray, goal: np.ndarray) -> tuple[Obstacle, ...]:
+        out: list[Obstacle] = []
+        lo, hi = np.array(self.box_min), np.array(self.box_max)
+        for _ in range(100 * max(self.count, 1)):
+            if len(out) == self.count:
+                break
+            c = rng.uniform(lo, hi)
+            r = rng.uniform(*self.radius_range)
+            if min(np.linalg.norm(c - start), np.linalg.norm(c - goal)) - r < self.keep_clear:
+                continue
+            out.append(Obstacle(center=tuple(c), radius=float(r)))
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A scene to run.
+
+    Attributes:
+        name, description: for listings.
+        config: vehicles, simulator, formation, initial state (``initial.start`` is set from
+            ``start``).
+        route: goal or spiral.
+        start: the HOV's initial hand position [m] (for a spiral: its start point).
+        obstacles: fixed obstacles.
+        random_field: if set, extra obstacles drawn per seed.
+        duration: episode length [s].
+        planner, reconfig: waypoint planner and formation scaling.
+    """
+
+    name: str
+    description: str = ""
+    config: EscortConfig = field(default_factory=EscortConfig)
+    route: Route = field(default_factory=Route)
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    obstacles: tuple[Obstacle, ...] = ()
+    random_field: RandomField | None = None
+    duration: float = 100.0
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    reconfig: ReconfigParams = field(default_factory=ReconfigParams)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+
+    def with_config(self) -> EscortConfig:
+        """The configuration with the HOV's start filled in."""
+        return make_config(self.config, initial={"start": tuple(self.start)})
+
+    def obstacles_for(self, seeds: list[int]) -> list[list[Obstacle]]:
+        """Per-scene obstacle lists (the random field is drawn from each scene's seed)."""
+        if self.random_field is None:
+            return [list(self.obstacles)] * len(seeds)
+        goal = np.array(self.route.goal)
+        start = np.array(self.start)
+        return [list(self.obstacles) + list(self.random_field.draw(np.random.default_rng([s, 7]), start, goal)) for s in seeds]
+
+    def replace(self, **changes: Any) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Scenario":
+        data = dict(data)
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = [k for k in data if k not in valid]
+        if unknown:
+            raise ValueError(f"unknown scenario key {unknown[0]!r}; valid keys: {', '.join(valid)}")
+        if "name" not in data:
+            raise ValueError("a scenario needs a 'name'")
+        kwargs: dict[str, Any] = {"name": str(data["name"])}
+        for key, kind in (("config", EscortConfig), ("route", Route), ("planner", PlannerParams),
+                          ("reconfig", ReconfigParams), ("random_field", RandomField)):
+            if data.get(key) is not None:
+                kwargs[key] = from_dict(kind, data[key], key)
+        kwargs["obstacles"] = tuple(from_dict(Obstacle, o, "obstacles[]") for o in data.get("obstacles", ()))
+        for key in ("description", "duration", "start"):
+            if key in data:
+                kwargs[key] = tuple(data[key]) if key == "start" else data[key]
+        return cls(**kwargs)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "Scenario":
+        path = Path(path)
+        if not path.exists():
+            raise ValueError(f"scenario file {str(path)!r} does not exist")
+        text = path.read_text()
+        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+        if not isinstance(data, Mapping):
+            raise ValueError(f"scenario file {str(path)!r} must hold a mapping")
+        return cls.from_dict(data)
+
+
+def spiral() -> Scenario:
+    """The paper's §5.2: 8 AUVs in a 10 m cube around the HOV on a descending helix, 200 s.
+
+    The paper gives no numbers for the helix; ours: axis (32.5, 32.5) (the middle of the
+    65 × 65 m space), radius 15 m, one turn per 100 s, from z = 45 m down at 0.165 m/s (to
+    12 m), speed ≈ 0.96 m/s, ramped up over the first 4 s. No obstacles.
+    """
+    route = Route(kind="spiral", center=(32.5, 32.5, 45.0), radius=15.0, angular_rate=2 * np.pi / 100, climb_rate=-0.165)
+    start = tuple(route.reference(np.zeros(1))[0][0])
+    return Scenario("spiral", "paper §5.2: cube escort on a descending helix, no obstacles", route=route, start=start, duration=200.0)
+
+
+def seamount() -> Scenario:
+    """The paper's §5.3 single obstacle: a seamount (a sphere of radius 18 m centred on the
+    floor at (32.5, 32.5, 0), top at 18 m) across the straight path from (5, 5, 25) to
+    (60, 60, 15). Our numbers."""
+    return Scenario(
+        "seamount", "paper §5.3: one large obstacle (seamount) across the path",
+        route=Route(kind="goal", goal=(60.0, 60.0, 15.0)), start=(5.0, 5.0, 25.0),
+        obstacles=(Obstacle(center=(32.5, 32.5, 0.0), radius=18.0),), duration=150.0,
+    )
+
+
+def _static_field() -> tuple[Obstacle, ...]:
+    return (
+        Obstacle(center=(22.0, 18.0, 30.0), radius=5.0),
+        Obstacle(center=(20.0, 34.0, 28.0), radius=4.0),
+        Obstacle("cylinder", center=(38.0, 30.0, 30.0), radius=3.0, height=60.0),
+        Obstacle(center=(45.0, 48.0, 32.0), radius=5.0),
+        Obstacle(center=(55.0, 40.0, 26.0), radius=3.5),
+    )
+
+
+def static_obstacles() -> Scenario:
+    """The paper's §5.4: several static obstacles (4 spheres and a pillar) between (5, 5, 30)
+    and (62, 62, 30), with formation scaling. Our numbers."""
+    return Scenario(
+        "static_obstacles", "paper §5.4: several static obstacles, formation scaling",
+        route=Route(kind="goal", goal=(62.0, 62.0, 30.0)), start=(5.0, 5.0, 30.0), obstacles=_static_field(), duration=160.0,
+    )
+
+
+def dynamic_obstacles() -> Scenario:
+    """The paper's §5.5: ``static_obstacles`` plus two moving obstacles, obstacle 1 from
+    (40, 10, 35) at (0.1, 0.2, 0.2) m/s and obstacle 2 from (55, 40, 40) at
+    (cos t, sin t, 0) m/s (radii 3 m, ours)."""
+    moving = (
+        Obstacle(center=(40.0, 10.0, 35.0), radius=3.0, velocity=(0.1, 0.2, 0.2)),
+        Obstacle.circling(center=(55.0, 40.0, 40.0), radius=3.0),
+    )
+    base = static_obstacles()
+    return base.replace(name="dynamic_obstacles", description="paper §5.5: static obstacles plus two moving ones",
+                        obstacles=base.obstacles + moving)
+
+
+def apf_vs_sapf() -> Scenario:
+    """The paper's §5.6 comparison: five static spheres between (5, 5, 20) and (70, 70, 35);
+    run it with ``rg-sapf`` and ``rg-apf``. Our numbers (straight-line distance 93 m)."""
+    obstacles = (
+        Obstacle(center=(18.0, 20.0, 22.0), radius=4.0),
+        Obstacle(center=(32.0, 30.0, 26.0), radius=5.0),
+        Obstacle(center=(30.0, 48.0, 30.0), radius=4.0),
+        Obstacle(center=(50.0, 45.0, 30.0), radius=5.0),
+        Obstacle(center=(60.0, 62.0, 34.0), radius=3.0),
+    )
+    return Scenario("apf_vs_sapf", "paper §5.6: five static obstacles, APF against SAPF",
+                    route=Route(kind="goal", goal=(70.0, 70.0, 35.0)), start=(5.0, 5.0, 20.0), obstacles=obstacles, duration=160.0)
+
+
+def pool_triangle() -> Scenario:
+    """The paper's §6 pool experiment: a leader (the target) and 2 followers in a triangle,
+    d12 = d13 = 6 m, d23 = 10 m, from (0, 0, 2) to (25, 0, 2); level starts. Sensor noise at the
+    pool's visual level comes with the disturbances of the environment issue."""
+    cfg = make_config(formation={"name": "triangle"}, initial={"attitude": "aligned", "attitude_noise": 0.3})
+    return Scenario("pool_triangle", "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0)",
+                    config=cfg, route=Route(kind="goal", goal=(25.0, 0.0, 2.0)), start=(0.0, 0.0, 2.0), duration=60.0)
+
+
+def random_field() -> Scenario:
+    """Seeded random fields: 8 spheres of radius 2-5 m in the box (15..50, 15..50, 15..45)
+    between (5, 5, 30) and (60, 60, 30), none within 12 m of start or goal. Change the
+    density with ``--set random_field.count=N``."""
+    return Scenario("random", "seeded random obstacle fields (8 spheres by default)",
+                    route=Route(kind="goal", goal=(60.0, 60.0, 30.0)), start=(5.0, 5.0, 30.0),
+                    random_field=RandomField(), duration=150.0)
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "spiral": spiral,
+    "seamount": seamount,
+    "static_obstacles": static_obstacles,
+    "dynamic_obstacles": dynamic_obstacles,
+    "apf_vs_sapf": apf_vs_sapf,
+    "pool_triangle": pool_triangle,
+    "random": random_field,
+}
+
+
+def make_scenario(name: str) -> Scenario:
+    """A named scenario; an unknown name is an error listing the known ones."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; expected one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]()
+
+
+def list_scenarios() -> list[tuple[str, str]]:
+    """(name, one-line description) of every named scenario."""
+    return [(name, make().description) for name, make in SCENARIOS.items()]

@@ -1,0 +1,85 @@
+"""Scenarios, metrics and the run command: every named scene runs, metrics are complete and finite."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from baselines import RGSAPFExpert
+from escort_env.cli import main
+from escort_env.core.metrics import METRIC_KEYS
+from escort_env.rollout import run_scenario
+from escort_env.scenarios import SCENARIOS, Scenario, make_scenario
+
+
+def expert(formation, num_scenes, control_dt, limits):
+    return RGSAPFExpert(formation, num_scenes, control_dt, "default", actuator_limits=limits)
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_every_named_scenario_runs_with_complete_finite_metrics(name):
+    scenario = make_scenario(name).replace(duration=3.0)
+    metrics, arrays = run_scenario(scenario, expert, seeds=[0, 1])
+    assert len(metrics) == 2
+    for m in metrics:
+        assert tuple(m) == METRIC_KEYS
+        for key, value in m.items():
+            assert value is None or isinstance(value, (bool, int, float)), key
+            if isinstance(value, float):
+                assert math.isfinite(value), key
+    assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")
+    assert SCENARIOS[name].__doc__ and len(SCENARIOS[name].__doc__) > 40  # its numbers are written down
+
+
+@pytest.mark.parametrize("name", ["seamount", "static_obstacles", "dynamic_obstacles"])
+def test_obstacle_scenarios_are_passed_without_collision(name):
+    """Whole episodes, 2 seeds each (about 70-90 s of wall time per scenario)."""
+    metrics, _ = run_scenario(make_scenario(name), expert, seeds=[0, 1])
+    for m in metrics:
+        assert m["collisions"] == 0
+        assert m["min_obstacle_clearance_m"] > 0
+        assert m["goal_reached"]
+        assert m["escort_ratio"] > 0.9
+
+
+def test_scenario_files_have_the_same_schema(tmp_path):
+    data = {
+        "name": "mine", "duration": 5.0, "start": [0, 0, 10],
+        "config": {"formation": {"name": "tetrahedron"}},
+        "route": {"kind": "goal", "goal": [30, 0, 10]},
+        "obstacles": [{"kind": "sphere", "center": [15, 0, 10], "radius": 2.0}],
+        "planner": {"method": "apf"},
+    }
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(data))
+    scenario = Scenario.from_file(path)
+    assert scenario.config.formation.name == "tetrahedron" and scenario.planner.method == "apf"
+    metrics, _ = run_scenario(scenario, expert, seeds=[3])
+    assert metrics[0]["steps"] == 500
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nobstacels: []\n")
+    with pytest.raises(ValueError, match="unknown scenario key 'obstacels'"):
+        Scenario.from_file(bad)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        make_scenario("trench")
+
+
+def test_random_fields_differ_by_seed_and_keep_start_and_goal_clear():
+    scenario = make_scenario("random")
+    a, b = scenario.obstacles_for([0, 1])
+    assert len(a) == len(b) == 8
+    assert [o.center for o in a] != [o.center for o in b]
+    assert scenario.obstacles_for([0])[0] == a
+    for o in a:
+        assert np.linalg.norm(np.array(o.center) - scenario.start) - o.radius >= 12.0
+
+
+def test_run_command(tmp_path, capsys):
+    out = tmp_path / "m.json"
+    assert main(["run", "--scenario", "pool_triangle", "--episodes", "2", "--set", "duration=2", "--json", str(out), "--quiet"]) == 0
+    report = json.loads(out.read_text())
+    assert report["seeds"] == [0, 1] and len(report["episodes"]) == 2
+    assert "pool_triangle with rg-sapf" in capsys.readouterr().out
+    assert main(["run", "--scenario", "spiral", "--policy", "magic"]) == 2
+    assert main(["scenarios"]) == 0
