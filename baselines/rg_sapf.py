@@ -16,7 +16,9 @@ For the controlled vehicles c (the escorts, or all n when the HOV is controlled 
 ``v̇_f`` is taken in closed form from measured quantities (MATH §3):
 ``Ġ = S ⊙ (Ṗ P̃ᵀ + P̃ Ṗᵀ)``, ``λ̇ = G⁻¹ (ġ − Ġ λ)``, ``ġ = −k_v β̇ + d/dt(d ḋ)``,
 ``β̇ = 2 (R ṗ − d_v)``, ``v̇_f = R_cᵀ λ̇ + Ṙ_cᵀ λ + 1 ⊗ ẇ`` with
-``ẇ = v̇_t + k_t (v_t − ṗ_n)``.
+``ẇ = v̇_t + k_t (v_t − ṗ_n)`` for the full law and, for escorts only, the HOV's measured
+acceleration when it broadcasts one (``ExpertInput.target_accel``, an IMU in the pool
+hardware), else the same ``v̇_d``.
 
 Everything is batched over scenes; there is no Python loop over scenes, vehicles or edges.
 ``RGAPFExpert`` (``baselines.apf``) is this class with the traditional APF planner.
@@ -123,10 +125,16 @@ class RGSAPFExpert:
         hov = self.formation.target_index
         p, p_dot = obs.hand_position, obs.hand_velocity
         v_d, v_d_dot = desired_velocity(obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel, p[:, hov], p_dot[:, hov], g.k_t)
-        w = v_d if self.control_target else p_dot[:, hov]
+        if self.control_target:
+            w, w_dot = v_d, v_d_dot
+        else:
+            # escorts translate with the HOV as it actually moves (its IMU's acceleration when
+            # broadcast, else the acceleration it is told to achieve)
+            w = p_dot[:, hov]
+            w_dot = v_d_dot if obs.target_accel is None else obs.target_accel
         v_f, v_f_dot, rt_beta, beta = formation_reference(
             p, p_dot, self.formation.edges, self.controlled, obs.distance, obs.distance_rate, obs.dv_rate,
-            w, v_d_dot, g.k_v, g.pinv_damping,
+            w, w_dot, g.k_v, g.pinv_damping,
         )
         self.last_beta = beta
         c = self.controlled

@@ -1,9 +1,10 @@
 """The ``escort-env`` command.
 
-    escort-env demo [--seed S] [--duration T]     short simulation of the default scene, summary table
+    escort-env demo [--seed S] [--duration T] [--out DIR]   spiral + expert: metrics, figures, GIF
     escort-env scenarios                          the named scenarios, one line each
     escort-env run --scenario NAME|--scenario-file F --policy rg-sapf|rg-apf [--seed S] [--episodes N]
-                   [--set key=value ...] [--json OUT]
+                   [--full-law] [--set key=value ...] [--json OUT] [--out DIR]
+    escort-env compare [--scenario apf_vs_sapf]   RG-APF against RG-SAPF, beside the paper's §5.6 table
     escort-env bench [--scenes 1 64 1024] [--json OUT]   simulator throughput
 
 Policies are loaded by name when asked (``escort_env`` itself never imports ``baselines``).
@@ -12,46 +13,57 @@ Policies are loaded by name when asked (``escort_env`` itself never imports ``ba
 from __future__ import annotations
 
 import argparse
+import json
 import sys
-import time
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from . import make_sim
+def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
+    keys = ("formation_rmse_m", "convergence_time_s", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m",
+            "collisions", "goal_reached", "time_to_goal_s")
+    short = ("form. RMSE m", "converged s", "track RMSE m", "escort", "clearance m", "collisions", "goal", "to goal s")
+    print(title)
+    print(f"{'seed':>6} " + " ".join(f"{k:>12}" for k in short))
+    for seed, m in zip(seeds, metrics):
+        cells = []
+        for k in keys:
+            v = m[k]
+            cells.append(f"{'-' if v is None else (f'{v:.3f}' if isinstance(v, float) else str(v)):>12}")
+        print(f"{seed:>6} " + " ".join(cells))
 
-    sim = make_sim(num_scenes=1)
-    sim.reset(seed=args.seed)
-    n = sim.num_vehicles
-    steps = int(round(args.duration / sim.params.control_dt))
-    # Until the expert lands (RG-SAPF issue) the demo drives every vehicle with a constant
-    # surge force and no torque: the vehicles coast along their random initial headings
-    # towards the terminal speed F / D̄11.
-    tau = np.zeros((1, n, 3))
-    tau[..., 0] = args.surge_force
-    start_hand = sim.hand_position.copy()
-    collisions = 0
-    wall = time.perf_counter()
-    for _ in range(steps):
-        state = sim.step(tau)
-        collisions += int(state.collision_count[0] > collisions)
-    wall = time.perf_counter() - wall
-    s = sim.state
-    travelled = np.linalg.norm(sim.hand_position - start_hand, axis=-1)[0]
-    print(f"escort_env demo: paper cube formation, {n} vehicles, seed {args.seed}, {args.duration:g} s "
-          f"({steps} control steps of {sim.params.control_dt * 1e3:g} ms, {sim.params.substeps} substeps each)")
-    print(f"{'vehicle':>8} {'surge [m/s]':>12} {'pitch [deg]':>12} {'yaw [deg]':>10} {'moved [m]':>10}")
-    for i in range(n):
-        name = "hov" if i == n - 1 else f"escort_{i}"
-        print(f"{name:>8} {s.body_velocity[0, i, 0]:>12.3f} {np.degrees(s.pitch[0, i]):>12.1f} "
-              f"{np.degrees(s.yaw[0, i]):>10.1f} {travelled[i]:>10.2f}")
-    finite = all(np.all(np.isfinite(a)) for a in (s.center, s.pitch, s.yaw, s.body_velocity))
-    print(f"terminal surge speed F/D11 = {args.surge_force / sim.damping[0, 0, 0, 0]:.3f} m/s; "
-          f"contact steps: {int(s.collision_count[0])}; state finite: {finite}; "
-          f"wall time {wall:.2f} s ({steps * n / wall:,.0f} vehicle-steps/s)")
-    return 0 if finite else 1
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from baselines import RGSAPFExpert  # the CLI loads the expert by name; the package never does
+
+    from .rollout import run_scenario
+    from .scenarios import make_scenario
+
+    scenario = make_scenario("spiral").replace(duration=args.duration)
+
+    def make(formation, num_scenes, control_dt, limits):
+        return RGSAPFExpert(formation, num_scenes, control_dt, "default", control_target=True, actuator_limits=limits)
+
+    metrics, arrays = run_scenario(scenario, make, [args.seed], progress=True)
+    _print_metrics(f"escort-env demo: spiral, RG-SAPF full law (default gains, 10 ms), seed {args.seed}", [args.seed], metrics)
+    out = Path(args.out)
+    try:
+        from . import render
+    except ImportError:
+        print("figures skipped: pip install 'escort-env[render]'")
+        return 0
+    formation = scenario.with_config().build_formation()
+    written = [
+        render.plot_trajectories(arrays, out / "trajectories.png", title="spiral: RG-SAPF escort"),
+        render.plot_performance(arrays, formation.edges, out / "performance.png", title="spiral: RG-SAPF (paper Fig. 6)"),
+    ]
+    if not args.no_gif:
+        written.append(render.animate(arrays, formation.edges, out / "escort.gif"))
+    (out / "metrics.json").write_text(json.dumps(metrics[0], indent=2))
+    print("wrote " + ", ".join(str(p) for p in written) + f", {out / 'metrics.json'}")
+    return 0
 
 
 POLICIES = {"rg-sapf": ("baselines.rg_sapf", "RGSAPFExpert"), "rg-apf": ("baselines.apf", "RGAPFExpert")}
@@ -71,6 +83,8 @@ def _scenario_from_args(args: argparse.Namespace):
     from .config import with_overrides
     from .scenarios import Scenario, make_scenario
 
+    if args.scenario_file:
+        args.scenario = None
     if bool(args.scenario) == bool(args.scenario_file):
         raise ValueError("give exactly one of --scenario NAME or --scenario-file FILE")
     scenario = Scenario.from_file(args.scenario_file) if args.scenario_file else make_scenario(args.scenario)
@@ -93,8 +107,6 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    import json
-
     from .rollout import run_scenario
 
     scenario = _scenario_from_args(args)
@@ -102,20 +114,66 @@ def _cmd_run(args: argparse.Namespace) -> int:
     seeds = [args.seed + k for k in range(args.episodes)]
 
     def make(formation, num_scenes, control_dt, limits):
-        return policy_cls(formation, num_scenes, control_dt, args.gains, actuator_limits=limits)
+        return policy_cls(formation, num_scenes, control_dt, args.gains, control_target=args.full_law, actuator_limits=limits)
 
-    metrics, _ = run_scenario(scenario, make, seeds, progress=not args.quiet)
-    keys = ("formation_rmse_m", "convergence_time_s", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m",
-            "collisions", "goal_reached", "time_to_goal_s")
-    print(f"{scenario.name} with {args.policy} ({args.gains} gains), seeds {seeds[0]}..{seeds[-1]}")
-    print(" ".join(f"{k:>24}" for k in ("seed",) + keys))
-    for seed, m in zip(seeds, metrics):
-        cells = [f"{seed:>24}"] + [f"{(round(m[k], 3) if isinstance(m[k], float) else m[k])!s:>24}" for k in keys]
-        print(" ".join(cells))
+    metrics, arrays = run_scenario(scenario, make, seeds, progress=not args.quiet)
+    _print_metrics(f"{scenario.name} with {args.policy} ({args.gains} gains{', full law' if args.full_law else ''}), "
+                   f"seeds {seeds[0]}..{seeds[-1]}", seeds, metrics)
+    if len(seeds) > 1:
+        ok = [m["collisions"] == 0 and m["goal_reached"] is not False for m in metrics]
+        print(f"success (no collision{', goal reached' if scenario.route.has_goal else ''}): {sum(ok)}/{len(ok)} = {100 * sum(ok) / len(ok):.1f} %")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"scenario": scenario.name, "policy": args.policy, "seeds": seeds, "episodes": metrics}, fh, indent=2)
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"scenario": scenario.name, "policy": args.policy, "seeds": seeds, "episodes": metrics}, indent=2))
         print(f"wrote {args.json}")
+    if args.out:
+        from . import render
+        from .core.obstacles import ObstacleField
+
+        formation = scenario.with_config().build_formation()
+        field = ObstacleField.build(scenario.obstacles_for(seeds[:1]), 1)
+        out = Path(args.out)
+        render.plot_trajectories(arrays, out / f"{scenario.name}_trajectories.png", obstacles=field, title=scenario.name)
+        render.plot_performance(arrays, formation.edges, out / f"{scenario.name}_performance.png", title=scenario.name)
+        print(f"wrote figures of seed {seeds[0]} to {out}")
+    return 0
+
+
+#: The paper's §5.6 figures (MATLAB R2024a): RG-APF / RG-SAPF.
+PAPER_APF_VS_SAPF = {
+    "planned_path_length_m": (99.75, 99.04),
+    "target_path_length_m": (105.55, 103.62),
+    "escort_path_length_m": (846.31, 823.93),
+    "wall_time_s": (8.47, 8.16),
+}
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    """RG-APF against RG-SAPF on one scenario, beside the paper's §5.6 table."""
+    from .rollout import run_scenario
+
+    scenario = _scenario_from_args(args)
+    rows = {}
+    for name in ("rg-apf", "rg-sapf"):
+        cls = load_policy_class(name)
+
+        def make(formation, num_scenes, control_dt, limits, cls=cls):
+            return cls(formation, num_scenes, control_dt, args.gains, actuator_limits=limits)
+
+        metrics, _ = run_scenario(scenario, make, [args.seed], progress=not args.quiet, stop_at_goal=True)
+        rows[name] = metrics[0]
+    print(f"{scenario.name}, seed {args.seed}: RG-APF against RG-SAPF (paper §5.6 beside)")
+    print(f"{'metric':<24} {'RG-APF':>10} {'RG-SAPF':>10} {'paper APF':>10} {'paper SAPF':>10}")
+    for key, (p_apf, p_sapf) in PAPER_APF_VS_SAPF.items():
+        print(f"{key:<24} {rows['rg-apf'][key]:>10.2f} {rows['rg-sapf'][key]:>10.2f} {p_apf:>10.2f} {p_sapf:>10.2f}")
+    for key in ("goal_reached", "time_to_goal_s", "collisions", "min_obstacle_clearance_m", "formation_rmse_m"):
+        a, b = rows["rg-apf"][key], rows["rg-sapf"][key]
+        fmt = lambda v: "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))  # noqa: E731
+        print(f"{key:<24} {fmt(a):>10} {fmt(b):>10} {'':>10} {'':>10}")
+    print("episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
+          "1 ms RK4 physics, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"scenario": scenario.name, "seed": args.seed, "results": rows, "paper": PAPER_APF_VS_SAPF}, indent=2))
     return 0
 
 
@@ -129,10 +187,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="escort-env", description="Cooperative underwater escort environment (RG-SAPF).")
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run a short simulation of the default scene and print a summary")
+    demo = sub.add_parser("demo", help="spiral + RG-SAPF expert: metrics, 3D figure, the paper's plots, a GIF")
     demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
-    demo.add_argument("--surge-force", type=float, default=1.0, help="constant surge force on every vehicle [N]")
+    demo.add_argument("--duration", type=float, default=200.0, help="simulated seconds")
+    demo.add_argument("--out", default="out/demo", help="folder for the figures")
+    demo.add_argument("--no-gif", action="store_true", help="skip the animation")
     demo.set_defaults(func=_cmd_demo)
     sub.add_parser("scenarios", help="list the named scenarios").set_defaults(func=_cmd_scenarios)
     run = sub.add_parser("run", help="run a scenario with a policy and report the episode metrics")
@@ -143,9 +202,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed..seed+N-1), run as one batch")
     run.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides, e.g. sim.control_dt=0.002; duration=60")
+    run.add_argument("--full-law", action="store_true", help="the expert drives the HOV too (the paper's law over all n)")
     run.add_argument("--json", default=None, help="write the metrics as JSON here")
+    run.add_argument("--out", default=None, help="write figures of the first seed here")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
+    compare = sub.add_parser("compare", help="RG-APF against RG-SAPF on one scenario, beside the paper's §5.6 table")
+    compare.add_argument("--scenario", default="apf_vs_sapf")
+    compare.add_argument("--scenario-file", default=None)
+    compare.add_argument("--gains", default="default")
+    compare.add_argument("--seed", type=int, default=0)
+    compare.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    compare.add_argument("--json", default=None)
+    compare.add_argument("--quiet", action="store_true")
+    compare.set_defaults(func=_cmd_compare)
     bench = sub.add_parser("bench", help="measure simulator throughput")
     bench.add_argument("--scenes", type=int, nargs="+", default=[1, 64, 1024], help="batch sizes B")
     bench.add_argument("--min-time", type=float, default=2.0, help="seconds timed per batch size")

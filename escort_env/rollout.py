@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 import numpy as np
 
 from .core.adaptive import Gains
+from .core.disturbances import SensorNoise
 from .core.formation import Formation
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput, ReconfigParams, Route
 from .core.planner import PlannerParams
@@ -42,7 +43,10 @@ class FormationPolicy(Protocol):
 
 @dataclass(eq=False)
 class History:
-    """Per-step records of a rollout, each a list over steps of (B, ...) arrays."""
+    """Per-step records of a rollout, each a list over steps of (B, ...) arrays.
+
+    ``phi_hat`` holds the policy's ϕ̂ (B, m, 12) when it has one (the experts do).
+    """
 
     time: list = field(default_factory=list)
     hand_position: list = field(default_factory=list)
@@ -53,6 +57,7 @@ class History:
     obstacle_clearance: list = field(default_factory=list)
     contact: list = field(default_factory=list)
     scale: list = field(default_factory=list)
+    phi_hat: list = field(default_factory=list)
 
     def arrays(self) -> dict[str, Array]:
         """Stacked (T, B, ...) arrays."""
@@ -64,7 +69,7 @@ class Rollout:
 
     def __init__(self, sim: Sim, formation: Formation, route: Route, policy: FormationPolicy,
                  planner: PlannerParams | None = None, reconfig: ReconfigParams | None = None,
-                 autopilot_gains: Gains | None = None) -> None:
+                 autopilot_gains: Gains | None = None, noise: SensorNoise | None = None) -> None:
         if formation.num_vehicles != sim.num_vehicles:
             raise ValueError(f"formation has {formation.num_vehicles} vehicles, the simulator {sim.num_vehicles}")
         self.sim = sim
@@ -75,7 +80,10 @@ class Rollout:
                                  sim.num_scenes, dt, sim.params.collision_radius)
         gains = autopilot_gains or getattr(policy, "gains", None) or Gains()
         self.autopilot = TargetAutopilot(gains, sim.num_scenes, dt)
+        self.noise = noise or SensorNoise()
         self.guide: GuidanceOutput | None = None
+        self._hov_velocity: Array | None = None
+        self._hov_accel: Array | None = None
 
     def reset(self, seed: int | None = None) -> None:
         """Reset scenes, waypoints and every adaptive estimate."""
@@ -84,14 +92,19 @@ class Rollout:
         self.guide = self.guidance.reset(self.sim.hand_position[:, hov], self.sim.state.time)
         self.autopilot.reset()
         self.policy.reset()
+        self._hov_velocity = None
+        self._hov_accel = None
 
     def expert_input(self) -> ExpertInput:
+        """What the formation policy sees: the state through ``noise``, and the guidance."""
         s, g = self.sim.state, self.guide
+        position, velocity = self.noise.apply(self.sim.hand_position, self.sim.hand_velocity,
+                                              [self.sim.rng(b) for b in range(self.sim.num_scenes)])
         return ExpertInput(
-            pitch=s.pitch, yaw=s.yaw, body_velocity=s.body_velocity, hand_position=self.sim.hand_position,
-            hand_velocity=self.sim.hand_velocity, hand_length=self.sim.hand_length, waypoint=g.waypoint,
+            pitch=s.pitch, yaw=s.yaw, body_velocity=s.body_velocity, hand_position=position,
+            hand_velocity=velocity, hand_length=self.sim.hand_length, waypoint=g.waypoint,
             waypoint_velocity=g.waypoint_velocity, waypoint_accel=g.waypoint_accel, distance=g.distance,
-            distance_rate=g.distance_rate, dv_rate=g.dv_rate,
+            distance_rate=g.distance_rate, dv_rate=g.dv_rate, target_accel=self._hov_accel,
         )
 
     def step(self) -> None:
@@ -110,6 +123,11 @@ class Rollout:
         time = sim.state.time
         sim.step(tau)
         self.guide = self.guidance.step(time, sim.obstacles)
+        # The HOV's acceleration over the last period, as its IMU would report it.
+        velocity = sim.hand_velocity[:, hov]
+        if self._hov_velocity is not None:
+            self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
+        self._hov_velocity = velocity
 
     def run(self, steps: int, history: History | None = None) -> History:
         """Run ``steps`` control periods, recording into ``history``."""
@@ -126,6 +144,8 @@ class Rollout:
             history.obstacle_clearance.append(s.obstacle_clearance.min(axis=-1))
             history.contact.append(s.obstacle_contact.any(axis=-1) | s.vehicle_contact.any(axis=-1))
             history.scale.append(self.guide.scale)
+            if hasattr(self.policy, "phi_hat"):
+                history.phi_hat.append(np.array(self.policy.phi_hat, copy=True))
         return history
 
 
@@ -139,7 +159,8 @@ PolicyFactory = Callable[[Formation, int, float, tuple], FormationPolicy]
 
 
 def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequence[int],
-                 metric_params: MetricParams | None = None, progress: bool = False) -> tuple[list[dict], dict[str, Array]]:
+                 metric_params: MetricParams | None = None, progress: bool = False,
+                 stop_at_goal: bool = False) -> tuple[list[dict], dict[str, Array]]:
     """Run one episode of ``scenario`` per seed, all seeds as one batch.
 
     Args:
@@ -149,6 +170,8 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
             planner.
         seeds: one per scene.
         progress: show a tqdm progress bar (if tqdm is installed).
+        stop_at_goal: end the batch early once every scene's HOV has reached the goal (goal
+            routes only; checked every 100 steps), so that wall time measures the task.
 
     Returns:
         (metrics per seed with the DESIGN.md keys, the recorded (T, B, ...) arrays).
@@ -164,7 +187,7 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
     method = getattr(policy, "planner_method", None)
     if method is not None and method != planner.method:
         planner = dataclasses.replace(planner, method=method)
-    rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig)
+    rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig, noise=scenario.noise)
     rollout.reset()
     sim.reset(seed=seeds)
     rollout.guide = rollout.guidance.reset(sim.hand_position[:, formation.target_index], sim.state.time)
@@ -178,9 +201,15 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
             chunks = tqdm(chunks, desc=scenario.name, unit="x100 steps")
         except ImportError:
             pass
+    mp = metric_params or MetricParams()
+    goal_point = np.array(scenario.route.goal)
     wall = _time.perf_counter()
     for start in chunks:
         rollout.run(min(100, steps - start), history)
+        if stop_at_goal and scenario.route.has_goal:
+            reached = np.linalg.norm(sim.hand_position[:, formation.target_index] - goal_point, axis=-1) <= mp.goal_tolerance
+            if np.all(reached):
+                break
     wall = _time.perf_counter() - wall
     arrays = history.arrays()
     goal = np.broadcast_to(np.array(scenario.route.goal), (len(seeds), 3)) if scenario.route.has_goal else None

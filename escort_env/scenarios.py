@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from .config import EscortConfig, from_dict, make_config
+from .core.disturbances import POOL_VISUAL_NOISE, SensorNoise
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
 from .core.planner import PlannerParams
@@ -80,6 +81,7 @@ class Scenario:
         random_field: if set, extra obstacles drawn per seed.
         duration: episode length [s].
         planner, reconfig: waypoint planner and formation scaling.
+        noise: sensor noise on what the formation policy measures (off by default).
     """
 
     name: str
@@ -92,6 +94,7 @@ class Scenario:
     duration: float = 100.0
     planner: PlannerParams = field(default_factory=PlannerParams)
     reconfig: ReconfigParams = field(default_factory=ReconfigParams)
+    noise: SensorNoise = field(default_factory=SensorNoise)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -124,7 +127,7 @@ class Scenario:
             raise ValueError("a scenario needs a 'name'")
         kwargs: dict[str, Any] = {"name": str(data["name"])}
         for key, kind in (("config", EscortConfig), ("route", Route), ("planner", PlannerParams),
-                          ("reconfig", ReconfigParams), ("random_field", RandomField)):
+                          ("reconfig", ReconfigParams), ("random_field", RandomField), ("noise", SensorNoise)):
             if data.get(key) is not None:
                 kwargs[key] = from_dict(kind, data[key], key)
         kwargs["obstacles"] = tuple(from_dict(Obstacle, o, "obstacles[]") for o in data.get("obstacles", ()))
@@ -216,11 +219,12 @@ def apf_vs_sapf() -> Scenario:
 
 def pool_triangle() -> Scenario:
     """The paper's §6 pool experiment: a leader (the target) and 2 followers in a triangle,
-    d12 = d13 = 6 m, d23 = 10 m, from (0, 0, 2) to (25, 0, 2); level starts. Sensor noise at the
-    pool's visual level comes with the disturbances of the environment issue."""
+    d12 = d13 = 6 m, d23 = 10 m, from (0, 0, 2) to (25, 0, 2); near-level starts (±0.3 rad), and
+    sensor noise at the pool's visual level (``POOL_VISUAL_NOISE``: 0.15 m, 0.1 m/s)."""
     cfg = make_config(formation={"name": "triangle"}, initial={"attitude": "aligned", "attitude_noise": 0.3})
-    return Scenario("pool_triangle", "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0)",
-                    config=cfg, route=Route(kind="goal", goal=(25.0, 0.0, 2.0)), start=(0.0, 0.0, 2.0), duration=60.0)
+    return Scenario("pool_triangle", "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0), visual noise",
+                    config=cfg, route=Route(kind="goal", goal=(25.0, 0.0, 2.0)), start=(0.0, 0.0, 2.0), duration=60.0,
+                    noise=POOL_VISUAL_NOISE)
 
 
 def random_field() -> Scenario:

@@ -7,10 +7,13 @@ import sys
 from escort_env.cli import main
 
 
-def test_demo_prints_a_summary(capsys):
-    assert main(["demo", "--duration", "1.0"]) == 0
+def test_demo_prints_metrics_and_writes_figures(tmp_path, capsys):
+    assert main(["demo", "--duration", "3.0", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "escort_env demo" in out and "hov" in out and "state finite: True" in out
+    assert "escort-env demo: spiral" in out and "form. RMSE m" in out
+    for name in ("trajectories.png", "performance.png", "escort.gif", "metrics.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["collisions"] == 0
 
 
 def test_bench_reports_rates(tmp_path, capsys):
@@ -25,3 +28,9 @@ def test_bench_reports_rates(tmp_path, capsys):
 def test_console_script_entry_point():
     out = subprocess.run([sys.executable, "-m", "escort_env.cli", "--help"], capture_output=True, text=True, check=True)
     assert "demo" in out.stdout and "bench" in out.stdout
+
+
+def test_compare_prints_the_papers_table(capsys):
+    assert main(["compare", "--scenario", "pool_triangle", "--set", "duration=2", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "RG-APF" in out and "paper SAPF" in out and "99.04" in out

@@ -67,11 +67,11 @@ def test_pitch_guard_only_acts_beyond_its_angle():
     np.testing.assert_array_equal(out[:, [0, 2]], tau[:, [0, 2]])
 
 
-def spiral_rollout(preset, control_dt, substeps, seeds, attitude="random", control_target=False):
+def spiral_rollout(preset, control_dt, substeps, seeds, attitude="random", control_target=False, sim_params=None, **initial):
     route = Route(kind="spiral")
     start = route.reference(np.zeros(1))[0][0]
-    cfg = escort_env.make_config(sim={"control_dt": control_dt, "substeps": substeps},
-                                 initial={"start": tuple(start), "attitude": attitude})
+    cfg = escort_env.make_config(sim={"control_dt": control_dt, "substeps": substeps, **(sim_params or {})},
+                                 initial={"start": tuple(start), "attitude": attitude, **initial})
     sim = escort_env.make_sim(cfg, num_scenes=len(seeds))
     formation = cfg.build_formation()
     expert = RGSAPFExpert(formation, len(seeds), control_dt, preset, control_target=control_target,
@@ -103,29 +103,41 @@ def test_paper_gains_at_1ms_converge_within_two_seconds_from_level_starts():
     assert track.max() < 1.5 and np.all(np.isfinite(err))
 
 
-def test_default_gains_at_10ms_converge_from_the_papers_random_attitudes():
-    """Pitch and yaw drawn in [0, 2π) as the paper does; escorts around the autopiloted HOV.
-
-    Measured settling times (seeds 0-3): 5.8, 14.6, 2.8, 3.4 s — vehicles that start facing
-    away from the spiral must turn around first, which the paper's 4 s does not allow for.
-    """
-    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3])
-    h = rollout.run(2000).arrays()
+def test_default_gains_reproduce_the_papers_4_s_claim_from_random_attitudes():
+    """Paper §5.2, Fig. 6a: every edge error below 0.1 m within 4 s. Pitch and yaw drawn in
+    [0, 2π) as the paper does, the full law over all 9 vehicles, the default preset at its
+    10 ms control period."""
+    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3, 4, 5], control_target=True)
+    h = rollout.run(1000).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
     settle = settle_time(err, 0.01)
-    assert np.all(settle < 20.0), settle
+    assert np.all(settle < 4.0), settle
     track = np.linalg.norm(h["waypoint"] - h["hand_position"][:, :, 8], axis=-1)
-    assert track.max() < 5.0 and track[-1].max() < 1.0
+    assert track.max() < 1.5 and track[-1].max() < 0.3
     assert not np.any(h["contact"])
 
 
-@pytest.mark.parametrize("preset, control_dt, converges", [("paper", 0.005, True), ("paper", 0.02, False),
+def test_escorts_around_the_autopiloted_hov_converge():
+    """The environment's arrangement: the HOV on its own autopilot, the expert on the escorts.
+
+    Measured (seeds 0-23): 19 of 24 settle within 4 s, the slowest in 7.0 s (escorts that
+    start facing away from the HOV's path must turn around first).
+    """
+    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3])
+    h = rollout.run(1500).arrays()
+    err = edge_errors(h["hand_position"], h["distance"], f.edges)
+    assert np.all(settle_time(err, 0.01) < 10.0)
+    track = np.linalg.norm(h["waypoint"] - h["hand_position"][:, :, 8], axis=-1)
+    assert track.max() < 1.5 and track[-1].max() < 0.3
+    assert not np.any(h["contact"])
+
+
+@pytest.mark.parametrize("preset, control_dt, converges", [("paper", 0.005, True), ("paper", 0.05, False),
                                                            ("default", 0.02, True), ("default", 0.05, False)])
 def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
     """The table in ``GAIN_PRESETS``' docs: where each preset settles (level starts, 5 s)."""
     substeps = int(round(control_dt / 0.001))
-    rollout, f = spiral_rollout(preset, control_dt, substeps, seeds=[0, 1], attitude="aligned",
-                                control_target=preset == "paper")
+    rollout, f = spiral_rollout(preset, control_dt, substeps, seeds=[0, 1], attitude="aligned", control_target=True)
     h = rollout.run(int(round(5.0 / control_dt))).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
     assert np.all(np.isfinite(err))
@@ -137,3 +149,42 @@ def test_rg_apf_differs_by_configuration_only():
     assert RGAPFExpert.act is RGSAPFExpert.act
     with pytest.raises(ValueError, match="unknown gain preset"):
         RGSAPFExpert(cube_formation(), 1, 0.01, gains="fast")
+
+
+def test_lyapunov_function_does_not_increase_along_a_spiral():
+    """W_m = Σ ¼β² + ½ ṽᵀMṽ + ½ ϕ̃ᵀΓ⁻¹ϕ̃ (MATH §3) with Ẇ_m = −k_v βᵀβ − k_a ṽᵀṽ ≤ 0.
+
+    Full law, the paper's gains at 1 ms (closest to the continuous-time design), level starts
+    close to the formation (5 cm, at rest) so that neither the actuator limits nor the pitch
+    guard act — the proof assumes neither; the true ϕ is known here.
+    """
+    from escort_env.core.dynamics import VehicleParams, euler_lagrange, parameter_vector
+
+    rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1], attitude="aligned", control_target=True,
+                                sim_params={"actuator_limits": (1e4, 1e4, 1e4)}, position_noise=0.05, initial_surge=0.0)
+    expert = rollout.policy
+    g = expert.gains
+    phi_true = parameter_vector(VehicleParams())
+    limits = np.array(rollout.sim.params.actuator_limits)
+    W = []
+    for _ in range(3000):
+        obs = rollout.expert_input()
+        hov = 8
+        from escort_env.core.target import desired_velocity
+
+        v_d, v_d_dot = desired_velocity(obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel,
+                                        obs.hand_position[:, hov], obs.hand_velocity[:, hov], g.k_t)
+        v_f, _, _, beta = formation_reference(obs.hand_position, obs.hand_velocity, f.edges, np.arange(9), obs.distance,
+                                              obs.distance_rate, obs.dv_rate, v_d, v_d_dot, g.k_v, g.pinv_damping)
+        v_err = obs.hand_velocity - v_f
+        M, _, _ = euler_lagrange(obs.pitch, obs.yaw, obs.body_velocity[..., 1], obs.body_velocity[..., 2], VehicleParams())
+        phi_err = expert.phi_hat - phi_true
+        W.append(0.25 * np.sum(beta**2, axis=-1) + 0.5 * np.einsum("bni,bnij,bnj->b", v_err, M, v_err)
+                 + 0.5 * np.sum(phi_err**2, axis=(-1, -2)) / g.gamma)
+        rollout.step()
+        assert np.all(np.abs(rollout.sim.state.applied_input) < limits)  # no saturation
+        assert np.all(np.abs(rollout.sim.state.pitch) < g.guard_angle)  # no guard
+    W = np.array(W)
+    increase = np.diff(W, axis=0).max(axis=0)
+    assert np.all(increase <= 1e-3 * W[0])  # integration error only
+    assert np.all(W[-1] < W[0])

@@ -83,3 +83,27 @@ def test_run_command(tmp_path, capsys):
     assert "pool_triangle with rg-sapf" in capsys.readouterr().out
     assert main(["run", "--scenario", "spiral", "--policy", "magic"]) == 2
     assert main(["scenarios"]) == 0
+
+
+def test_pool_triangle_under_visual_noise_keeps_the_formation_within_a_metre():
+    """Paper §6: the triangle held to ≤ 1 m under the pool's sensor noise and hardware delays."""
+    scenario = make_scenario("pool_triangle")
+    assert scenario.noise.position_std > 0
+    metrics, _ = run_scenario(scenario, expert, seeds=[0, 1, 2])
+    for m in metrics:
+        assert m["formation_max_error_m"] <= 1.0
+        assert m["collisions"] == 0 and m["goal_reached"]
+
+
+def test_expert_passes_an_obstacle_straight_between_start_and_goal():
+    """The APF local minimum in closed loop: the cube escort goes round and reaches the goal."""
+    from escort_env.core.guidance import Route
+    from escort_env.core.obstacles import Obstacle
+
+    scenario = Scenario(
+        "blocked", route=Route(kind="goal", goal=(70.0, 5.0, 30.0)), start=(5.0, 5.0, 30.0),
+        obstacles=(Obstacle(center=(37.5, 5.0, 30.0), radius=6.0),), duration=120.0,
+    )
+    metrics, _ = run_scenario(scenario, expert, seeds=[0])
+    assert metrics[0]["collisions"] == 0 and metrics[0]["min_obstacle_clearance_m"] > 0
+    assert metrics[0]["goal_reached"]

@@ -78,12 +78,12 @@ class Gains:
             (``pitch_guard``) [rad, N·m/rad, N·m·s/rad].
     """
 
-    k_a: float = 2.0
+    k_a: float = 8.0
     k_v: float = 2.0
-    k_t: float = 0.5
-    gamma: float = 0.1
+    k_t: float = 1.0
+    gamma: float = 0.2
     pinv_damping: float = 1e-2
-    guard_angle: float = 1.0
+    guard_angle: float = 1.2
     guard_stiffness: float = 50.0
     guard_damping: float = 10.0
 
@@ -96,18 +96,23 @@ class Gains:
             raise ValueError(f"Gains.gamma must be finite and >= 0, got {self.gamma!r}")
 
 
-#: Gain presets and the control periods each tolerates (spiral, level starts, actuator limits
-#: and pitch guard on; held by ``tests/test_expert.py``):
+#: Gain presets and the control periods each tolerates (spiral, full law, actuator limits and
+#: pitch guard on; held by ``tests/test_expert.py``):
 #:
-#: ============  ==========================================  ===================  =============
-#: preset        gains                                       settles (< 0.1 m)    does not settle
-#: ============  ==========================================  ===================  =============
-#: ``paper``     k_a = 5, k_v = 2, k_t = 0.5, Γ = 10 I       1, 2, 5 ms (< 1 s)   10 ms (some seeds), 20 ms
-#: ``default``   k_a = 2, k_v = 2, k_t = 0.5, Γ = 0.1 I      10, 20 ms            50 ms
-#: ============  ==========================================  ===================  =============
+#: ===========  ======================================  =================================  ===============
+#: preset       gains                                   settles (< 0.1 m within 5 s)       does not settle
+#: ===========  ======================================  =================================  ===============
+#: ``paper``    k_a = 5, k_v = 2, k_t = 0.5, Γ = 10 I   level starts: 1-20 ms;             50 ms
+#:                                                      random starts: 7/8 seeds at 5 ms,
+#:                                                      5/8 at 10 ms, 1/8 at 20 ms
+#: ``default``  k_a = 8, k_v = 2, k_t = 1, Γ = 0.2 I    level and random starts: 5-20 ms   50 ms
+#: ===========  ======================================  =================================  ===============
 #:
 #: MATH §3 reports the paper's gains diverging from 5 ms on without saturation; with the
-#: actuator limits they stay bounded but stop settling at 20 ms.
+#: actuator limits they stay bounded. ``default`` was chosen by a search at 10 ms from the
+#: paper's random attitudes: with the full law every edge error is below 0.1 m within 2.2 s on
+#: 24 of 24 seeds (the paper claims 4 s); k_a = 10 was as fast on the spiral but diverged on
+#: one seamount seed (too close to the discrete-time limit of the light yaw direction).
 GAIN_PRESETS: dict[str, Gains] = {
     "paper": Gains(k_a=5.0, k_v=2.0, k_t=0.5, gamma=10.0),
     "default": Gains(),

@@ -8,9 +8,11 @@ as a ``GuidanceOutput``.
 Routes: ``Route.goal(p)`` — a fixed goal; ``Route.spiral(...)`` — a moving reference point on
 a descending helix, followed with its velocity as feed-forward.
 
-Reconfiguration: the target scale is ``s* = clip((free − r_hull − margin) / R, s_min, 1)``
-with ``free`` the distance from the waypoint to the nearest obstacle surface and ``R`` the
-nominal formation radius; ``s`` follows ``s*`` through a critically damped second-order filter
+Reconfiguration: the target scale is ``s* = clip((free − r_hull − clearance) / R, s_min, 1)``
+with ``free`` the distance from the waypoint to the nearest obstacle surface, ``R`` the
+nominal formation radius and ``clearance`` the gap the envelope should keep (it starts the
+shrinking before the planner's repulsion, which acts within ρ0 of the envelope, has stopped
+the waypoint in front of a passage); ``s`` follows ``s*`` through a critically damped second-order filter
 (``s̈ = ω²(s* − s) − 2ω ṡ``, so ``s`` is C¹ and ``s̈`` is bounded), and never goes below
 ``s_min``, the scale at which every pair of vehicles is still ``2 r_hull + margin`` apart.
 """
@@ -53,7 +55,7 @@ class Route:
     angular_rate: float = 2 * np.pi / 100.0
     climb_rate: float = -0.165
     phase: float = 0.0
-    ramp_time: float = 4.0
+    ramp_time: float = 10.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("goal", "spiral"):
@@ -101,18 +103,20 @@ class ReconfigParams:
 
     Attributes:
         enabled: scale the formation at all.
-        margin: clearance kept between the envelope and obstacles, and between hulls [m].
+        margin: gap kept between any two hulls at the least scale [m].
+        clearance: gap the scaled envelope should keep to the nearest obstacle [m].
         min_scale: floor on the scale [-] (raised to the pairwise-safety scale if needed).
         bandwidth: ω of the scale filter [rad/s].
     """
 
     enabled: bool = True
     margin: float = 1.0
+    clearance: float = 3.0
     min_scale: float = 0.4
     bandwidth: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("margin", "min_scale", "bandwidth"):
+        for name in ("margin", "clearance", "min_scale", "bandwidth"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"ReconfigParams.{name} must be a finite positive number, got {value!r}")
@@ -189,7 +193,7 @@ class Guidance:
             return np.ones(self.num_scenes)
         sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time)
         free = sdf[:, 0].min(axis=-1)
-        target = (free - self.hull_radius - self.reconfig.margin) / self.nominal_radius
+        target = (free - self.hull_radius - self.reconfig.clearance) / self.nominal_radius
         return np.clip(target, self.min_scale, 1.0)
 
     def step(self, time: Array, obstacles: ObstacleField, mask: Array | None = None) -> GuidanceOutput:
@@ -245,6 +249,8 @@ class ExpertInput:
         hand_length: the controller's (nominal) L (B, n) [m].
         waypoint, waypoint_velocity, waypoint_accel: p_t, v_t, v̇_t (B, 3).
         distance, distance_rate, dv_rate: d, ḋ, d/dt(d ḋ) (B, l).
+        target_accel: the HOV's measured hand acceleration (B, 3) [m/s²] (its IMU, broadcast
+            with e_t), or None; escorts use it as the feed-forward of the HOV's motion.
     """
 
     pitch: Array
@@ -259,3 +265,4 @@ class ExpertInput:
     distance: Array
     distance_rate: Array
     dv_rate: Array
+    target_accel: Array | None = None

@@ -87,7 +87,7 @@ def episode_metrics(
         elif above[-1] == T - 1:
             convergence = None
         else:
-            convergence = float(time[above[-1] + 1, b] - time[0, b] + control_dt)
+            convergence = round(float(time[above[-1] + 1, b] - time[0, b] + control_dt), 9)
         e_b = err[scored[:, b], b]
         goal_reached = time_to_goal = None
         if goal is not None:

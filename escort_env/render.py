@@ -1,0 +1,157 @@
+"""Figures and animations of recorded episodes (matplotlib, imported only when used).
+
+``plot_trajectories`` draws the 3D paths of the HOV, the escorts and the planned waypoint
+with the obstacles; ``plot_performance`` the four panels of the paper's Fig. 6 (edge errors
+e_ij(t), control inputs τ̄, the HOV's tracking error e_t, the HOV's parameter estimates ϕ̂);
+``animate`` writes a GIF. Every function takes the (T, B, ...) arrays of
+``Rollout.run(...).arrays()`` / ``run_scenario`` and one scene index, and closes its figures.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .core.obstacles import CYLINDER, ObstacleField
+
+Array = np.ndarray
+
+__all__ = ["plot_trajectories", "plot_performance", "animate"]
+
+
+def _pyplot():
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError as err:  # pragma: no cover - exercised without the extra
+        raise ImportError("rendering needs matplotlib: pip install 'escort-env[render]'") from err
+    return plt
+
+
+def _draw_obstacles(ax, obstacles: ObstacleField | None, scene: int, t: float = 0.0) -> None:
+    if obstacles is None or obstacles.num_slots == 0:
+        return
+    centers = obstacles.centers(np.full(obstacles.num_scenes, t))[scene]
+    u, v = np.mgrid[0 : 2 * np.pi : 24j, 0 : np.pi : 12j]
+    for k in np.flatnonzero(obstacles.active[scene]):
+        c, r = centers[k], obstacles.radius[scene, k]
+        if obstacles.kind[scene, k] == CYLINDER:
+            h = min(obstacles.half_height[scene, k], 30.0)
+            th, z = np.mgrid[0 : 2 * np.pi : 24j, -1 : 1 : 2j]
+            ax.plot_surface(c[0] + r * np.cos(th), c[1] + r * np.sin(th), c[2] + h * z, color="0.5", alpha=0.35, linewidth=0)
+        else:
+            ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v),
+                            color="0.5", alpha=0.35, linewidth=0)
+
+
+def plot_trajectories(arrays: dict[str, Array], path: str | Path, scene: int = 0, obstacles: ObstacleField | None = None,
+                      title: str = "") -> Path:
+    """3D paths of every vehicle and the waypoint; formation snapshots every quarter."""
+    plt = _pyplot()
+    p = arrays["hand_position"][:, scene]  # (T, n, 3)
+    fig = plt.figure(figsize=(7, 6))
+    try:
+        ax = fig.add_subplot(projection="3d")
+        _draw_obstacles(ax, obstacles, scene)
+        n = p.shape[1]
+        for i in range(n - 1):
+            ax.plot(*p[:, i].T, lw=0.8, color="tab:blue", alpha=0.7, label="escorts" if i == 0 else None)
+        ax.plot(*p[:, -1].T, lw=2.0, color="tab:red", label="HOV")
+        ax.plot(*arrays["waypoint"][:, scene].T, lw=1.0, ls="--", color="k", label="waypoint")
+        for k in np.linspace(0, len(p) - 1, 5).astype(int):
+            ax.scatter(*p[k, :-1].T, s=10, color="tab:blue")
+            ax.scatter(*p[k, -1], s=25, color="tab:red", marker="^")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.legend(loc="upper left")
+        ax.set_title(title or "trajectories")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_performance(arrays: dict[str, Array], edges: Array, path: str | Path, scene: int = 0, title: str = "") -> Path:
+    """The paper's Fig. 6: (a) e_ij(t), (b) τ̄_i(t), (c) e_t(t), (d) ϕ̂ of the HOV (if recorded)."""
+    plt = _pyplot()
+    t = arrays["time"][:, scene]
+    p = arrays["hand_position"][:, scene]
+    e = np.asarray(edges)
+    err = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) - arrays["distance"][:, scene]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    try:
+        ax = axes[0, 0]
+        ax.plot(t, err, lw=0.7)
+        ax.axhline(0.1, color="k", ls=":", lw=0.8)
+        ax.axhline(-0.1, color="k", ls=":", lw=0.8)
+        ax.set_ylim(max(err.min(), -2.0), min(err.max(), 2.0))
+        ax.set_title("(a) edge errors $e_{ij}$ [m]")
+        ax = axes[0, 1]
+        tau = arrays["applied_input"][:, scene]
+        for c, (name, ls) in enumerate((("surge N", "-"), ("pitch N·m", "--"), ("yaw N·m", ":"))):
+            ax.plot(t, tau[:, :, c], ls=ls, lw=0.6)
+        ax.set_title(r"(b) control inputs $\bar\tau_i$ (surge —, pitch --, yaw ··)")
+        ax = axes[1, 0]
+        ax.plot(t, np.linalg.norm(arrays["waypoint"][:, scene] - p[:, -1], axis=-1), color="tab:red")
+        ax.set_title(r"(c) HOV tracking error $\|e_t\|$ [m]")
+        ax.set_xlabel("t [s]")
+        ax = axes[1, 1]
+        if "phi_hat" in arrays:
+            ax.plot(t, arrays["phi_hat"][:, scene, -1], lw=0.8)
+            ax.set_title(r"(d) parameter estimates $\hat\phi$ of the last controlled vehicle")
+        else:
+            ax.set_axis_off()
+        ax.set_xlabel("t [s]")
+        for a in axes.ravel():
+            a.grid(alpha=0.3)
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def animate(arrays: dict[str, Array], edges: Array, path: str | Path, scene: int = 0,
+            obstacles: ObstacleField | None = None, frames: int = 80, fps: int = 10) -> Path:
+    """A GIF of the formation (edges drawn) moving along its path."""
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    p = arrays["hand_position"][:, scene]
+    times = arrays["time"][:, scene]
+    e = np.asarray(edges)
+    idx = np.linspace(0, len(p) - 1, frames).astype(int)
+    lo, hi = p.reshape(-1, 3).min(axis=0) - 2, p.reshape(-1, 3).max(axis=0) + 2
+    fig = plt.figure(figsize=(5.5, 5))
+    try:
+        ax = fig.add_subplot(projection="3d")
+
+        def draw(k: int) -> Sequence:
+            ax.cla()
+            _draw_obstacles(ax, obstacles, scene, float(times[k]))
+            ax.plot(*p[: k + 1, -1].T, color="tab:red", lw=1.5)
+            for a, b in e:
+                ax.plot(*np.stack((p[k, a], p[k, b])).T, color="tab:blue", lw=0.6)
+            ax.scatter(*p[k, :-1].T, s=12, color="tab:blue")
+            ax.scatter(*p[k, -1], s=30, color="tab:red", marker="^")
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_zlim(lo[2], hi[2])
+            ax.set_title(f"t = {times[k]:.1f} s")
+            return []
+
+        anim = FuncAnimation(fig, draw, frames=idx, blit=False)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        anim.save(path, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
+    return path
