@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 
 
 def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
@@ -66,7 +65,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-POLICIES = {"rg-sapf": ("baselines.rg_sapf", "RGSAPFExpert"), "rg-apf": ("baselines.apf", "RGAPFExpert")}
+POLICIES = {
+    "rg-sapf": ("baselines.rg_sapf", "RGSAPFExpert"),
+    "rg-apf": ("baselines.apf", "RGAPFExpert"),
+    "random": ("baselines.random_policy", "RandomPolicy"),
+}
 
 
 def load_policy_class(name: str) -> type:

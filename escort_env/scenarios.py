@@ -193,14 +193,16 @@ def static_obstacles() -> Scenario:
 def dynamic_obstacles() -> Scenario:
     """The paper's §5.5: ``static_obstacles`` plus two moving obstacles, obstacle 1 from
     (40, 10, 35) at (0.1, 0.2, 0.2) m/s and obstacle 2 from (55, 40, 40) at
-    (cos t, sin t, 0) m/s (radii 3 m, ours)."""
+    (cos t, sin t, 0) m/s. The paper gives no radii; ours, 5 m and 7 m, make both reach into the
+    formation's path (with 3 m they never come within the planner's influence radius), and the
+    goal is (62, 26, 36), so that the route passes between the two."""
     moving = (
-        Obstacle(center=(40.0, 10.0, 35.0), radius=3.0, velocity=(0.1, 0.2, 0.2)),
-        Obstacle.circling(center=(55.0, 40.0, 40.0), radius=3.0),
+        Obstacle(center=(40.0, 10.0, 35.0), radius=5.0, velocity=(0.1, 0.2, 0.2)),
+        Obstacle.circling(center=(55.0, 40.0, 40.0), radius=7.0),
     )
     base = static_obstacles()
     return base.replace(name="dynamic_obstacles", description="paper §5.5: static obstacles plus two moving ones",
-                        obstacles=base.obstacles + moving)
+                        obstacles=base.obstacles + moving, route=Route(kind="goal", goal=(62.0, 26.0, 36.0)))
 
 
 def apf_vs_sapf() -> Scenario:

@@ -82,6 +82,7 @@ def test_run_command(tmp_path, capsys):
     assert report["seeds"] == [0, 1] and len(report["episodes"]) == 2
     assert "pool_triangle with rg-sapf" in capsys.readouterr().out
     assert main(["run", "--scenario", "spiral", "--policy", "magic"]) == 2
+    assert main(["run", "--scenario", "pool_triangle", "--policy", "random", "--set", "duration=1", "--quiet"]) == 0
     assert main(["scenarios"]) == 0
 
 
@@ -107,3 +108,14 @@ def test_expert_passes_an_obstacle_straight_between_start_and_goal():
     metrics, _ = run_scenario(scenario, expert, seeds=[0])
     assert metrics[0]["collisions"] == 0 and metrics[0]["min_obstacle_clearance_m"] > 0
     assert metrics[0]["goal_reached"]
+
+
+def test_random_fields_success_rate_over_50_seeds():
+    """Success = goal reached without collision; the acceptance asks for RG-SAPF ≥ 95 %.
+
+    Measured: RG-SAPF 49/50 (seed 32 collides), RG-APF 46/50 (``escort-env run --scenario random
+    --episodes 50 [--policy rg-apf]``). About 2.5 minutes.
+    """
+    metrics, _ = run_scenario(make_scenario("random"), expert, seeds=list(range(50)), stop_at_goal=True)
+    success = [m["goal_reached"] and m["collisions"] == 0 for m in metrics]
+    assert sum(success) >= 48  # 95 % of 50, rounded up

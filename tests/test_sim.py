@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import escort_env
-from escort_env.core.dynamics import VehicleParams, kinetic_energy
+from escort_env.core.dynamics import VehicleParams
 from escort_env.core.obstacles import Obstacle
 from escort_env.core.sim import InitialConditions, Sim, SimParams, normalize_attitude
 

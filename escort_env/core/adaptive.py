@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dynamics import hand_force_to_body, regressor
+from .validation import require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -88,12 +89,8 @@ class Gains:
     guard_damping: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("k_a", "k_v", "k_t", "pinv_damping"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"Gains.{name} must be a finite positive number, got {value!r}")
-        if not (np.isfinite(self.gamma) and self.gamma >= 0):
-            raise ValueError(f"Gains.gamma must be finite and >= 0, got {self.gamma!r}")
+        require_positive(self, ("k_a", "k_v", "k_t", "pinv_damping", "guard_angle"))
+        require_nonnegative(self, ("gamma", "guard_stiffness", "guard_damping"))
 
 
 #: Gain presets and the control periods each tolerates (spiral, full law, actuator limits and

@@ -18,6 +18,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .validation import require_nonnegative
+
 Array = np.ndarray
 
 __all__ = ["SensorNoise", "POOL_VISUAL_NOISE"]
@@ -34,10 +36,7 @@ class SensorNoise:
     velocity_std: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("position_std", "velocity_std"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"SensorNoise.{name} must be finite and >= 0, got {value!r}")
+        require_nonnegative(self, ("position_std", "velocity_std"))
 
     @property
     def active(self) -> bool:

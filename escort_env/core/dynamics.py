@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .validation import require_positive
+
 Array = np.ndarray
 
 __all__ = [
@@ -63,10 +65,7 @@ class VehicleParams:
     hand_length: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("mass", "inertia_pitch", "inertia_yaw", "hand_length"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"VehicleParams.{name} must be a finite positive number, got {value!r}")
+        require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
         damping = np.asarray(self.damping, dtype=float)
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):
             raise ValueError(

@@ -26,6 +26,7 @@ import numpy as np
 from .formation import Formation, min_safe_scale
 from .obstacles import ObstacleField
 from .planner import Planner, PlannerParams
+from .validation import require_positive
 
 Array = np.ndarray
 
@@ -116,10 +117,7 @@ class ReconfigParams:
     bandwidth: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("margin", "clearance", "min_scale", "bandwidth"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"ReconfigParams.{name} must be a finite positive number, got {value!r}")
+        require_positive(self, ("margin", "clearance", "min_scale", "bandwidth"))
         if self.min_scale > 1:
             raise ValueError(f"ReconfigParams.min_scale must be at most 1, got {self.min_scale!r}")
 

@@ -93,7 +93,7 @@ def episode_metrics(
         if goal is not None:
             reach = np.flatnonzero(np.linalg.norm(hand_position[:, b, hov] - goal[b], axis=-1) <= p.goal_tolerance)
             goal_reached = bool(reach.size)
-            time_to_goal = float(time[reach[0], b]) if reach.size else None
+            time_to_goal = round(float(time[reach[0], b]), 9) if reach.size else None
         out.append({
             "formation_rmse_m": float(np.sqrt(np.mean(e_b**2))) if e_b.size else None,
             "formation_max_error_m": float(e_b.max()) if e_b.size else None,

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .validation import require_positive
+
 Array = np.ndarray
 
 __all__ = ["Obstacle", "ObstacleField", "SPHERE", "CYLINDER", "FAR_DISTANCE"]
@@ -72,10 +74,7 @@ class Obstacle:
             raise ValueError(f"unknown obstacle kind {self.kind!r}; expected one of {sorted(_KINDS)}")
         for name in ("center", "velocity", "amplitude", "phase"):
             object.__setattr__(self, name, _vec3(name, getattr(self, name)))
-        for name in ("radius", "height"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"Obstacle.{name} must be a finite positive length in metres, got {value!r}")
+        require_positive(self, ("radius", "height"))
         if not np.isfinite(self.angular_frequency):
             raise ValueError(f"Obstacle.angular_frequency must be finite, got {self.angular_frequency!r}")
 

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .obstacles import ObstacleField
+from .validation import require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -114,15 +115,9 @@ class PlannerParams:
             raise ValueError(f"PlannerParams.method must be one of {METHODS}, got {self.method!r}")
         positive = ("max_speed", "max_accel", "accel_limit", "goal_radius", "influence_radius", "safe_distance", "reverse_speed",
                     "response_time", "goal_tolerance", "stall_time", "min_distance")
-        for name in positive:
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"PlannerParams.{name} must be a finite positive number, got {value!r}")
-        for name in ("goal_exponent", "forward_speed", "band", "k_rep_init", "learning_rate", "escape_gain",
-                     "stall_speed", "lookahead"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"PlannerParams.{name} must be finite and >= 0, got {value!r}")
+        require_positive(self, positive)
+        require_nonnegative(self, ("goal_exponent", "forward_speed", "band", "k_rep_init", "learning_rate",
+                                   "escape_gain", "stall_speed", "lookahead"))
         if not self.safe_distance < self.influence_radius - self.band:
             raise ValueError("PlannerParams needs safe_distance < influence_radius - band")
 

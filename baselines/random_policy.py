@@ -1,0 +1,34 @@
+"""A uniformly random policy: τ̄ drawn in the actuator limits (a floor for comparisons)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from escort_env.core.formation import Formation
+from escort_env.core.guidance import ExpertInput
+
+__all__ = ["RandomPolicy"]
+
+
+class RandomPolicy:
+    """τ̄ ~ U(−limits, limits) for every escort (or all n with ``control_target``), seeded.
+
+    Takes the experts' constructor arguments so that the CLI can swap it in; ``gains`` is ignored.
+    """
+
+    planner_method = None
+
+    def __init__(self, formation: Formation, num_scenes: int, control_dt: float, gains: object = None,
+                 control_target: bool = False, actuator_limits: tuple[float, float, float] = (1.0, 1.0, 1.0),
+                 seed: int = 0) -> None:
+        self.control_target = control_target
+        self.count = formation.num_vehicles if control_target else formation.num_escorts
+        self.num_scenes = num_scenes
+        self.limits = np.asarray(actuator_limits, dtype=float)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: ExpertInput) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size=(self.num_scenes, self.count, 3)) * self.limits
