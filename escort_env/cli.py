@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Sequence
 
 
-
 def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
     keys = ("formation_rmse_m", "convergence_time_s", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m",
             "collisions", "goal_reached", "time_to_goal_s")
@@ -83,7 +82,6 @@ def load_policy_class(name: str) -> type:
 
 
 def _scenario_from_args(args: argparse.Namespace):
-    from .config import with_overrides
     from .scenarios import Scenario, make_scenario
 
     if args.scenario_file:
@@ -92,12 +90,7 @@ def _scenario_from_args(args: argparse.Namespace):
         raise ValueError("give exactly one of --scenario NAME or --scenario-file FILE")
     scenario = Scenario.from_file(args.scenario_file) if args.scenario_file else make_scenario(args.scenario)
     if args.set:
-        scenario_keys = [s for s in args.set if s.split("=", 1)[0] in ("duration",)]
-        config_keys = [s for s in args.set if s not in scenario_keys]
-        for item in scenario_keys:
-            scenario = scenario.replace(duration=float(item.split("=", 1)[1]))
-        if config_keys:
-            scenario = scenario.replace(config=with_overrides(scenario.config, config_keys))
+        scenario = scenario.with_overrides(args.set)
     return scenario
 
 

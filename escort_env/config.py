@@ -41,6 +41,7 @@ __all__ = [
     "load_config",
     "save_config",
     "with_overrides",
+    "parse_override",
 ]
 
 #: Initial surge speeds of the paper's 9 vehicles (§5.1) [m/s].
@@ -250,7 +251,8 @@ def make_config(config: EscortConfig | Mapping[str, Any] | None = None, **kwargs
     return with_overrides(cfg, dotted) if dotted else cfg
 
 
-def _parse_override(item: str) -> tuple[str, Any]:
+def parse_override(item: str) -> tuple[str, Any]:
+    """``"a.b=value"`` → ``("a.b", value)`` with the value parsed as a YAML scalar or list."""
     if "=" not in item:
         raise ValueError(f"override {item!r} must look like key=value (e.g. sim.control_dt=0.002)")
     key, raw = item.split("=", 1)
@@ -262,7 +264,7 @@ def with_overrides(cfg: EscortConfig, overrides: Mapping[str, Any] | Sequence[st
 
     String values of the list form are parsed as YAML scalars (numbers, booleans, lists).
     """
-    items = dict(_parse_override(s) for s in overrides) if not isinstance(overrides, Mapping) else dict(overrides)
+    items = dict(parse_override(s) for s in overrides) if not isinstance(overrides, Mapping) else dict(overrides)
     data = to_dict(cfg)
     for key, value in items.items():
         parts = key.split(".")

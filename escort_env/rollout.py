@@ -20,9 +20,9 @@ from .core.adaptive import Gains
 from .core.disturbances import SensorNoise
 from .core.formation import Formation
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput, ReconfigParams, Route
+from .core.metrics import MetricParams, episode_metrics
 from .core.planner import PlannerParams
 from .core.sim import Sim
-from .core.metrics import MetricParams, episode_metrics
 from .core.target import TargetAutopilot
 
 if TYPE_CHECKING:

@@ -22,12 +22,12 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
 
-from .config import EscortConfig, from_dict, make_config
+from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
 from .core.disturbances import POOL_VISUAL_NOISE, SensorNoise
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
@@ -115,6 +115,37 @@ class Scenario:
 
     def replace(self, **changes: Any) -> "Scenario":
         return dataclasses.replace(self, **changes)
+
+    def with_overrides(self, items: Sequence[str] | Mapping[str, Any]) -> "Scenario":
+        """Apply ``key=value`` overrides: ``duration=60``, ``planner.max_speed=0.5``,
+        ``random_field.count=12``, ``start=[0, 0, 10]``, or configuration keys such as
+        ``sim.control_dt=0.005``. Values are parsed as YAML; unknown keys are errors."""
+        pairs = dict(items) if isinstance(items, Mapping) else dict(parse_override(i) for i in items)
+        scenario, config_items = self, {}
+        sections = ("route", "planner", "reconfig", "noise", "random_field")
+        for key, value in pairs.items():
+            head, _, rest = key.partition(".")
+            if head in ("duration", "start", "description") and not rest:
+                scenario = scenario.replace(**{head: tuple(value) if head == "start" else value})
+            elif head in sections and rest:
+                current = getattr(scenario, head)
+                if current is None:
+                    current = RandomField() if head == "random_field" else None
+                data = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
+                if rest not in data:
+                    raise ValueError(f"unknown scenario key {key!r}; valid keys of {head}: {', '.join(data)}")
+                data[rest] = tuple(value) if isinstance(value, list) else value
+                scenario = scenario.replace(**{head: type(current)(**data)})
+            elif head in {f.name for f in dataclasses.fields(EscortConfig)}:
+                config_items[key] = value
+            else:
+                raise ValueError(
+                    f"unknown override {key!r}; expected duration, start, {', '.join(s + '.*' for s in sections)} "
+                    f"or a configuration key (vehicle.*, sim.*, formation.*, initial.*)"
+                )
+        if config_items:
+            scenario = scenario.replace(config=with_overrides(scenario.config, config_items))
+        return scenario
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "Scenario":

@@ -5,7 +5,15 @@ import json
 import pytest
 
 import escort_env
-from escort_env.config import EscortConfig, FormationSpec, load_config, make_config, save_config, to_dict, with_overrides
+from escort_env.config import (
+    EscortConfig,
+    FormationSpec,
+    load_config,
+    make_config,
+    save_config,
+    to_dict,
+    with_overrides,
+)
 
 
 def test_defaults_are_frozen_and_hashable():

@@ -119,3 +119,17 @@ def test_random_fields_success_rate_over_50_seeds():
     metrics, _ = run_scenario(make_scenario("random"), expert, seeds=list(range(50)), stop_at_goal=True)
     success = [m["goal_reached"] and m["collisions"] == 0 for m in metrics]
     assert sum(success) >= 48  # 95 % of 50, rounded up
+
+
+def test_scenario_overrides():
+    sc = make_scenario("random").with_overrides(["random_field.count=3", "duration=7", "planner.max_speed=0.5",
+                                                 "sim.control_dt=0.005", "start=[1, 2, 3]"])
+    assert sc.random_field.count == 3 and sc.duration == 7 and sc.planner.max_speed == 0.5
+    assert sc.config.sim.control_dt == 0.005 and sc.start == (1, 2, 3)
+    assert len(sc.obstacles_for([0])[0]) == 3
+    with pytest.raises(ValueError, match="valid keys of planner"):
+        sc.with_overrides(["planner.speed=1"])
+    with pytest.raises(ValueError, match="unknown override 'turbo'"):
+        sc.with_overrides(["turbo=1"])
+    with pytest.raises(ValueError, match="max_speed"):
+        sc.with_overrides(["planner.max_speed=-1"])
