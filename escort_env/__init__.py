@@ -14,6 +14,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__",
+    "parallel_env",
+    "env",
     "EscortConfig",
     "Obstacle",
     "Sim",
@@ -24,6 +26,20 @@ __all__ = [
     "make_sim",
     "with_overrides",
 ]
+
+
+def parallel_env(**kwargs: Any):
+    """The PettingZoo parallel environment (``escort_v0.parallel_env``)."""
+    from .escort_v0 import parallel_env as make
+
+    return make(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The PettingZoo AEC environment (``escort_v0.env``)."""
+    from .escort_v0 import env as make
+
+    return make(**kwargs)
 
 
 def make_sim(

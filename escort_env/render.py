@@ -18,7 +18,7 @@ from .core.obstacles import CYLINDER, ObstacleField
 
 Array = np.ndarray
 
-__all__ = ["plot_trajectories", "plot_performance", "animate"]
+__all__ = ["plot_trajectories", "plot_performance", "animate", "SceneRenderer"]
 
 
 def _pyplot():
@@ -155,3 +155,46 @@ def animate(arrays: dict[str, Array], edges: Array, path: str | Path, scene: int
     finally:
         plt.close(fig)
     return path
+
+
+class SceneRenderer:
+    """One persistent 3D figure for an environment's ``render()``; ``close()`` may be called twice.
+
+    ``draw`` returns an (H, W, 3) uint8 frame (``rgb_array``) or shows the figure (``human``).
+    """
+
+    def __init__(self, edges: Array, human: bool = False, size: tuple[float, float] = (5.0, 5.0), dpi: int = 80) -> None:
+        self._plt = _pyplot()
+        self.edges = np.asarray(edges)
+        self.human = human
+        if human:
+            self._plt.ion()
+        self.fig = self._plt.figure(figsize=size, dpi=dpi)
+        self.ax = self.fig.add_subplot(projection="3d")
+
+    def draw(self, hand_position: Array, waypoint: Array, obstacles: ObstacleField | None, time: float):
+        if self.fig is None:
+            raise ValueError("the renderer was closed")
+        ax, p = self.ax, hand_position
+        ax.cla()
+        _draw_obstacles(ax, obstacles, 0, float(time))
+        for a, b in self.edges:
+            ax.plot(*np.stack((p[a], p[b])).T, color="tab:blue", lw=0.6)
+        ax.scatter(*p[:-1].T, s=12, color="tab:blue")
+        ax.scatter(*p[-1], s=30, color="tab:red", marker="^")
+        ax.scatter(*waypoint, s=15, color="k", marker="x")
+        centre, span = p.mean(axis=0), max(float(np.ptp(p, axis=0).max()), 5.0)
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            setter(c - span, c + span)
+        ax.set_title(f"t = {time:.2f} s")
+        self.fig.canvas.draw()
+        if self.human:
+            self._plt.pause(0.001)
+            return None
+        frame = np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
+        return np.array(frame, dtype=np.uint8, copy=True)
+
+    def close(self) -> None:
+        if self.fig is not None:
+            self._plt.close(self.fig)
+            self.fig = None

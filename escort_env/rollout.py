@@ -85,8 +85,8 @@ class Rollout:
         self._hov_velocity: Array | None = None
         self._hov_accel: Array | None = None
 
-    def reset(self, seed: int | None = None) -> None:
-        """Reset scenes, waypoints and every adaptive estimate."""
+    def reset(self, seed: int | Sequence[int] | None = None) -> None:
+        """Reset scenes (seeded as ``Sim.reset``), waypoints and every adaptive estimate."""
         self.sim.reset(seed=seed)
         hov = self.formation.target_index
         self.guide = self.guidance.reset(self.sim.hand_position[:, hov], self.sim.state.time)
@@ -108,17 +108,25 @@ class Rollout:
         )
 
     def step(self) -> None:
-        """One control period: policy and autopilot act, the simulator and guidance advance."""
-        obs = self.expert_input()
+        """One control period under the policy (and the HOV's autopilot)."""
+        self.advance(self.policy.act(self.expert_input()), self.policy.control_target)
+
+    def advance(self, tau_controlled: Array, control_target: bool) -> None:
+        """One control period with τ̄ (B, m, 3) for the escorts (m = n − 1) or all n vehicles.
+
+        The HOV follows its autopilot unless ``control_target``; then simulator and guidance
+        advance and the HOV's acceleration is measured for the next broadcast.
+        """
         sim, hov = self.sim, self.formation.target_index
         tau = np.zeros((sim.num_scenes, sim.num_vehicles, 3))
-        if self.policy.control_target:
-            tau[:] = self.policy.act(obs)
+        if control_target:
+            tau[:] = tau_controlled
         else:
-            tau[:, :hov] = self.policy.act(obs)
+            tau[:, :hov] = tau_controlled
+            s, g = sim.state, self.guide
             tau[:, hov] = self.autopilot.act(
-                obs.pitch[:, hov], obs.yaw[:, hov], obs.body_velocity[:, hov], obs.hand_position[:, hov],
-                obs.hand_velocity[:, hov], obs.hand_length[:, hov], obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel,
+                s.pitch[:, hov], s.yaw[:, hov], s.body_velocity[:, hov], sim.hand_position[:, hov],
+                sim.hand_velocity[:, hov], sim.hand_length[:, hov], g.waypoint, g.waypoint_velocity, g.waypoint_accel,
             )
         time = sim.state.time
         sim.step(tau)
@@ -188,9 +196,7 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
     if method is not None and method != planner.method:
         planner = dataclasses.replace(planner, method=method)
     rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig, noise=scenario.noise)
-    rollout.reset()
-    sim.reset(seed=seeds)
-    rollout.guide = rollout.guidance.reset(sim.hand_position[:, formation.target_index], sim.state.time)
+    rollout.reset(seed=seeds)
     steps = int(round(scenario.duration / cfg.sim.control_dt))
     history = History()
     chunks = range(0, steps, 100)

@@ -77,9 +77,7 @@ def spiral_rollout(preset, control_dt, substeps, seeds, attitude="random", contr
     expert = RGSAPFExpert(formation, len(seeds), control_dt, preset, control_target=control_target,
                           actuator_limits=cfg.sim.actuator_limits)
     rollout = Rollout(sim, formation, route, expert)
-    rollout.reset()
-    sim.reset(seed=list(seeds))
-    rollout.guide = rollout.guidance.reset(sim.hand_position[:, 8], sim.state.time)
+    rollout.reset(seed=list(seeds))
     return rollout, formation
 
 

@@ -245,11 +245,10 @@ class Sim:
         self.initial = initial
         self.num_vehicles = initial.num_vehicles
         self.params = params if params is not None else SimParams()
-        self.obstacles = ObstacleField.build(obstacles, self.num_scenes)
         B, n = self.num_scenes, self.num_vehicles
         self._limits = np.array(self.params.actuator_limits)
         self.set_current(np.broadcast_to(np.array(self.params.current), (B, 3)))
-        self._obstacle_speed_bound = self.obstacles.speed_bound()
+        self.set_obstacles(obstacles)
         self.inertia_diag = np.zeros((B, n, 3))
         self.damping = np.zeros((B, n, 3, 3))
         self.hand_length = np.zeros((B, n))
@@ -334,6 +333,11 @@ class Sim:
             raise ValueError(f"current must be finite and within ±{_MAX_RATE:g} m/s, shape (B, 3) or (3,)")
         self.current = arr.copy()
         self._has_current = bool(np.any(arr != 0.0))
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle] | Sequence[Sequence[Obstacle]]) -> None:
+        """Replace the obstacles of every scene (one shared list, or one list per scene)."""
+        self.obstacles = ObstacleField.build(obstacles, self.num_scenes)
+        self._obstacle_speed_bound = self.obstacles.speed_bound()
 
     def rng(self, b: int) -> np.random.Generator:
         """Scene b's generator (reseeded by ``reset(seed=...)``); other modules draw from it."""

@@ -1,0 +1,65 @@
+"""Per-agent rewards, batched over scenes. Weights live in ``RewardWeights``.
+
+For agent i (its vehicle's hand point p_i) at every control step:
+
+    r_i = − w_formation · mean_{j ∈ N(i)} e_ij²          own edge errors [m²]
+          − w_tracking  · ‖e_t‖²                         the HOV's tracking error, shared [m²]
+          − w_control   · ‖a_i‖²                         normalised action in [−1, 1]³
+          − w_collision · [vehicle i touched anything this step]
+          + w_escort    · [HOV strictly inside the escorts' convex hull]   (shared; 0 if < 4 escorts)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .validation import require_nonnegative
+
+Array = np.ndarray
+
+__all__ = ["RewardWeights", "agent_rewards"]
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Attributes (all ≥ 0):
+        formation: weight of the mean squared own edge error [1/m²].
+        tracking: weight of the HOV's squared tracking error [1/m²].
+        control: weight of the squared normalised action.
+        collision: penalty per step in contact.
+        escort: bonus per step with the HOV inside the hull.
+    """
+
+    formation: float = 1.0
+    tracking: float = 0.1
+    control: float = 0.01
+    collision: float = 10.0
+    escort: float = 0.1
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, ("formation", "tracking", "control", "collision", "escort"))
+
+
+def agent_rewards(weights: RewardWeights, edge_error: Array, incidence: Array, tracking_error: Array,
+                  actions: Array, contact: Array, escorted: Array) -> tuple[Array, dict[str, Array]]:
+    """Rewards (B, A) and their terms.
+
+    Args:
+        edge_error: e_ij (B, l) [m].
+        incidence: (A, l) 1 where edge l touches agent a's vehicle.
+        tracking_error: ‖e_t‖ (B,) [m].
+        actions: normalised actions (B, A, 3).
+        contact: the agents' vehicles touched something this step (B, A).
+        escorted: HOV inside the hull (B,).
+    """
+    degree = np.maximum(incidence.sum(axis=-1), 1.0)
+    terms = {
+        "formation": -weights.formation * (edge_error**2 @ incidence.T) / degree,
+        "tracking": -weights.tracking * np.broadcast_to((tracking_error**2)[:, None], contact.shape),
+        "control": -weights.control * np.sum(actions**2, axis=-1),
+        "collision": -weights.collision * contact.astype(float),
+        "escort": weights.escort * np.broadcast_to(escorted.astype(float)[:, None], contact.shape),
+    }
+    return sum(terms.values()), terms
