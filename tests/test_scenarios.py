@@ -34,8 +34,8 @@ def test_every_named_scenario_runs_with_complete_finite_metrics(name):
 
 @pytest.mark.parametrize("name", ["seamount", "static_obstacles", "dynamic_obstacles"])
 def test_obstacle_scenarios_are_passed_without_collision(name):
-    """Whole episodes, 2 seeds each (about 70-90 s of wall time per scenario)."""
-    metrics, _ = run_scenario(make_scenario(name), expert, seeds=[0, 1])
+    """Whole episodes up to the goal, 2 seeds each (about a minute of wall time per scenario)."""
+    metrics, _ = run_scenario(make_scenario(name), expert, seeds=[0, 1], stop_at_goal=True)
     for m in metrics:
         assert m["collisions"] == 0
         assert m["min_obstacle_clearance_m"] > 0
