@@ -23,8 +23,9 @@ $(VENV)/.installed-%: pyproject.toml $(VENV)/.torch
 demo: $(VENV)/.installed-render
 	$(BIN)/escort-env demo
 
+# The suite runs on every core (pytest-xdist), one BLAS thread per worker.
 test: $(VENV)/.installed-test,render,train
-	$(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
 
 bench: $(VENV)/.installed-bench
 	$(BIN)/escort-env bench --json benchmarks/results/bench_sim.json

@@ -19,7 +19,8 @@ Termination (all agents at once): any contact (vehicle–obstacle or vehicle–v
 within ``goal_tolerance`` of a goal route's goal, or an unrecoverable formation (an edge error
 above ``max_edge_error``). Truncation: ``max_cycles`` steps (default: the scenario's duration).
 Agents that are done leave ``agents``. The last step's infos carry the episode metrics
-(``infos[agent]["episode"]``, the keys of DESIGN.md).
+(``infos[agent]["episode_metrics"]``, the keys of DESIGN.md; not ``"episode"``, which
+stable-baselines3 reserves for its Monitor's {r, l, t}).
 
 Arguments: ``scenario`` (a name or a ``Scenario``), ``max_cycles``, ``target_is_agent``,
 ``render_mode`` (``"human"``, ``"rgb_array"`` or None), ``reward_weights``, ``num_obstacles``
@@ -111,7 +112,7 @@ class EscortParallelEnv(ParallelEnv):
         self.state_space = gymnasium.spaces.Box(-_BOUND, _BOUND, (state_size(n, len(self.formation.edges)),), np.float32)
         self._sim = Sim(1, cfg.initial_conditions(), cfg.sim, cfg.vehicle, self.scenario.obstacles_for([0]))
         self._rollout = Rollout(self._sim, self.formation, self.scenario.route, _HeldPolicy(), self.scenario.planner,
-                                self.scenario.reconfig, noise=self.scenario.noise)
+                                self.scenario.reconfig, disturbances=self.scenario.disturbances)
         self._renderer = None
         self.agents: list[str] = []
         self._history: dict[str, list] = {}
@@ -226,7 +227,7 @@ class EscortParallelEnv(ParallelEnv):
         if terminated or truncated:
             episode = self._episode_metrics()
             for a in self.agents:
-                infos[a]["episode"] = episode
+                infos[a]["episode_metrics"] = episode
                 infos[a]["termination_reason"] = (
                     "collision" if any_contact else "goal" if reached else "formation_lost" if broken else None)
         terms_d = {a: terminated for a in self.agents}

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 import numpy as np
 
 from .core.adaptive import Gains
-from .core.disturbances import SensorNoise
+from .core.disturbances import DisturbanceConfig
 from .core.formation import Formation
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput, ReconfigParams, Route
 from .core.metrics import MetricParams, episode_metrics
@@ -69,7 +69,7 @@ class Rollout:
 
     def __init__(self, sim: Sim, formation: Formation, route: Route, policy: FormationPolicy,
                  planner: PlannerParams | None = None, reconfig: ReconfigParams | None = None,
-                 autopilot_gains: Gains | None = None, noise: SensorNoise | None = None) -> None:
+                 autopilot_gains: Gains | None = None, disturbances: DisturbanceConfig | None = None) -> None:
         if formation.num_vehicles != sim.num_vehicles:
             raise ValueError(f"formation has {formation.num_vehicles} vehicles, the simulator {sim.num_vehicles}")
         self.sim = sim
@@ -80,14 +80,33 @@ class Rollout:
                                  sim.num_scenes, dt, sim.params.collision_radius)
         gains = autopilot_gains or getattr(policy, "gains", None) or Gains()
         self.autopilot = TargetAutopilot(gains, sim.num_scenes, dt)
-        self.noise = noise or SensorNoise()
+        self.disturbances = disturbances or DisturbanceConfig()
+        self.noise = self.disturbances.noise
+        sim.set_current_field(self.disturbances.current)
+        sim.set_actuator_lag(self.disturbances.actuator_lag)
+        self._nominal_vehicles = [self._vehicle_params(sim, b=0, i=i) for i in range(sim.num_vehicles)]
         self.guide: GuidanceOutput | None = None
         self._hov_velocity: Array | None = None
         self._hov_accel: Array | None = None
 
+    @staticmethod
+    def _vehicle_params(sim: Sim, b: int, i: int):
+        from .core.dynamics import VehicleParams
+
+        return VehicleParams(mass=sim.inertia_diag[b, i, 0], inertia_pitch=sim.inertia_diag[b, i, 1],
+                             inertia_yaw=sim.inertia_diag[b, i, 2], damping=sim.damping[b, i], hand_length=sim.hand_length[b, i])
+
     def reset(self, seed: int | Sequence[int] | None = None) -> None:
-        """Reset scenes (seeded as ``Sim.reset``), waypoints and every adaptive estimate."""
+        """Reset scenes (seeded as ``Sim.reset``), waypoints and every adaptive estimate; draw
+        each scene's model mismatch from its own generator."""
         self.sim.reset(seed=seed)
+        mismatch = self.disturbances.mismatch
+        if mismatch.active:
+            for b in range(self.sim.num_scenes):
+                mask = np.zeros(self.sim.num_scenes, dtype=bool)
+                mask[b] = True
+                drawn = [mismatch.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
+                self.sim.set_vehicle_params(drawn, mask)
         hov = self.formation.target_index
         self.guide = self.guidance.reset(self.sim.hand_position[:, hov], self.sim.state.time)
         self.autopilot.reset()
@@ -195,7 +214,8 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
     method = getattr(policy, "planner_method", None)
     if method is not None and method != planner.method:
         planner = dataclasses.replace(planner, method=method)
-    rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig, noise=scenario.noise)
+    rollout = Rollout(sim, formation, scenario.route, policy, planner, scenario.reconfig,
+                      disturbances=scenario.disturbances)
     rollout.reset(seed=seeds)
     steps = int(round(scenario.duration / cfg.sim.control_dt))
     history = History()

@@ -28,7 +28,13 @@ import numpy as np
 import yaml
 
 from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
-from .core.disturbances import POOL_VISUAL_NOISE, SensorNoise
+from .core.disturbances import (
+    CurrentField,
+    DisturbanceConfig,
+    ModelMismatch,
+    SensorNoise,
+    make_disturbances,
+)
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
 from .core.planner import PlannerParams
@@ -81,7 +87,8 @@ class Scenario:
         random_field: if set, extra obstacles drawn per seed.
         duration: episode length [s].
         planner, reconfig: waypoint planner and formation scaling.
-        noise: sensor noise on what the formation policy measures (off by default).
+        disturbances: currents, sensor noise, model mismatch, actuator lag (``DisturbanceConfig``;
+            a preset name is accepted: ``none``, ``pool``, ``realistic``).
     """
 
     name: str
@@ -94,12 +101,13 @@ class Scenario:
     duration: float = 100.0
     planner: PlannerParams = field(default_factory=PlannerParams)
     reconfig: ReconfigParams = field(default_factory=ReconfigParams)
-    noise: SensorNoise = field(default_factory=SensorNoise)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        object.__setattr__(self, "disturbances", make_disturbances(self.disturbances))
 
     def with_config(self) -> EscortConfig:
         """The configuration with the HOV's start filled in."""
@@ -122,10 +130,12 @@ class Scenario:
         ``sim.control_dt=0.005``. Values are parsed as YAML; unknown keys are errors."""
         pairs = dict(items) if isinstance(items, Mapping) else dict(parse_override(i) for i in items)
         scenario, config_items = self, {}
-        sections = ("route", "planner", "reconfig", "noise", "random_field")
+        sections = ("route", "planner", "reconfig", "random_field")
         for key, value in pairs.items():
             head, _, rest = key.partition(".")
-            if head in ("duration", "start", "description") and not rest:
+            if head == "disturbances":
+                scenario = scenario.replace(disturbances=_override_disturbances(scenario.disturbances, rest, value))
+            elif head in ("duration", "start", "description") and not rest:
                 scenario = scenario.replace(**{head: tuple(value) if head == "start" else value})
             elif head in sections and rest:
                 current = getattr(scenario, head)
@@ -158,10 +168,13 @@ class Scenario:
             raise ValueError("a scenario needs a 'name'")
         kwargs: dict[str, Any] = {"name": str(data["name"])}
         for key, kind in (("config", EscortConfig), ("route", Route), ("planner", PlannerParams),
-                          ("reconfig", ReconfigParams), ("random_field", RandomField), ("noise", SensorNoise)):
+                          ("reconfig", ReconfigParams), ("random_field", RandomField)):
             if data.get(key) is not None:
                 kwargs[key] = from_dict(kind, data[key], key)
         kwargs["obstacles"] = tuple(from_dict(Obstacle, o, "obstacles[]") for o in data.get("obstacles", ()))
+        if data.get("disturbances") is not None:
+            d = data["disturbances"]
+            kwargs["disturbances"] = make_disturbances(d) if isinstance(d, str) else from_dict(DisturbanceConfig, d, "disturbances")
         for key in ("description", "duration", "start"):
             if key in data:
                 kwargs[key] = tuple(data[key]) if key == "start" else data[key]
@@ -177,6 +190,24 @@ class Scenario:
         if not isinstance(data, Mapping):
             raise ValueError(f"scenario file {str(path)!r} must hold a mapping")
         return cls.from_dict(data)
+
+
+def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> DisturbanceConfig:
+    """``disturbances=realistic`` (a preset) or ``disturbances.noise.position_std=0.2``."""
+    if not path:
+        return make_disturbances(value)
+    head, _, rest = path.partition(".")
+    kinds = {"current": CurrentField, "noise": SensorNoise, "mismatch": ModelMismatch}
+    if head == "actuator_lag" and not rest:
+        return dataclasses.replace(d, actuator_lag=float(value))
+    if head in kinds and rest:
+        part = getattr(d, head)
+        names = [f.name for f in dataclasses.fields(part)]
+        if rest not in names:
+            raise ValueError(f"unknown scenario key 'disturbances.{path}'; valid keys of {head}: {', '.join(names)}")
+        return dataclasses.replace(d, **{head: dataclasses.replace(part, **{rest: tuple(value) if isinstance(value, list) else value})})
+    raise ValueError(f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
+                     "current.*, noise.* or mismatch.*")
 
 
 def spiral() -> Scenario:
@@ -253,11 +284,11 @@ def apf_vs_sapf() -> Scenario:
 def pool_triangle() -> Scenario:
     """The paper's §6 pool experiment: a leader (the target) and 2 followers in a triangle,
     d12 = d13 = 6 m, d23 = 10 m, from (0, 0, 2) to (25, 0, 2); near-level starts (±0.3 rad), and
-    sensor noise at the pool's visual level (``POOL_VISUAL_NOISE``: 0.15 m, 0.1 m/s)."""
+    sensor noise at the pool's visual level (the ``pool`` disturbance preset: 0.15 m, 0.1 m/s)."""
     cfg = make_config(formation={"name": "triangle"}, initial={"attitude": "aligned", "attitude_noise": 0.3})
     return Scenario("pool_triangle", "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0), visual noise",
                     config=cfg, route=Route(kind="goal", goal=(25.0, 0.0, 2.0)), start=(0.0, 0.0, 2.0), duration=60.0,
-                    noise=POOL_VISUAL_NOISE)
+                    disturbances="pool")
 
 
 def random_field() -> Scenario:

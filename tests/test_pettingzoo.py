@@ -129,7 +129,7 @@ def test_expert_metrics_agree_with_the_core():
     while env.agents:
         tau = expert.act(env._rollout.expert_input())[0] / limits
         _, _, _, _, infos = env.step({a: tau[i] for i, a in enumerate(env.agents)})
-    episode = infos["escort_0"]["episode"]
+    episode = infos["escort_0"]["episode_metrics"]
     for key in ("formation_rmse_m", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m", "collisions",
                 "target_path_length_m", "escort_path_length_m", "steps"):
         expected = core[0][key]

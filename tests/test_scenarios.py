@@ -89,7 +89,7 @@ def test_run_command(tmp_path, capsys):
 def test_pool_triangle_under_visual_noise_keeps_the_formation_within_a_metre():
     """Paper §6: the triangle held to ≤ 1 m under the pool's sensor noise and hardware delays."""
     scenario = make_scenario("pool_triangle")
-    assert scenario.noise.position_std > 0
+    assert scenario.disturbances.noise.position_std > 0
     metrics, _ = run_scenario(scenario, expert, seeds=[0, 1, 2])
     for m in metrics:
         assert m["formation_max_error_m"] <= 1.0

@@ -1,4 +1,12 @@
-"""Disturbances between truth and what controllers see (this module grows with the environment).
+"""Disturbances: currents, sensor noise, model mismatch, actuator lag (acoustic delay and
+dropout come next).
+
+``CurrentField`` is the water's velocity at a position and time: a uniform part, a gust (a
+sinusoid in time), a linear shear with depth and a Lamb-Oseen vortex about a vertical axis;
+the simulator adds it to the kinematics at every Runge-Kutta stage. ``ModelMismatch`` draws
+each vehicle's mass, inertias and damping per episode around the nominal values, while the
+controllers keep the nominal ones. ``DisturbanceConfig`` gathers them with the sensor noise
+and the actuator lag; ``DISTURBANCE_PRESETS`` holds ``none``, ``pool`` and ``realistic``.
 
 ``SensorNoise`` perturbs every relative measurement an expert or agent receives: hand
 positions and hand velocities of all vehicles get independent zero-mean Gaussian noise of the
@@ -18,11 +26,13 @@ from typing import Sequence
 
 import numpy as np
 
+from .dynamics import VehicleParams
 from .validation import require_nonnegative
 
 Array = np.ndarray
 
-__all__ = ["SensorNoise", "POOL_VISUAL_NOISE"]
+__all__ = ["SensorNoise", "POOL_VISUAL_NOISE", "CurrentField", "ModelMismatch", "DisturbanceConfig",
+           "DISTURBANCE_PRESETS", "make_disturbances"]
 
 
 @dataclass(frozen=True)
@@ -51,3 +61,150 @@ class SensorNoise:
 
 
 POOL_VISUAL_NOISE = SensorNoise(position_std=0.15, velocity_std=0.1)
+
+
+def _vec3(owner: object, name: str) -> None:
+    arr = np.asarray(getattr(owner, name), dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{type(owner).__name__}.{name} must be 3 finite numbers, got {getattr(owner, name)!r}")
+    object.__setattr__(owner, name, tuple(float(x) for x in arr))
+
+
+@dataclass(frozen=True)
+class CurrentField:
+    """Water velocity c(p, t) [m/s], Earth frame:
+
+        c = uniform + gust ⊙ sin(ω t) + shear · (z − shear_depth) · shear_direction
+            + Γ / (2π r) (1 − exp(−r² / r_c²)) ê_θ      (Lamb-Oseen vortex about a vertical axis)
+
+    Attributes:
+        uniform: [m/s]. gust: amplitude per axis [m/s]. gust_frequency: ω [rad/s].
+        shear: [1/s] per metre of height above ``shear_depth`` [m], along ``shear_direction``.
+        vortex_strength: circulation Γ [m²/s]; vortex_center: axis (x, y, ·) [m];
+        vortex_core: r_c [m].
+    """
+
+    uniform: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_frequency: float = 0.0
+    shear: float = 0.0
+    shear_depth: float = 0.0
+    shear_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    vortex_strength: float = 0.0
+    vortex_center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vortex_core: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("uniform", "gust", "shear_direction", "vortex_center"):
+            _vec3(self, name)
+        for name in ("gust_frequency", "shear", "shear_depth", "vortex_strength"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"CurrentField.{name} must be finite, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.vortex_core) and self.vortex_core > 0):
+            raise ValueError(f"CurrentField.vortex_core must be a positive length, got {self.vortex_core!r}")
+
+    @property
+    def is_uniform(self) -> bool:
+        """True when c depends neither on position nor on time."""
+        return not (any(self.gust) or self.shear or self.vortex_strength)
+
+    def velocity(self, position: Array, time: Array) -> Array:
+        """c at positions (B, n, 3) and per-scene times (B,), shape (B, n, 3)."""
+        position = np.asarray(position, dtype=float)
+        out = np.broadcast_to(np.array(self.uniform), position.shape).copy()
+        if any(self.gust):
+            out += np.array(self.gust) * np.sin(self.gust_frequency * np.asarray(time, dtype=float))[:, None, None]
+        if self.shear:
+            out += self.shear * (position[..., 2:3] - self.shear_depth) * np.array(self.shear_direction)
+        if self.vortex_strength:
+            dx = position[..., 0] - self.vortex_center[0]
+            dy = position[..., 1] - self.vortex_center[1]
+            r2 = dx**2 + dy**2
+            # v_θ / r = Γ/(2π r²)(1 − e^{−r²/r_c²}), finite at the axis (→ Γ/(2π r_c²))
+            rc2 = self.vortex_core**2
+            small = r2 < 1e-12 * rc2
+            factor = np.where(small, 1.0 / rc2, -np.expm1(-r2 / rc2) / np.where(small, 1.0, r2))
+            omega = self.vortex_strength / (2 * np.pi) * factor
+            out[..., 0] -= omega * dy
+            out[..., 1] += omega * dx
+        return out
+
+
+@dataclass(frozen=True)
+class ModelMismatch:
+    """Per-episode, per-vehicle relative spread of the rigid-body parameters.
+
+    Each vehicle's mass, inertias and every damping entry are multiplied by factors drawn
+    uniformly in [1 − spread, 1 + spread]; the controllers keep the nominal values.
+    """
+
+    mass: float = 0.0
+    inertia: float = 0.0
+    damping: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, ("mass", "inertia", "damping"))
+        for name in ("mass", "inertia", "damping"):
+            if getattr(self, name) >= 1:
+                raise ValueError(f"ModelMismatch.{name} is a relative spread and must be below 1, got {getattr(self, name)!r}")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.mass or self.inertia or self.damping)
+
+    def draw(self, nominal: VehicleParams, n: int, rng: np.random.Generator) -> list[VehicleParams]:
+        """n perturbed copies of ``nominal``."""
+        out = []
+        for _ in range(n):
+            f_m, f_i1, f_i2 = 1 + rng.uniform(-1, 1, 3) * [self.mass, self.inertia, self.inertia]
+            f_d = 1 + rng.uniform(-1, 1, (3, 3)) * self.damping
+            D = nominal.damping_matrix * f_d
+            D = 0.5 * (D + D.T) if np.allclose(nominal.damping_matrix, nominal.damping_matrix.T) else D
+            out.append(VehicleParams(mass=nominal.mass * f_m, inertia_pitch=nominal.inertia_pitch * f_i1,
+                                     inertia_yaw=nominal.inertia_yaw * f_i2, damping=D, hand_length=nominal.hand_length))
+        return out
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Everything between the world and what controllers see or command.
+
+    Attributes:
+        current: the water's velocity field.
+        noise: sensor noise on relative measurements.
+        mismatch: per-episode model mismatch (controllers keep nominal values).
+        actuator_lag: first-order lag of the thrusters [s] (0: none).
+    """
+
+    current: CurrentField = CurrentField()
+    noise: SensorNoise = SensorNoise()
+    mismatch: ModelMismatch = ModelMismatch()
+    actuator_lag: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, ("actuator_lag",))
+
+
+DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
+    "none": DisturbanceConfig(),
+    "pool": DisturbanceConfig(noise=POOL_VISUAL_NOISE),
+    # Open water as an AUV meets it: a 0.2 m/s current with 0.1 m/s gusts of a 2-minute period,
+    # 0.005 1/s of shear with depth, the pool's sensor noise, ±20 % mass and inertia, ±30 %
+    # damping, and thrusters that answer in 0.1 s.
+    "realistic": DisturbanceConfig(
+        current=CurrentField(uniform=(0.15, 0.1, 0.0), gust=(0.1, 0.05, 0.0), gust_frequency=2 * np.pi / 120,
+                             shear=0.005, shear_depth=30.0),
+        noise=POOL_VISUAL_NOISE,
+        mismatch=ModelMismatch(mass=0.2, inertia=0.2, damping=0.3),
+        actuator_lag=0.1,
+    ),
+}
+
+
+def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
+    """A preset by name (``none``, ``pool``, ``realistic``) or the config itself."""
+    if isinstance(preset, DisturbanceConfig):
+        return preset
+    if preset not in DISTURBANCE_PRESETS:
+        raise ValueError(f"unknown disturbance preset {preset!r}; expected one of {sorted(DISTURBANCE_PRESETS)}")
+    return DISTURBANCE_PRESETS[preset]

@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .disturbances import CurrentField
 from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
 from .obstacles import FAR_DISTANCE, Obstacle, ObstacleField
 
@@ -248,6 +249,8 @@ class Sim:
         B, n = self.num_scenes, self.num_vehicles
         self._limits = np.array(self.params.actuator_limits)
         self.set_current(np.broadcast_to(np.array(self.params.current), (B, 3)))
+        self.current_field: CurrentField | None = None
+        self.actuator_lag = 0.0
         self.set_obstacles(obstacles)
         self.inertia_diag = np.zeros((B, n, 3))
         self.damping = np.zeros((B, n, 3, 3))
@@ -338,6 +341,18 @@ class Sim:
         """Replace the obstacles of every scene (one shared list, or one list per scene)."""
         self.obstacles = ObstacleField.build(obstacles, self.num_scenes)
         self._obstacle_speed_bound = self.obstacles.speed_bound()
+
+    def set_current_field(self, field: CurrentField | None) -> None:
+        """A position- and time-dependent current added to the uniform one (None: none)."""
+        if field is not None and not isinstance(field, CurrentField):
+            raise ValueError(f"expected a CurrentField or None, got {type(field).__name__}")
+        self.current_field = None if field is None or field == CurrentField() else field
+
+    def set_actuator_lag(self, lag: float) -> None:
+        """First-order thruster lag [s]: the applied τ̄ follows the command with this time constant."""
+        if not (np.isfinite(lag) and lag >= 0):
+            raise ValueError(f"actuator lag must be a finite number of seconds >= 0, got {lag!r}")
+        self.actuator_lag = float(lag)
 
     def rng(self, b: int) -> np.random.Generator:
         """Scene b's generator (reseeded by ``reset(seed=...)``); other modules draw from it."""
@@ -432,7 +447,14 @@ class Sim:
     def hand_velocity(self) -> Array:
         """ṗ = T η + current (eq. 6 plus the drift of the water), (B, n, 3) [m/s]."""
         s = self.state
-        return hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.current[:, None, :]
+        return hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.water_velocity(s.center, s.time)
+
+    def water_velocity(self, center: Array, time: Array) -> Array:
+        """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""
+        out = np.broadcast_to(self.current[:, None, :], center.shape)
+        if self.current_field is not None:
+            out = out + self.current_field.velocity(center, time)
+        return out
 
     @property
     def kinetic_energy(self) -> Array:
@@ -458,7 +480,7 @@ class Sim:
     # per-call overhead, not arithmetic, is what the step costs.
     _C, _PITCH, _YAW, _ETA = slice(0, 3), 3, 4, slice(5, 8)
 
-    def _derivative(self, x: Array, accel_input: Array) -> Array:
+    def _derivative(self, x: Array, accel_input: Array, time: Array) -> Array:
         """ẋ of the packed state under the held input; ``accel_input`` is M̄⁻¹τ̄ (B, n, 3)."""
         out = np.empty_like(x)
         pitch, yaw = x[..., 3], x[..., 4]
@@ -470,6 +492,8 @@ class Sim:
         out[..., 2] = surge * np.sin(pitch)
         if self._has_current:
             out[..., 0:3] += self.current[:, None, :]
+        if self.current_field is not None:
+            out[..., 0:3] += self.current_field.velocity(x[..., 0:3], time)
         out[..., 3:5] = eta[..., 1:3]
         if self._diagonal_damping:
             out[..., 5:8] = accel_input - self._damping_rate_diag * eta
@@ -482,14 +506,14 @@ class Sim:
             out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[..., 1]
         return out
 
-    def _rk4(self, x: Array, accel_input: Array, h: float) -> Array:
-        k1 = self._derivative(x, accel_input)
-        k2 = self._derivative(x + (0.5 * h) * k1, accel_input)
-        k3 = self._derivative(x + (0.5 * h) * k2, accel_input)
-        k4 = self._derivative(x + h * k3, accel_input)
+    def _rk4(self, x: Array, accel_input: Array, h: float, time: Array) -> Array:
+        k1 = self._derivative(x, accel_input, time)
+        k2 = self._derivative(x + (0.5 * h) * k1, accel_input, time + 0.5 * h)
+        k3 = self._derivative(x + (0.5 * h) * k2, accel_input, time + 0.5 * h)
+        k4 = self._derivative(x + h * k3, accel_input, time + h)
         return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-    def _semi_implicit(self, x: Array, accel_input: Array, h: float) -> Array:
+    def _semi_implicit(self, x: Array, accel_input: Array, h: float, time: Array) -> Array:
         # (M̄ + hD̄) η⁺ = M̄ η + h (τ̄ + τ_ext): damping implicit, unconditionally stable;
         # then the pose with the new velocity.
         rhs = self.inertia_diag * (x[..., 5:8] + h * accel_input)
@@ -507,6 +531,8 @@ class Sim:
         out[..., 2] = x[..., 2] + h * eta[..., 0] * np.sin(out[..., 3])
         if self._has_current:
             out[..., 0:3] += h * self.current[:, None, :]
+        if self.current_field is not None:
+            out[..., 0:3] += h * self.current_field.velocity(x[..., 0:3], time)
         return out
 
     def _project_pitch(self, x: Array) -> Array:
@@ -582,12 +608,20 @@ class Sim:
         s = self.state
         h = self.params.physics_dt
         advance = self._rk4 if self.params.integrator == "rk4" else self._semi_implicit
-        accel_input = tau / self.inertia_diag
         x = np.concatenate((s.center, s.pitch[..., None], s.yaw[..., None], s.body_velocity), axis=-1)
         pitch_limited = np.zeros_like(s.pitch_limited)
+        applied = tau
+        if self.actuator_lag > 0:
+            # first-order lag, exact over each substep with the command held
+            decay = np.exp(-h / self.actuator_lag)
+            applied = s.applied_input
+        accel_input = tau / self.inertia_diag
         centers, times = [], []
         for k in range(self.params.substeps):
-            x = advance(x, accel_input, h)
+            if self.actuator_lag > 0:
+                applied = tau + (applied - tau) * decay
+                accel_input = applied / self.inertia_diag
+            x = advance(x, accel_input, h, s.time + k * h)
             pitch_limited |= self._project_pitch(x)
             centers.append(x[..., 0:3])
             times.append(s.time + (k + 1) * h)
@@ -600,7 +634,7 @@ class Sim:
             pitch=x[..., 3].copy(),
             yaw=wrap_angle(x[..., 4]),
             body_velocity=x[..., 5:8].copy(),
-            applied_input=tau,
+            applied_input=applied,
             obstacle_contact=obstacle_contact,
             vehicle_contact=vehicle_contact,
             pitch_limited=pitch_limited,

@@ -1,0 +1,130 @@
+"""Each disturbance does measurably what it says."""
+
+import numpy as np
+import pytest
+
+import escort_env
+from baselines import RGSAPFExpert
+from escort_env.core.disturbances import (
+    DISTURBANCE_PRESETS,
+    CurrentField,
+    DisturbanceConfig,
+    ModelMismatch,
+    SensorNoise,
+    make_disturbances,
+)
+from escort_env.core.sim import InitialConditions, Sim
+from escort_env.rollout import run_scenario
+from escort_env.scenarios import make_scenario
+
+
+def unpowered(field):
+    sim = Sim(1, InitialConditions(hand_positions=((0.0, 0.0, 10.0),), position_noise=0.0, attitude="aligned"))
+    sim.set_current_field(field)
+    return sim
+
+
+def test_gusty_sheared_current_carries_an_unpowered_vehicle():
+    field = CurrentField(uniform=(0.2, -0.1, 0.0), gust=(0.1, 0.0, 0.05), gust_frequency=0.5, shear=0.01,
+                         shear_depth=0.0, shear_direction=(0.0, 1.0, 0.0))
+    sim = unpowered(field)
+    start = sim.state.center[0, 0].copy()
+    for _ in range(1000):
+        sim.step(np.zeros((1, 1, 3)))
+    t = 10.0
+    z = start[2] + 0.05 * (1 - np.cos(0.5 * t)) / 0.5  # the vertical gust moves the vehicle, and the shear with it
+    expected_x = start[0] + 0.2 * t + 0.1 * (1 - np.cos(0.5 * t)) / 0.5
+    assert sim.state.center[0, 0, 0] == pytest.approx(expected_x, abs=1e-9)
+    assert sim.state.center[0, 0, 2] == pytest.approx(z, abs=1e-9)
+    # y: −0.1 t + shear ∫ z dt
+    ts = np.linspace(0, t, 100001)
+    zs = start[2] + 0.05 * (1 - np.cos(0.5 * ts)) / 0.5
+    expected_y = start[1] - 0.1 * t + 0.01 * np.trapezoid(zs, ts)
+    assert sim.state.center[0, 0, 1] == pytest.approx(expected_y, abs=1e-6)
+
+
+def test_vortex_turns_an_unpowered_vehicle_round_its_axis():
+    field = CurrentField(vortex_strength=20.0, vortex_center=(0.0, 10.0, 0.0), vortex_core=2.0)
+    sim = unpowered(field)
+    radius0 = np.linalg.norm(sim.state.center[0, 0, :2] - [0.0, 10.0])
+    for _ in range(2000):
+        sim.step(np.zeros((1, 1, 3)))
+    radius = np.linalg.norm(sim.state.center[0, 0, :2] - [0.0, 10.0])
+    assert radius == pytest.approx(radius0, rel=1e-6)  # a pure rotation of the water
+    speed = np.linalg.norm(sim.hand_velocity[0, 0])
+    assert speed == pytest.approx(20.0 / (2 * np.pi * radius0) * (1 - np.exp(-radius0**2 / 4.0)), rel=1e-6)
+    assert np.all(np.isfinite(field.velocity(np.zeros((1, 1, 3)) + [0.0, 10.0, 0.0], np.zeros(1))))
+
+
+def test_noise_has_the_configured_standard_deviation():
+    noise = SensorNoise(position_std=0.15, velocity_std=0.1)
+    rngs = [np.random.default_rng(k) for k in range(200)]
+    p, v = np.zeros((200, 9, 3)), np.ones((200, 9, 3))
+    samples = [noise.apply(p, v, rngs) for _ in range(20)]
+    dp = np.stack([s[0] for s in samples])
+    dv = np.stack([s[1] for s in samples]) - 1.0
+    assert dp.std() == pytest.approx(0.15, rel=0.02) and abs(dp.mean()) < 0.005
+    assert dv.std() == pytest.approx(0.1, rel=0.02)
+
+
+def test_actuator_lag_is_first_order():
+    sim = Sim(1, InitialConditions(hand_positions=((0.0, 0.0, 0.0),), position_noise=0.0, attitude="aligned"))
+    sim.set_actuator_lag(0.1)
+    command = np.array([[[10.0, 2.0, -1.0]]])
+    applied = []
+    for _ in range(30):
+        applied.append(sim.step(command).applied_input[0, 0].copy())
+    t = np.arange(1, 31) * 0.01
+    np.testing.assert_allclose(np.array(applied), command[0, 0] * (1 - np.exp(-t / 0.1))[:, None], rtol=1e-12)
+    with pytest.raises(ValueError, match="lag"):
+        sim.set_actuator_lag(-1.0)
+
+
+def test_model_mismatch_is_drawn_per_episode_and_vehicle_within_its_spread():
+    scenario = make_scenario("spiral").replace(disturbances=DisturbanceConfig(mismatch=ModelMismatch(0.2, 0.2, 0.3)))
+    from escort_env.rollout import Rollout
+
+    cfg = scenario.with_config()
+    f = cfg.build_formation()
+    sim = Sim(2, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
+    rollout = Rollout(sim, f, scenario.route, RGSAPFExpert(f, 2, 0.01), disturbances=scenario.disturbances)
+    rollout.reset(seed=[3, 4])
+    first = sim.inertia_diag.copy()
+    assert np.all(np.abs(first[..., 0] / 10.0 - 1) <= 0.2) and len(np.unique(first[..., 0])) == 18
+    assert np.all(np.abs(sim.damping[..., 0, 0] / 0.5 - 1) <= 0.3)
+    rollout.reset(seed=[3, 4])
+    np.testing.assert_array_equal(sim.inertia_diag, first)  # same seed, same draw
+    rollout.reset(seed=[5, 6])
+    assert not np.array_equal(sim.inertia_diag, first)
+    np.testing.assert_array_equal(sim.hand_length, 0.5)  # geometry is known
+
+
+def test_presets_and_errors():
+    assert make_disturbances("none") == DisturbanceConfig()
+    realistic = make_disturbances("realistic")
+    assert realistic.noise.active and realistic.mismatch.active and realistic.actuator_lag > 0
+    assert not realistic.current.is_uniform
+    with pytest.raises(ValueError, match="unknown disturbance preset"):
+        make_disturbances("storm")
+    with pytest.raises(ValueError, match="below 1"):
+        ModelMismatch(mass=1.5)
+    sc = make_scenario("spiral").with_overrides(["disturbances=realistic", "disturbances.noise.position_std=0.3"])
+    assert sc.disturbances.noise.position_std == 0.3 and sc.disturbances.actuator_lag == 0.1
+    with pytest.raises(ValueError, match="valid keys of noise"):
+        make_scenario("spiral").with_overrides(["disturbances.noise.sigma=1"])
+    assert set(DISTURBANCE_PRESETS) == {"none", "pool", "realistic"}
+
+
+def test_expert_under_realistic_disturbances_stays_safe():
+    """No collision and nothing non-finite. The formation suffers: max edge error after settling
+    on the seamount's first 30 s is 2.1 m and 8.3 m (seeds 0, 1); one disturbance at a time it is
+    0.02 m (current), 0.4 m (noise), 0.02 m (mismatch) and 14.4 / 5.6 m (the 0.1 s thruster lag,
+    which the high-gain eq. 46 does not tolerate) — the room a learned residual has to win."""
+    scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
+    metrics, arrays = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [0, 1])
+    for m in metrics:
+        assert m["collisions"] == 0
+    assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")
+    env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=20)
+    obs, _ = env.reset(seed=0)
+    assert all(np.all(np.isfinite(o)) for o in obs.values())
