@@ -38,12 +38,12 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .core.formation import target_inside_hull
-from .core.metrics import MetricParams, episode_metrics
+from .core.metrics import MetricParams
 from .core.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
 from .core.reward import RewardWeights, agent_rewards
 from .core.sim import Sim
 from .core.target import desired_velocity
-from .rollout import Rollout
+from .rollout import History, Rollout
 from .scenarios import Scenario, make_scenario
 
 __all__ = ["EscortParallelEnv"]
@@ -115,7 +115,7 @@ class EscortParallelEnv(ParallelEnv):
                                 self.scenario.reconfig, disturbances=self.scenario.disturbances)
         self._renderer = None
         self.agents: list[str] = []
-        self._history: dict[str, list] = {}
+        self._history = History()
 
     # ------------------------------------------------------------------ spaces (cached)
     @functools.lru_cache(maxsize=None)  # noqa: B019 - one entry per agent name, the same object each call
@@ -166,8 +166,7 @@ class EscortParallelEnv(ParallelEnv):
         self._rollout.reset(seed=seed)
         self.agents = list(self.possible_agents)
         self._steps = 0
-        self._history = {k: [] for k in ("time", "hand_position", "center", "waypoint", "distance", "applied_input",
-                                          "obstacle_clearance", "contact")}
+        self._history = History()
         obs = self._observations()
         return obs, {a: {} for a in self.agents}
 
@@ -205,7 +204,7 @@ class EscortParallelEnv(ParallelEnv):
         escorted = target_inside_hull(p[:, :hov], p[:, hov]) if hov >= 4 else np.zeros(1, dtype=bool)
         rewards, terms = agent_rewards(self.reward_weights, edge_error, self._incidence, tracking, normalised[None],
                                        contact, escorted)
-        self._record(s, g)
+        self._rollout.record(self._history)
         any_contact = bool(np.any(s.obstacle_contact | s.vehicle_contact))
         reached = self.scenario.route.has_goal and bool(
             np.linalg.norm(p[0, hov] - np.array(self.scenario.route.goal)) <= MetricParams().goal_tolerance)
@@ -225,7 +224,7 @@ class EscortParallelEnv(ParallelEnv):
             for a in self.agents
         }
         if terminated or truncated:
-            episode = self._episode_metrics()
+            episode = self._rollout.metrics(self._history)[0]
             for a in self.agents:
                 infos[a]["episode_metrics"] = episode
                 infos[a]["termination_reason"] = (
@@ -237,24 +236,6 @@ class EscortParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rew, terms_d, truncs_d, infos
-
-    def _record(self, s, g) -> None:
-        h, sim = self._history, self._sim
-        h["time"].append(s.time.copy())
-        h["hand_position"].append(sim.hand_position)
-        h["center"].append(s.center)
-        h["waypoint"].append(g.waypoint)
-        h["distance"].append(g.distance)
-        h["applied_input"].append(s.applied_input)
-        h["obstacle_clearance"].append(s.obstacle_clearance.min(axis=-1))
-        h["contact"].append(s.obstacle_contact.any(axis=-1) | s.vehicle_contact.any(axis=-1))
-
-    def _episode_metrics(self) -> dict:
-        a = {k: np.stack(v) for k, v in self._history.items()}
-        goal = np.array([self.scenario.route.goal]) if self.scenario.route.has_goal else None
-        return episode_metrics(a["time"], a["hand_position"], a["center"], a["waypoint"], a["distance"],
-                               self.formation.edges, a["applied_input"], a["obstacle_clearance"], a["contact"],
-                               self.config.sim.control_dt, self._sim.obstacles.num_slots > 0, goal)[0]
 
     # ------------------------------------------------------------------ rendering
     def render(self):

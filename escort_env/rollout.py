@@ -156,23 +156,38 @@ class Rollout:
             self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
         self._hov_velocity = velocity
 
+    def record(self, history: History) -> None:
+        """Append the current state to ``history`` (what metrics and figures are computed from)."""
+        s = self.sim.state
+        history.time.append(s.time.copy())
+        history.hand_position.append(self.sim.hand_position)
+        history.center.append(s.center)
+        history.waypoint.append(self.guide.waypoint)
+        history.distance.append(self.guide.distance)
+        history.applied_input.append(s.applied_input)
+        history.obstacle_clearance.append(s.obstacle_clearance.min(axis=-1))
+        history.contact.append(s.obstacle_contact.any(axis=-1) | s.vehicle_contact.any(axis=-1))
+        history.scale.append(self.guide.scale)
+        if hasattr(self.policy, "phi_hat"):
+            history.phi_hat.append(np.array(self.policy.phi_hat, copy=True))
+
+    def metrics(self, history: History, wall_time: float = 0.0, params: MetricParams | None = None) -> list[dict]:
+        """Episode metrics of every scene from ``history`` (the DESIGN.md keys)."""
+        a = history.arrays()
+        route = self.guidance.route
+        goal = np.broadcast_to(np.array(route.goal), (self.sim.num_scenes, 3)) if route.has_goal else None
+        return episode_metrics(
+            a["time"], a["hand_position"], a["center"], a["waypoint"], a["distance"], self.formation.edges,
+            a["applied_input"], a["obstacle_clearance"], a["contact"], self.sim.params.control_dt,
+            self.sim.obstacles.num_slots > 0, goal, wall_time, params,
+        )
+
     def run(self, steps: int, history: History | None = None) -> History:
         """Run ``steps`` control periods, recording into ``history``."""
         history = history if history is not None else History()
         for _ in range(steps):
             self.step()
-            s = self.sim.state
-            history.time.append(s.time.copy())
-            history.hand_position.append(self.sim.hand_position)
-            history.center.append(s.center)
-            history.waypoint.append(self.guide.waypoint)
-            history.distance.append(self.guide.distance)
-            history.applied_input.append(s.applied_input)
-            history.obstacle_clearance.append(s.obstacle_clearance.min(axis=-1))
-            history.contact.append(s.obstacle_contact.any(axis=-1) | s.vehicle_contact.any(axis=-1))
-            history.scale.append(self.guide.scale)
-            if hasattr(self.policy, "phi_hat"):
-                history.phi_hat.append(np.array(self.policy.phi_hat, copy=True))
+            self.record(history)
         return history
 
 
@@ -237,11 +252,6 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
             if np.all(reached):
                 break
     wall = _time.perf_counter() - wall
+    metrics = rollout.metrics(history, wall, metric_params)
     arrays = history.arrays()
-    goal = np.broadcast_to(np.array(scenario.route.goal), (len(seeds), 3)) if scenario.route.has_goal else None
-    metrics = episode_metrics(
-        arrays["time"], arrays["hand_position"], arrays["center"], arrays["waypoint"], arrays["distance"],
-        formation.edges, arrays["applied_input"], arrays["obstacle_clearance"], arrays["contact"],
-        cfg.sim.control_dt, sim.obstacles.num_slots > 0, goal, wall, metric_params,
-    )
     return metrics, arrays
