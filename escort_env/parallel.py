@@ -37,6 +37,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from .core.disturbances import AcousticChannel
 from .core.formation import target_inside_hull
 from .core.metrics import MetricParams
 from .core.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
@@ -113,6 +114,8 @@ class EscortParallelEnv(ParallelEnv):
         self._sim = Sim(1, cfg.initial_conditions(), cfg.sim, cfg.vehicle, self.scenario.obstacles_for([0]))
         self._rollout = Rollout(self._sim, self.formation, self.scenario.route, _HeldPolicy(), self.scenario.planner,
                                 self.scenario.reconfig, disturbances=self.scenario.disturbances)
+        link = self.scenario.disturbances.acoustic
+        self._channel = AcousticChannel(link) if link.active else None
         self._renderer = None
         self.agents: list[str] = []
         self._history = History()
@@ -146,8 +149,13 @@ class EscortParallelEnv(ParallelEnv):
         e_t = g.waypoint - sim.hand_position[:, hov]
         v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, sim.hand_position[:, hov],
                                   sim.hand_velocity[:, hov], self._rollout.autopilot.gains.k_t)
+        received = None
+        if self._channel is not None:
+            broadcast = np.zeros(position.shape[:2] + (6,))
+            broadcast[:, hov] = np.concatenate((e_t, v_d), axis=-1)
+            received = self._channel.transmit(np.concatenate((position, velocity, broadcast), axis=-1), [sim.rng(0)])
         obs = observe(self._vehicles, s.pitch, s.yaw, s.body_velocity, position, velocity, g.distance, g.distance_rate,
-                      e_t, v_d, self._table, sim.obstacles, s.time, self.layout, self.sensor_range)[0]
+                      e_t, v_d, self._table, sim.obstacles, s.time, self.layout, self.sensor_range, received)[0]
         return {a: obs[self._index[a]] for a in self.agents}
 
     def state(self) -> np.ndarray:
@@ -164,6 +172,8 @@ class EscortParallelEnv(ParallelEnv):
             field_seed = seed if seed is not None else int(self._sim.rng(0).integers(2**31))
             self._sim.set_obstacles(self.scenario.obstacles_for([field_seed]))
         self._rollout.reset(seed=seed)
+        if self._channel is not None:
+            self._channel.reset()
         self.agents = list(self.possible_agents)
         self._steps = 0
         self._history = History()

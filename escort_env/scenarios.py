@@ -29,6 +29,7 @@ import yaml
 
 from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
 from .core.disturbances import (
+    AcousticLink,
     CurrentField,
     DisturbanceConfig,
     ModelMismatch,
@@ -197,7 +198,7 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
     if not path:
         return make_disturbances(value)
     head, _, rest = path.partition(".")
-    kinds = {"current": CurrentField, "noise": SensorNoise, "mismatch": ModelMismatch}
+    kinds = {"current": CurrentField, "noise": SensorNoise, "mismatch": ModelMismatch, "acoustic": AcousticLink}
     if head == "actuator_lag" and not rest:
         return dataclasses.replace(d, actuator_lag=float(value))
     if head in kinds and rest:
@@ -207,7 +208,7 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
             raise ValueError(f"unknown scenario key 'disturbances.{path}'; valid keys of {head}: {', '.join(names)}")
         return dataclasses.replace(d, **{head: dataclasses.replace(part, **{rest: tuple(value) if isinstance(value, list) else value})})
     raise ValueError(f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
-                     "current.*, noise.* or mismatch.*")
+                     "current.*, noise.*, mismatch.* or acoustic.*")
 
 
 def spiral() -> Scenario:

@@ -128,3 +128,49 @@ def test_expert_under_realistic_disturbances_stays_safe():
     env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=20)
     obs, _ = env.reset(seed=0)
     assert all(np.all(np.isfinite(o)) for o in obs.values())
+
+
+def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_masked():
+    from escort_env.core.disturbances import AcousticChannel, AcousticLink
+
+    channel = AcousticChannel(AcousticLink(delay=3))
+    rng = [np.random.default_rng(0)]
+    for k in range(10):
+        held, arrived, known = channel.transmit(np.full((1, 2, 1), float(k)), rng)
+        if k < 3:
+            assert not arrived[0, 0, 1] and not known[0, 0, 1] and held[0, 0, 1, 0] == 0.0
+        else:
+            assert arrived[0, 0, 1] and held[0, 0, 1, 0] == k - 3  # sent 3 periods ago
+        assert held[0, 0, 0, 0] == k  # its own state is always current
+    lossy = AcousticChannel(AcousticLink(dropout=0.5))
+    rng = [np.random.default_rng(1)]
+    lost = 0
+    last = np.zeros(1)
+    for k in range(400):
+        held, arrived, known = lossy.transmit(np.full((1, 2, 1), float(k)), rng)
+        if arrived[0, 1, 0]:
+            assert held[0, 1, 0, 0] == k
+            last = held[0, 1, 0]
+        else:
+            lost += 1
+            np.testing.assert_array_equal(held[0, 1, 0], last)  # held, never invented
+    assert 160 < lost < 240  # about half
+
+
+def test_acoustic_dropout_reaches_the_observation_masks():
+    env = escort_env.parallel_env(scenario="spiral", max_cycles=50,
+                                  overrides=["disturbances.acoustic.delay=5", "disturbances.acoustic.dropout=0.5"])
+    obs, _ = env.reset(seed=0)
+    sl = env.layout.slices
+    first = obs["escort_0"][sl["neighbours"]].reshape(-1, 9)
+    assert np.all(first[:, 8] == 0.0) and np.all(first[:, :6] == 0.0)  # nothing heard yet
+    assert np.all(obs["escort_0"][sl["broadcast"]] == 0.0)
+    masks = []
+    for _ in range(30):
+        obs, *_ = env.step({a: np.zeros(3, dtype=np.float32) for a in env.agents})
+        masks.append(obs["escort_0"][sl["neighbours"]].reshape(-1, 9)[:, 8])
+    masks = np.array(masks)
+    real = env._table[2][0]
+    assert np.all(masks[:4, real] == 0.0)  # the first messages land after 5 periods
+    later = masks[10:, real]
+    assert 0.3 < later.mean() < 0.7

@@ -32,7 +32,7 @@ from .validation import require_nonnegative
 Array = np.ndarray
 
 __all__ = ["SensorNoise", "POOL_VISUAL_NOISE", "CurrentField", "ModelMismatch", "DisturbanceConfig",
-           "DISTURBANCE_PRESETS", "make_disturbances"]
+           "DISTURBANCE_PRESETS", "make_disturbances", "AcousticLink", "AcousticChannel"]
 
 
 @dataclass(frozen=True)
@@ -166,6 +166,71 @@ class ModelMismatch:
 
 
 @dataclass(frozen=True)
+class AcousticLink:
+    """Acoustic communication between vehicles.
+
+    Attributes:
+        delay: messages (a neighbour's hand position and velocity, the HOV's broadcast e_t and
+            v_d) arrive this many control periods after they were sent.
+        dropout: probability that a message from one sender to one receiver is lost, drawn
+            independently per pair and step. A lost message is never invented: the receiver
+            keeps the last one it got and the observation's mask for that neighbour is 0.
+    """
+
+    delay: int = 0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.delay, bool) or not isinstance(self.delay, (int, np.integer)) or self.delay < 0:
+            raise ValueError(f"AcousticLink.delay must be an integer number of control periods >= 0, got {self.delay!r}")
+        if not (0.0 <= self.dropout < 1.0):
+            raise ValueError(f"AcousticLink.dropout must be a probability in [0, 1), got {self.dropout!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.delay > 0 or self.dropout > 0
+
+
+class AcousticChannel:
+    """The messages every receiver holds, for B scenes of n vehicles (state of an ``AcousticLink``).
+
+    ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m), and
+    returns what every receiver holds of every sender, (B, n, n, m), ``arrived`` (B, n, n): True
+    where that message arrived this period, and ``known`` (B, n, n): True where any message from
+    that sender has ever arrived (elsewhere the held values are zeros and must not be used).
+    """
+
+    def __init__(self, link: AcousticLink) -> None:
+        self.link = link
+        self._sent: list[Array] = []
+        self._held: Array | None = None
+        self._ever: Array | None = None
+
+    def reset(self) -> None:
+        self._sent, self._held, self._ever = [], None, None
+
+    def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> tuple[Array, Array, Array]:
+        B, n, m = message.shape
+        self._sent.append(np.array(message, copy=True))
+        self._sent = self._sent[-(self.link.delay + 1):]
+        if self._held is None:
+            self._held = np.zeros((B, n, n, m))
+            self._ever = np.zeros((B, n, n), dtype=bool)
+        arrived = np.zeros((B, n, n), dtype=bool)
+        if len(self._sent) > self.link.delay:  # something sent `delay` periods ago is due now
+            arrived[:] = True
+            if self.link.dropout > 0:
+                arrived = np.stack([rng.random((n, n)) >= self.link.dropout for rng in rngs])
+            due = self._sent[0][:, None, :, :]  # (B, 1, n, m): sender j's message, for every receiver
+            self._held = np.where(arrived[..., None], due, self._held)
+        eye = np.eye(n, dtype=bool)
+        arrived |= eye  # a vehicle always knows its own state
+        self._ever |= arrived
+        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
+        return held, arrived, self._ever.copy()
+
+
+@dataclass(frozen=True)
 class DisturbanceConfig:
     """Everything between the world and what controllers see or command.
 
@@ -174,15 +239,19 @@ class DisturbanceConfig:
         noise: sensor noise on relative measurements.
         mismatch: per-episode model mismatch (controllers keep nominal values).
         actuator_lag: first-order lag of the thrusters [s] (0: none).
+        acoustic: delay and dropout of neighbour and broadcast messages (agents' observations).
     """
 
     current: CurrentField = CurrentField()
     noise: SensorNoise = SensorNoise()
     mismatch: ModelMismatch = ModelMismatch()
     actuator_lag: float = 0.0
+    acoustic: AcousticLink = AcousticLink()
 
     def __post_init__(self) -> None:
         require_nonnegative(self, ("actuator_lag",))
+        if not isinstance(self.acoustic, AcousticLink):
+            raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
 
 
 DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
@@ -190,13 +259,14 @@ DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
     "pool": DisturbanceConfig(noise=POOL_VISUAL_NOISE),
     # Open water as an AUV meets it: a 0.2 m/s current with 0.1 m/s gusts of a 2-minute period,
     # 0.005 1/s of shear with depth, the pool's sensor noise, ±20 % mass and inertia, ±30 %
-    # damping, and thrusters that answer in 0.1 s.
+    # damping, thrusters that answer in 0.1 s, and acoustic messages 0.2 s late with 10 % lost.
     "realistic": DisturbanceConfig(
         current=CurrentField(uniform=(0.15, 0.1, 0.0), gust=(0.1, 0.05, 0.0), gust_frequency=2 * np.pi / 120,
                              shear=0.005, shear_depth=30.0),
         noise=POOL_VISUAL_NOISE,
         mismatch=ModelMismatch(mass=0.2, inertia=0.2, damping=0.3),
         actuator_lag=0.1,
+        acoustic=AcousticLink(delay=20, dropout=0.1),
     ),
 }
 
@@ -208,3 +278,4 @@ def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
     if preset not in DISTURBANCE_PRESETS:
         raise ValueError(f"unknown disturbance preset {preset!r}; expected one of {sorted(DISTURBANCE_PRESETS)}")
     return DISTURBANCE_PRESETS[preset]
+

@@ -90,23 +90,41 @@ def observe(
     agents: Array, pitch: Array, yaw: Array, body_velocity: Array, hand_position: Array, hand_velocity: Array,
     distance: Array, distance_rate: Array, tracking_error: Array, desired_velocity: Array,
     table: tuple[Array, Array, Array], obstacles: ObstacleField, time: Array, layout: ObservationLayout,
-    sensor_range: float,
+    sensor_range: float, received: tuple[Array, Array, Array] | None = None,
 ) -> Array:
     """Observations (B, A, size) float32 for the vehicles ``agents`` (A,) of every scene.
 
     Positions and velocities are what the agents measure (pass them through sensor noise
     first); ``tracking_error`` and ``desired_velocity`` are the HOV's broadcast (B, 3).
+    ``received`` — what each receiver holds of each sender after the acoustic channel,
+    ((B, n, n, 12) messages [p, ṗ, e_t, v_d], (B, n, n) arrived this period, (B, n, n) ever
+    arrived) — replaces the neighbours' positions and velocities and the broadcast; a neighbour
+    whose message did not arrive keeps its last values and gets mask 0; one never heard from is
+    all zeros.
     """
     nbr, edge, mask = (t[agents] for t in table)  # (A, D)
     B, A = hand_position.shape[0], len(agents)
     p_i = hand_position[:, agents]  # (B, A, 3)
     v_i = hand_velocity[:, agents]
-    rel_p = hand_position[:, nbr] - p_i[:, :, None, :]  # (B, A, D, 3)
-    rel_v = hand_velocity[:, nbr] - v_i[:, :, None, :]
-    m = mask[None, :, :, None].astype(float)
+    if received is None:
+        nb_p, nb_v = hand_position[:, nbr], hand_velocity[:, nbr]  # (B, A, D, 3)
+        fresh = known = np.broadcast_to(mask, (B, A, nbr.shape[1]))
+        broadcast = np.broadcast_to(np.concatenate((tracking_error, desired_velocity), axis=-1)[:, None, :], (B, A, 6))
+    else:
+        held, arrived, ever = received
+        msg = held[:, agents[:, None], nbr]  # (B, A, D, 12)
+        nb_p, nb_v = msg[..., 0:3], msg[..., 3:6]
+        fresh = mask[None] & arrived[:, agents[:, None], nbr]
+        known = mask[None] & ever[:, agents[:, None], nbr]
+        hov = hand_position.shape[1] - 1
+        broadcast = held[:, agents, hov, 6:12]  # zeros until the HOV's first message arrives
+    m = fresh[..., None].astype(float)
+    rel_p = nb_p - p_i[:, :, None, :]
+    rel_v = nb_v - v_i[:, :, None, :]
+    known = known[..., None].astype(float)  # held values stay visible; the mask says they are stale
     neighbours = np.concatenate(
-        (rel_p * m, rel_v * m, distance[:, edge][..., None] * m, distance_rate[:, edge][..., None] * m,
-         np.broadcast_to(m, (B, A, nbr.shape[1], 1))), axis=-1,
+        (rel_p * known, rel_v * known, distance[:, edge][..., None] * known, distance_rate[:, edge][..., None] * known, m),
+        axis=-1,
     ).reshape(B, A, -1)
     th, ph = pitch[:, agents], yaw[:, agents]
     parts = [
@@ -114,7 +132,7 @@ def observe(
         body_velocity[:, agents],
         v_i,
         neighbours,
-        np.broadcast_to(np.concatenate((tracking_error, desired_velocity), axis=-1)[:, None, :], (B, A, 6)),
+        broadcast,
     ]
     K = layout.num_obstacles
     if K:
