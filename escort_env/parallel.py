@@ -158,6 +158,11 @@ class EscortParallelEnv(ParallelEnv):
                       e_t, v_d, self._table, sim.obstacles, s.time, self.layout, self.sensor_range, received)[0]
         return {a: obs[self._index[a]] for a in self.agents}
 
+    def expert_input(self):
+        """What an analytic formation controller sees now (``ExpertInput``, through the sensor
+        noise): the expert acts on the information the environment exposes."""
+        return self._rollout.expert_input()
+
     def state(self) -> np.ndarray:
         """The global state (``state_space``), positions relative to the HOV."""
         sim, g = self._sim, self._rollout.guide

@@ -127,7 +127,7 @@ def test_expert_metrics_agree_with_the_core():
     expert = RGSAPFExpert(env.formation, 1, 0.01, "default", actuator_limits=env.config.sim.actuator_limits)
     limits = np.array(env.config.sim.actuator_limits)
     while env.agents:
-        tau = expert.act(env._rollout.expert_input())[0] / limits
+        tau = expert.act(env.expert_input())[0] / limits
         _, _, _, _, infos = env.step({a: tau[i] for i, a in enumerate(env.agents)})
     episode = infos["escort_0"]["episode_metrics"]
     for key in ("formation_rmse_m", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m", "collisions",

@@ -47,7 +47,7 @@ class SingleEscortEnv(gymnasium.Env):
 
     def step(self, action):
         env = self.env
-        expert = self.expert.act(env._rollout.expert_input())[0] / self._limits
+        expert = self.expert.act(env.expert_input())[0] / self._limits
         actions = {a: np.clip(expert[i], -1.0, 1.0).astype(np.float32) for i, a in enumerate(env.agents)}
         actions[self.agent] = action
         obs, rewards, terms, truncs, infos = env.step(actions)
