@@ -221,3 +221,22 @@ def test_moving_obstacle_contact_while_the_vehicle_stands_still():
     for _ in range(300):
         contact |= bool(sim.step(np.zeros((1, 1, 3))).obstacle_contact[0, 0])
     assert contact
+
+
+def test_packed_derivative_is_the_vehicle_model(rng):
+    """The simulator inlines eq. 3a/3b on a packed state for speed; hold it to dynamics' reference."""
+    from escort_env.core.dynamics import body_acceleration, heading
+
+    D = np.array([[0.5, 0.05, 0.0], [0.02, 0.05, 0.01], [0.0, 0.01, 0.8]])
+    sim = escort_env.make_sim(num_scenes=3, vehicle=VehicleParams(damping=0.5 * (D + D.T)),
+                              sim={"pitch_restoring": 1.5, "current": (0.1, -0.2, 0.05)})
+    x = np.concatenate((rng.normal(size=(3, 9, 3)), rng.uniform(-1.3, 1.3, (3, 9, 1)), rng.uniform(-3, 3, (3, 9, 1)),
+                        rng.normal(size=(3, 9, 3))), axis=-1)
+    tau = rng.normal(size=(3, 9, 3))
+    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3))
+    eta = x[..., 5:8]
+    external = np.zeros_like(eta)
+    external[..., 1] = -1.5 * np.sin(x[..., 3])
+    np.testing.assert_allclose(dx[..., 5:8], body_acceleration(eta, tau, sim.inertia_diag, sim.damping, external), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(dx[..., 0:3], eta[..., :1] * heading(x[..., 3], x[..., 4]) + [0.1, -0.2, 0.05], atol=1e-12)
+    np.testing.assert_array_equal(dx[..., 3:5], eta[..., 1:3])
