@@ -37,13 +37,11 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from .core.disturbances import AcousticChannel
 from .core.formation import target_inside_hull
 from .core.metrics import MetricParams
 from .core.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
 from .core.reward import RewardWeights, agent_rewards
 from .core.sim import Sim
-from .core.target import desired_velocity
 from .rollout import History, Rollout
 from .scenarios import Scenario, make_scenario
 
@@ -114,8 +112,6 @@ class EscortParallelEnv(ParallelEnv):
         self._sim = Sim(1, cfg.initial_conditions(), cfg.sim, cfg.vehicle, self.scenario.obstacles_for([0]))
         self._rollout = Rollout(self._sim, self.formation, self.scenario.route, _HeldPolicy(), self.scenario.planner,
                                 self.scenario.reconfig, disturbances=self.scenario.disturbances)
-        link = self.scenario.disturbances.acoustic
-        self._channel = AcousticChannel(link) if link.active else None
         self._renderer = None
         self.agents: list[str] = []
         self._history = History()
@@ -136,31 +132,21 @@ class EscortParallelEnv(ParallelEnv):
             raise ValueError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
 
     # ------------------------------------------------------------------ core views
-    def _measured(self):
-        """(position, velocity) as the agents measure them (sensor noise applied)."""
-        sim = self._sim
-        return self._rollout.noise.apply(sim.hand_position, sim.hand_velocity, [sim.rng(0)])
-
     def _observations(self) -> dict[str, np.ndarray]:
-        sim, g = self._sim, self._rollout.guide
+        sim, g, r = self._sim, self._rollout.guide, self._rollout
         s = sim.state
-        position, velocity = self._measured()
-        hov = self.formation.target_index
-        e_t = g.waypoint - sim.hand_position[:, hov]
-        v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, sim.hand_position[:, hov],
-                                  sim.hand_velocity[:, hov], self._rollout.autopilot.gains.k_t)
-        received = None
-        if self._channel is not None:
-            broadcast = np.zeros(position.shape[:2] + (6,))
-            broadcast[:, hov] = np.concatenate((e_t, v_d), axis=-1)
-            received = self._channel.transmit(np.concatenate((position, velocity, broadcast), axis=-1), [sim.rng(0)])
+        position, velocity = r.measured
+        e_t, v_d = r.broadcast()
         obs = observe(self._vehicles, s.pitch, s.yaw, s.body_velocity, position, velocity, g.distance, g.distance_rate,
-                      e_t, v_d, self._table, sim.obstacles, s.time, self.layout, self.sensor_range, received)[0]
+                      e_t, v_d, self._table, sim.obstacles, s.time, self.layout, self.sensor_range, r.received)[0]
         return {a: obs[self._index[a]] for a in self.agents}
 
     def expert_input(self):
-        """What an analytic formation controller sees now (``ExpertInput``, through the sensor
-        noise): the expert acts on the information the environment exposes."""
+        """What an analytic formation controller sees now: an ``ExpertInput`` (this tick's sensor
+        reading, the same one the observations are made of, and the guidance) or, behind an
+        acoustic link, every controlled vehicle's own delayed view (``rollout.ReceiverViews``;
+        run the expert through ``rollout.PerReceiverPolicy``). The expert acts on the
+        information the environment exposes."""
         return self._rollout.expert_input()
 
     def state(self) -> np.ndarray:
@@ -177,8 +163,6 @@ class EscortParallelEnv(ParallelEnv):
             field_seed = seed if seed is not None else int(self._sim.rng(0).integers(2**31))
             self._sim.set_obstacles(self.scenario.obstacles_for([field_seed]))
         self._rollout.reset(seed=seed)
-        if self._channel is not None:
-            self._channel.reset()
         self.agents = list(self.possible_agents)
         self._steps = 0
         self._history = History()

@@ -161,9 +161,14 @@ class SceneRenderer:
     """One persistent 3D figure for an environment's ``render()``; ``close()`` may be called twice.
 
     ``draw`` returns an (H, W, 3) uint8 frame (``rgb_array``) or shows the figure (``human``).
+    The artists are made once and only their data change per frame (as matplotlib's animation
+    does): clearing and redrawing the axes cost ~85 ms a frame, updating them a fraction.
+    Static obstacles are drawn once; moving ones are redrawn.
     """
 
     def __init__(self, edges: Array, human: bool = False, size: tuple[float, float] = (5.0, 5.0), dpi: int = 80) -> None:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
         self._plt = _pyplot()
         self.edges = np.asarray(edges)
         self.human = human
@@ -171,18 +176,37 @@ class SceneRenderer:
             self._plt.ion()
         self.fig = self._plt.figure(figsize=size, dpi=dpi)
         self.ax = self.fig.add_subplot(projection="3d")
+        self.ax.locator_params(nbins=4)  # tick labels are most of a 3D frame's drawing time
+        self._links = Line3DCollection(np.zeros((len(self.edges), 2, 3)), colors="tab:blue", linewidths=0.6)
+        self.ax.add_collection3d(self._links)
+        self._escorts = self.ax.scatter([], [], [], s=12, color="tab:blue")
+        self._hov = self.ax.scatter([], [], [], s=30, color="tab:red", marker="^")
+        self._waypoint = self.ax.scatter([], [], [], s=15, color="k", marker="x")
+        self._obstacle_artists: list = []
+        self._obstacles_static: ObstacleField | None = None
+
+    def _update_obstacles(self, obstacles: ObstacleField | None, time: float) -> None:
+        if obstacles is None or obstacles.num_slots == 0:
+            return
+        static = obstacles.speed_bound()[0] == 0.0
+        if static and self._obstacles_static is obstacles:  # the same static field: already drawn
+            return
+        for artist in self._obstacle_artists:
+            artist.remove()
+        before = set(self.ax.collections)
+        _draw_obstacles(self.ax, obstacles, 0, time)
+        self._obstacle_artists = [c for c in self.ax.collections if c not in before]
+        self._obstacles_static = obstacles if static else None
 
     def draw(self, hand_position: Array, waypoint: Array, obstacles: ObstacleField | None, time: float):
         if self.fig is None:
             raise ValueError("the renderer was closed")
-        ax, p = self.ax, hand_position
-        ax.cla()
-        _draw_obstacles(ax, obstacles, 0, float(time))
-        for a, b in self.edges:
-            ax.plot(*np.stack((p[a], p[b])).T, color="tab:blue", lw=0.6)
-        ax.scatter(*p[:-1].T, s=12, color="tab:blue")
-        ax.scatter(*p[-1], s=30, color="tab:red", marker="^")
-        ax.scatter(*waypoint, s=15, color="k", marker="x")
+        ax, p = self.ax, np.asarray(hand_position, dtype=float)
+        self._update_obstacles(obstacles, float(time))
+        self._links.set_segments(np.stack((p[self.edges[:, 0]], p[self.edges[:, 1]]), axis=1))
+        self._escorts._offsets3d = tuple(p[:-1].T)
+        self._hov._offsets3d = tuple(p[-1:].T)
+        self._waypoint._offsets3d = tuple(np.asarray(waypoint, dtype=float)[None].T)
         centre, span = p.mean(axis=0), max(float(np.ptp(p, axis=0).max()), 5.0)
         for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
             setter(c - span, c + span)

@@ -17,20 +17,20 @@ from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 import numpy as np
 
 from .core.adaptive import Gains
-from .core.disturbances import DisturbanceConfig
+from .core.disturbances import AcousticChannel, DisturbanceConfig
 from .core.formation import Formation
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput, ReconfigParams, Route
 from .core.metrics import MetricParams, episode_metrics
 from .core.planner import PlannerParams
 from .core.sim import Sim
-from .core.target import TargetAutopilot
+from .core.target import TargetAutopilot, desired_velocity
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
 
 Array = np.ndarray
 
-__all__ = ["FormationPolicy", "Rollout", "History", "run_scenario", "edge_errors"]
+__all__ = ["FormationPolicy", "Rollout", "History", "ReceiverViews", "PerReceiverPolicy", "run_scenario", "edge_errors"]
 
 
 class FormationPolicy(Protocol):
@@ -39,6 +39,64 @@ class FormationPolicy(Protocol):
     def reset(self, mask: Array | None = None) -> None: ...
 
     def act(self, obs: ExpertInput) -> Array: ...
+
+
+@dataclass(eq=False)
+class ReceiverViews:
+    """Every controlled vehicle's own view of the scene behind the acoustic link.
+
+    Attributes:
+        input: an ``ExpertInput`` of B·R rows, row b·R + r being receiver r's view of scene b:
+            its own measurements fresh, every other vehicle's hand position and velocity as last
+            received, the waypoint as the last received HOV position plus its broadcast e_t.
+            The formation schedule (d, ḋ), the waypoint's derivatives and the HOV's measured
+            acceleration are not delayed (slowly varying; a simplification).
+        complete: (B, R) whether receiver r has heard from every vehicle at least once; before
+            that its view would need invented values, and ``PerReceiverPolicy`` leaves it idle.
+    """
+
+    input: ExpertInput
+    complete: Array
+
+
+class PerReceiverPolicy:
+    """A centralised formation law run on board every controlled vehicle, on that vehicle's view.
+
+    The RG-SAPF law couples all vehicles (R⁺ solves for the whole framework), so under delayed,
+    lossy communication each vehicle runs its own copy on what it has received and applies its
+    own row (``ReceiverViews``). ``policy`` must be built for B·R scenes; ``act`` returns
+    (B, R, 3). A receiver whose view is not yet complete gets τ̄ = 0.
+    """
+
+    def __init__(self, policy: FormationPolicy, receivers: int) -> None:
+        self.policy = policy
+        self.receivers = int(receivers)
+        self.control_target = policy.control_target
+
+    def reset(self, mask: Array | None = None) -> None:
+        self.policy.reset(None if mask is None else np.repeat(np.asarray(mask), self.receivers))
+
+    def act(self, views: ReceiverViews) -> Array:
+        if not isinstance(views, ReceiverViews):
+            raise ValueError(f"PerReceiverPolicy acts on ReceiverViews (a Rollout with an acoustic link), got {type(views).__name__}")
+        R = self.receivers
+        tau = np.asarray(self.policy.act(views.input))
+        own = tau.reshape(-1, R, R, 3)[:, np.arange(R), np.arange(R)]  # (B, R, 3)
+        return np.where(views.complete[..., None], own, 0.0)
+
+    @property
+    def phi_hat(self) -> Array:
+        phi = np.asarray(self.policy.phi_hat)
+        R = self.receivers
+        return phi.reshape(-1, R, R, phi.shape[-1])[:, np.arange(R), np.arange(R)]
+
+    @property
+    def gains(self):
+        return getattr(self.policy, "gains", None)
+
+    @property
+    def planner_method(self):
+        return getattr(self.policy, "planner_method", None)
 
 
 @dataclass(eq=False)
@@ -82,6 +140,12 @@ class Rollout:
         self.autopilot = TargetAutopilot(gains, sim.num_scenes, dt)
         self.disturbances = disturbances or DisturbanceConfig()
         self.noise = self.disturbances.noise
+        link = self.disturbances.acoustic
+        self.channel = AcousticChannel(link) if link.active else None
+        #: the sensors' reading of (hand position, hand velocity) this control tick
+        self.measured: tuple[Array, Array] | None = None
+        #: what every receiver holds after the acoustic channel this tick (``AcousticChannel``)
+        self.received: tuple[Array, Array, Array] | None = None
         sim.set_current_field(self.disturbances.current)
         sim.set_actuator_lag(self.disturbances.actuator_lag)
         self._nominal_vehicles = [self._vehicle_params(sim, b=0, i=i) for i in range(sim.num_vehicles)]
@@ -113,18 +177,67 @@ class Rollout:
         self.policy.reset()
         self._hov_velocity = None
         self._hov_accel = None
+        if self.channel is not None:
+            self.channel.reset()
+        self._sense()
 
-    def expert_input(self) -> ExpertInput:
-        """What the formation policy sees: the state through ``noise``, and the guidance."""
+    def _sense(self) -> None:
+        """One sensor reading and one acoustic exchange per control tick, shared by every
+        consumer (the policy's input, the environments' observations)."""
+        sim, g = self.sim, self.guide
+        self.measured = self.noise.apply(sim.hand_position, sim.hand_velocity, [sim.rng(b) for b in range(sim.num_scenes)])
+        self.received = None
+        if self.channel is not None:
+            position, velocity = self.measured
+            e_t, v_d = self.broadcast()
+            message = np.zeros(position.shape[:2] + (12,))
+            message[..., 0:3], message[..., 3:6] = position, velocity
+            hov = self.formation.target_index
+            message[:, hov, 6:9], message[:, hov, 9:12] = e_t, v_d
+            self.received = self.channel.transmit(message, [sim.rng(b) for b in range(sim.num_scenes)])
+
+    def broadcast(self) -> tuple[Array, Array]:
+        """The HOV's broadcast: tracking error e_t = p_t − p_n and desired velocity v_d (B, 3)."""
+        sim, g, hov = self.sim, self.guide, self.formation.target_index
+        p, p_dot = sim.hand_position[:, hov], sim.hand_velocity[:, hov]
+        v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, self.autopilot.gains.k_t)
+        return g.waypoint - p, v_d
+
+    def expert_input(self) -> ExpertInput | ReceiverViews:
+        """What the formation policy sees this tick: the measured state and the guidance; behind
+        an acoustic link, every controlled vehicle's own view (``ReceiverViews``)."""
         s, g = self.sim.state, self.guide
-        position, velocity = self.noise.apply(self.sim.hand_position, self.sim.hand_velocity,
-                                              [self.sim.rng(b) for b in range(self.sim.num_scenes)])
-        return ExpertInput(
+        position, velocity = self.measured
+        fresh = ExpertInput(
             pitch=s.pitch, yaw=s.yaw, body_velocity=s.body_velocity, hand_position=position,
             hand_velocity=velocity, hand_length=self.sim.hand_length, waypoint=g.waypoint,
             waypoint_velocity=g.waypoint_velocity, waypoint_accel=g.waypoint_accel, distance=g.distance,
             distance_rate=g.distance_rate, dv_rate=g.dv_rate, target_accel=self._hov_accel,
         )
+        if self.received is None:
+            return fresh
+        return self._receiver_views(fresh)
+
+    def _receiver_views(self, fresh: ExpertInput) -> ReceiverViews:
+        held, _, ever = self.received
+        n, hov = self.sim.num_vehicles, self.formation.target_index
+        R = n if self.policy.control_target else n - 1
+        B = self.sim.num_scenes
+        rcv = np.arange(R)
+        view = held[:, rcv]  # (B, R, n, 12)
+
+        def per_receiver(a: Array | None) -> Array | None:
+            return None if a is None else np.repeat(a, R, axis=0)
+
+        waypoint = view[:, :, hov, 0:3] + view[:, :, hov, 6:9]
+        inp = dataclasses.replace(
+            fresh,
+            **{f.name: per_receiver(getattr(fresh, f.name)) for f in dataclasses.fields(fresh)},
+        )
+        inp.hand_position = view[..., 0:3].reshape(B * R, n, 3)
+        inp.hand_velocity = view[..., 3:6].reshape(B * R, n, 3)
+        inp.waypoint = waypoint.reshape(B * R, 3)
+        return ReceiverViews(input=inp, complete=np.all(ever[:, rcv], axis=-1))
 
     def step(self) -> None:
         """One control period under the policy (and the HOV's autopilot)."""
@@ -155,6 +268,7 @@ class Rollout:
         if self._hov_velocity is not None:
             self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
         self._hov_velocity = velocity
+        self._sense()
 
     def record(self, history: History) -> None:
         """Append the current state to ``history`` (what metrics and figures are computed from)."""
@@ -225,6 +339,10 @@ def run_scenario(scenario: "Scenario", make_policy: PolicyFactory, seeds: Sequen
     formation = cfg.build_formation()
     sim = Sim(len(seeds), cfg.initial_conditions(), cfg.sim, cfg.vehicle, scenario.obstacles_for(seeds))
     policy = make_policy(formation, len(seeds), cfg.sim.control_dt, cfg.sim.actuator_limits)
+    if scenario.disturbances.acoustic.active:
+        receivers = formation.num_vehicles if policy.control_target else formation.num_vehicles - 1
+        policy = PerReceiverPolicy(make_policy(formation, len(seeds) * receivers, cfg.sim.control_dt,
+                                               cfg.sim.actuator_limits), receivers)
     planner = scenario.planner
     method = getattr(policy, "planner_method", None)
     if method is not None and method != planner.method:

@@ -42,10 +42,10 @@ def _controller_view_finite(sim):
     yaw=arrays(np.float64, (2, 9), elements=st.floats(-1e3, 1e3)),
     eta=arrays(np.float64, (2, 9, 3), elements=st.floats(-1e3, 1e3)),
     tau=arrays(np.float64, (2, 9, 3), elements=floats),
-    integrator=st.sampled_from(["rk4", "semi_implicit"]),
+    integrator=st.sampled_from(["exact", "rk4", "semi_implicit"]),
 )
 def test_random_states_and_inputs_stay_finite(center, pitch, yaw, eta, tau, integrator):
-    sim = escort_env.make_sim(num_scenes=2, obstacles=OBSTACLES, sim={"integrator": integrator, "pitch_restoring": 1.0})
+    sim = escort_env.make_sim(num_scenes=2, obstacles=OBSTACLES, sim={"integrator": integrator, "pitch_restoring": 1.0 if integrator != "exact" else 0.0})
     sim.set_state(center, pitch, yaw, eta)
     for _ in range(3):
         state = sim.step(tau)
@@ -58,7 +58,7 @@ ADVERSARIAL_PITCH = [np.pi / 2, -np.pi / 2, np.pi, -np.pi, 3 * np.pi / 2, np.nex
 
 
 @pytest.mark.parametrize("pitch", ADVERSARIAL_PITCH)
-@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit"])
+@pytest.mark.parametrize("integrator", ["exact", "rk4", "semi_implicit"])
 def test_pitch_at_and_beyond_vertical(pitch, integrator, rng):
     sim = escort_env.make_sim(num_scenes=3, sim={"integrator": integrator})
     s = sim.reset(seed=0)

@@ -49,12 +49,16 @@ def test_render_modes():
 def test_many_renders_do_not_leak_figures():
     import matplotlib.pyplot as plt
 
-    env = make("spiral", False, render_mode="rgb_array", max_cycles=2000)
+    env = make("dynamic_obstacles", False, render_mode="rgb_array", max_cycles=300)
     env.reset(seed=0)
     before = len(plt.get_fignums())
-    for _ in range(200):
+    for _ in range(1000):
+        if not env.agents:
+            env.reset()
         env.step({a: env.action_space(a).sample() for a in env.agents})
-        env.render()
+        frame = env.render()
+        assert len(plt.get_fignums()) <= before + 1
+    assert frame.shape[2] == 3 and frame.dtype == np.uint8
     assert len(plt.get_fignums()) <= before + 1
     env.close()
     assert len(plt.get_fignums()) <= before
@@ -113,18 +117,31 @@ def test_bad_input_gets_clear_errors():
         escort_v0.parallel_env(render_mode="ascii")
 
 
-def test_expert_metrics_agree_with_the_core():
-    """The expert acting through the environment gives the metrics of the expert on the core."""
+@pytest.mark.parametrize("disturbances", [(), ("disturbances=pool", "disturbances.acoustic.delay=20", "disturbances.acoustic.dropout=0.3")])
+def test_expert_metrics_agree_with_the_core(disturbances):
+    """The expert acting through the environment (on its observations' measurements and, behind
+    an acoustic link, on every vehicle's delayed view) gives the metrics of the expert on the core."""
     from baselines import RGSAPFExpert
-    from escort_env.rollout import run_scenario
+    from escort_env.rollout import PerReceiverPolicy, run_scenario
     from escort_env.scenarios import make_scenario
 
     steps = 700
-    scenario = make_scenario("seamount").replace(duration=steps * 0.01)
-    core, _ = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [4])
+    scenario = make_scenario("seamount").replace(duration=steps * 0.01).with_overrides(list(disturbances))
+
+    class Normalised(RGSAPFExpert):
+        """The expert with its τ̄ rounded through the env's [-1, 1] action scale, as in the env."""
+
+        def act(self, obs):
+            return super().act(obs) / self.limits * self.limits
+
+    core, _ = run_scenario(scenario, lambda f, B, dt, l: Normalised(f, B, dt, "default", actuator_limits=l), [4])
     env = escort_v0.parallel_env(scenario=scenario, max_cycles=steps)
     env.reset(seed=4)
-    expert = RGSAPFExpert(env.formation, 1, 0.01, "default", actuator_limits=env.config.sim.actuator_limits)
+    m = len(env.possible_agents)
+    if disturbances:
+        expert = PerReceiverPolicy(RGSAPFExpert(env.formation, m, 0.01, "default", actuator_limits=env.config.sim.actuator_limits), m)
+    else:
+        expert = RGSAPFExpert(env.formation, 1, 0.01, "default", actuator_limits=env.config.sim.actuator_limits)
     limits = np.array(env.config.sim.actuator_limits)
     while env.agents:
         tau = expert.act(env.expert_input())[0] / limits
@@ -134,6 +151,8 @@ def test_expert_metrics_agree_with_the_core():
                 "target_path_length_m", "escort_path_length_m", "steps"):
         expected = core[0][key]
         assert (episode[key] is None) if expected is None else episode[key] == pytest.approx(expected, rel=1e-9, abs=1e-12), key
+    if disturbances:  # the delayed view costs accuracy but the expert still holds the formation
+        assert episode["formation_rmse_m"] < 1.0 and episode["collisions"] == 0
 
 
 def test_long_rollouts_are_deterministic_and_survive_pickling():

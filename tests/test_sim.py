@@ -16,7 +16,7 @@ def one_vehicle(params=None, vehicle=None, obstacles=(), num_scenes=1, **initial
     return Sim(num_scenes, init, params or SimParams(), vehicle, obstacles)
 
 
-@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit"])
+@pytest.mark.parametrize("integrator", ["exact", "rk4", "semi_implicit"])
 def test_zero_input_kinetic_energy_decreases_monotonically(rng, integrator):
     D = np.array([[0.5, 0.05, 0.0], [0.02, 0.05, 0.01], [0.0, 0.01, 0.8]])
     vehicles = [VehicleParams(), VehicleParams(damping=0.5 * (D + D.T))]
@@ -233,7 +233,7 @@ def test_packed_derivative_is_the_vehicle_model(rng):
     x = np.concatenate((rng.normal(size=(3, 9, 3)), rng.uniform(-1.3, 1.3, (3, 9, 1)), rng.uniform(-3, 3, (3, 9, 1)),
                         rng.normal(size=(3, 9, 3))), axis=-1)
     tau = rng.normal(size=(3, 9, 3))
-    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3))
+    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3), np.arange(3))
     eta = x[..., 5:8]
     external = np.zeros_like(eta)
     external[..., 1] = -1.5 * np.sin(x[..., 3])

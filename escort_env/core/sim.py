@@ -32,6 +32,7 @@ from typing import Sequence
 import numpy as np
 
 from .disturbances import CurrentField
+from .exact import ResponseCoefficients, gauss_legendre, response_coefficients
 from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
 from .obstacles import FAR_DISTANCE, Obstacle, ObstacleField
 
@@ -39,7 +40,7 @@ Array = np.ndarray
 
 __all__ = ["SimParams", "InitialConditions", "SimState", "Sim", "normalize_attitude", "INTEGRATORS"]
 
-INTEGRATORS = ("rk4", "semi_implicit")
+INTEGRATORS = ("exact", "rk4", "semi_implicit")
 
 #: |position| and |velocity| accepted by ``Sim.set_state`` [m, m/s or rad/s]: far beyond any
 #: scene, small enough that squared distances cannot overflow.
@@ -53,10 +54,16 @@ class SimParams:
 
     Attributes:
         control_dt: control period [s]; ``step`` holds τ̄ for this long.
-        substeps: physics substeps per control period; the default 1 ms substep resolves the
-            yaw channel's ≈ 40 ms time constant (I2 / D̄33, MATH §6).
-        integrator: ``"rk4"`` (classical Runge-Kutta) or ``"semi_implicit"`` (damping implicit,
-            kinematics with the updated velocity; one evaluation per substep).
+        substeps: physics substeps per control period: the instants at which contacts are
+            checked, and the steps of the substep integrators; the default 1 ms substep resolves
+            the yaw channel's ≈ 40 ms time constant (I2 / D̄33, MATH §6).
+        integrator: ``"exact"`` (default: the velocity dynamics and attitudes in closed form over
+            the whole period, the position by 4-point Gauss-Legendre quadrature, ``core.exact``;
+            scenes whose pitch may reach the envelope within the period, and every scene when
+            the model is nonlinear in the state — pitch restoring moment, a spatial current
+            field, non-diagonal damping — fall back to RK4 substeps), ``"rk4"`` (classical
+            Runge-Kutta substeps) or ``"semi_implicit"`` (damping implicit, kinematics with the
+            updated velocity; one evaluation per substep).
         actuator_limits: largest |surge force| [N], |pitch torque| [N·m], |yaw torque| [N·m].
         pitch_limit: pitch envelope [rad], below π/2 (80° by default: |1/cos θ| ≤ 5.8).
         pitch_restoring: hydrostatic restoring coefficient k [N·m] (weight × metacentric
@@ -67,7 +74,7 @@ class SimParams:
 
     control_dt: float = 0.01
     substeps: int = 10
-    integrator: str = "rk4"
+    integrator: str = "exact"
     actuator_limits: tuple[float, float, float] = (200.0, 20.0, 5.0)
     pitch_limit: float = float(np.deg2rad(80.0))
     pitch_restoring: float = 0.0
@@ -255,6 +262,8 @@ class Sim:
         self.inertia_diag = np.zeros((B, n, 3))
         self.damping = np.zeros((B, n, 3, 3))
         self.hand_length = np.zeros((B, n))
+        self._params_version = 0
+        self._exact_cache: dict = {}
         self.set_vehicle_params(vehicle if vehicle is not None else VehicleParams())
         self._pairs = np.triu_indices(n, k=1)
         self._rngs = [np.random.default_rng() for _ in range(B)]
@@ -283,6 +292,7 @@ class Sim:
         # Derived from the parameters once, not at every substep: M̄⁻¹D̄ (with a fast path when
         # every D̄ is diagonal, the paper's case) and (M̄ + h D̄)⁻¹ for the semi-implicit substep.
         h = self.params.physics_dt
+        self._params_version += 1
         self._damping_rate = self.damping / self.inertia_diag[..., None]
         off_diagonal = self.damping * (1.0 - np.eye(3))
         self._diagonal_damping = not np.any(off_diagonal)
@@ -480,46 +490,48 @@ class Sim:
     # per-call overhead, not arithmetic, is what the step costs.
     _C, _PITCH, _YAW, _ETA = slice(0, 3), 3, 4, slice(5, 8)
 
-    def _derivative(self, x: Array, accel_input: Array, time: Array) -> Array:
-        """ẋ of the packed state under the held input; ``accel_input`` is M̄⁻¹τ̄ (B, n, 3)."""
+    def _derivative(self, x: Array, accel_input: Array, time: Array, rows: Array) -> Array:
+        """ẋ of the packed state of scenes ``rows``; ``accel_input`` is M̄⁻¹τ̄ (b, n, 3)."""
         out = np.empty_like(x)
         pitch, yaw = x[..., 3], x[..., 4]
         eta = x[..., 5:8]
         surge = eta[..., 0]
         horizontal = surge * np.cos(pitch)
-        out[..., 0] = horizontal * np.cos(yaw)
+        out[..., 0] = horizontal * np.cos(yaw)  # eq. 3a
         out[..., 1] = horizontal * np.sin(yaw)
         out[..., 2] = surge * np.sin(pitch)
         if self._has_current:
-            out[..., 0:3] += self.current[:, None, :]
+            out[..., 0:3] += self.current[rows, None, :]
         if self.current_field is not None:
             out[..., 0:3] += self.current_field.velocity(x[..., 0:3], time)
         out[..., 3:5] = eta[..., 1:3]
         if self._diagonal_damping:
-            out[..., 5:8] = accel_input - self._damping_rate_diag * eta
+            out[..., 5:8] = accel_input - self._damping_rate_diag[rows] * eta  # eq. 3b
         else:
-            D = self._damping_rate
+            D = self._damping_rate[rows]
             out[..., 5:8] = accel_input - (
                 D[..., :, 0] * eta[..., 0, None] + D[..., :, 1] * eta[..., 1, None] + D[..., :, 2] * eta[..., 2, None]
             )
         if self.params.pitch_restoring > 0:
-            out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[..., 1]
+            out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[rows, :, 1]
         return out
 
-    def _rk4(self, x: Array, accel_input: Array, h: float, time: Array) -> Array:
-        k1 = self._derivative(x, accel_input, time)
-        k2 = self._derivative(x + (0.5 * h) * k1, accel_input, time + 0.5 * h)
-        k3 = self._derivative(x + (0.5 * h) * k2, accel_input, time + 0.5 * h)
-        k4 = self._derivative(x + h * k3, accel_input, time + h)
+    def _rk4(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array, rows: Array) -> Array:
+        """One RK4 substep; ``accel`` is M̄⁻¹τ̄ at the substep's start, middle and end."""
+        k1 = self._derivative(x, accel[0], time, rows)
+        k2 = self._derivative(x + (0.5 * h) * k1, accel[1], time + 0.5 * h, rows)
+        k3 = self._derivative(x + (0.5 * h) * k2, accel[1], time + 0.5 * h, rows)
+        k4 = self._derivative(x + h * k3, accel[2], time + h, rows)
         return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-    def _semi_implicit(self, x: Array, accel_input: Array, h: float, time: Array) -> Array:
+    def _semi_implicit(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array, rows: Array) -> Array:
         # (M̄ + hD̄) η⁺ = M̄ η + h (τ̄ + τ_ext): damping implicit, unconditionally stable;
         # then the pose with the new velocity.
-        rhs = self.inertia_diag * (x[..., 5:8] + h * accel_input)
+        inertia = self.inertia_diag[rows]
+        rhs = inertia * (x[..., 5:8] + h * accel[1])
         if self.params.pitch_restoring > 0:
             rhs[..., 1] -= h * self.params.pitch_restoring * np.sin(x[..., 3])
-        inv = self._implicit_inverse
+        inv = self._implicit_inverse[rows]
         out = np.empty_like(x)
         eta = out[..., 5:8]
         eta[...] = inv[..., :, 0] * rhs[..., 0, None] + inv[..., :, 1] * rhs[..., 1, None] + inv[..., :, 2] * rhs[..., 2, None]
@@ -530,10 +542,140 @@ class Sim:
         out[..., 1] = x[..., 1] + h * horizontal * np.sin(out[..., 4])
         out[..., 2] = x[..., 2] + h * eta[..., 0] * np.sin(out[..., 3])
         if self._has_current:
-            out[..., 0:3] += h * self.current[:, None, :]
+            out[..., 0:3] += h * self.current[rows, None, :]
         if self.current_field is not None:
             out[..., 0:3] += h * self.current_field.velocity(x[..., 0:3], time)
         return out
+
+    def _applied_at(self, tau: Array, applied0: Array, offset: float) -> Array:
+        """τ̄ actually applied ``offset`` seconds into the step: exact first-order lag, or τ̄."""
+        if self.actuator_lag > 0:
+            return tau + (applied0 - tau) * np.exp(-offset / self.actuator_lag)
+        return tau
+
+    def _substep_path(self, rows: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
+        """RK4 or semi-implicit substeps for scenes ``rows``: end state (b, n, 8), pitch-limited
+        flags (b, n) and the centres at every substep instant."""
+        s = self.state
+        h = self.params.physics_dt
+        advance = self._semi_implicit if self.params.integrator == "semi_implicit" else self._rk4
+        x = np.concatenate((s.center[rows], s.pitch[rows, :, None], s.yaw[rows, :, None], s.body_velocity[rows]), axis=-1)
+        inertia = self.inertia_diag[rows]
+        t0 = s.time[rows]
+        limited = np.zeros(x.shape[:2], dtype=bool)
+        centers = []
+        for k in range(self.params.substeps):
+            accel = tuple(self._applied_at(tau, applied0, (k + f) * h) / inertia for f in (0.0, 0.5, 1.0))
+            x = advance(x, accel, h, t0 + k * h, rows)
+            limited |= self._project_pitch(x)
+            centers.append(x[..., 0:3])
+        return x, limited, centers
+
+    # ------------------------------------------------------------------ exact integrator
+    #: Gauss-Legendre points for the position integral of the exact path: per control period,
+    #: and per substep where the pitch envelope makes the motion piecewise.
+    _QUADRATURE = 4
+    _SUBSTEP_QUADRATURE = 2
+
+    def _exact_applicable(self) -> bool:
+        """The closed form needs linear velocity dynamics and a position-independent current."""
+        return (
+            self.params.integrator == "exact"
+            and self._diagonal_damping
+            and self.params.pitch_restoring == 0.0
+            and self.current_field is None
+        )
+
+    def _exact_coefficients(self, length: float, order: int) -> tuple[ResponseCoefficients, Array]:
+        # Cached per parameter set: the closed form's coefficients at the quadrature nodes and
+        # the interval's end depend only on the damping rates, the lag and the interval.
+        key = (self.actuator_lag, self._params_version, length, order)
+        cached = self._exact_cache.get((length, order))
+        if cached is None or cached[0] != key:
+            nodes, weights = gauss_legendre(order, length)
+            coeffs = response_coefficients(self._damping_rate_diag, self.actuator_lag, np.append(nodes, length))
+            cached = self._exact_cache[(length, order)] = (key, coeffs, weights)
+        return cached[1], cached[2]
+
+    @staticmethod
+    def _exact_rates(c: ResponseCoefficients, rows: Array | slice, a_c: Array, a_0: Array, eta0: Array) -> tuple[Array, Array]:
+        """η at the instants (b, n, 3, G) and the pitch/yaw increments (b, n, 2, G)."""
+        eta = eta0[..., None] * c.decay[rows] + a_c[..., None] * c.p1[rows]
+        angle = eta0[..., 1:3, None] * c.p1[rows, :, 1:3] + a_c[..., 1:3, None] * c.p2[rows, :, 1:3]
+        if c.r is not None:
+            gap = (a_0 - a_c)[..., None]
+            eta = eta + gap * c.r[rows]
+            angle = angle + gap[..., 1:3, :] * c.big_r[rows, :, 1:3]
+        return eta, angle
+
+    @staticmethod
+    def _kinematics(pitch: Array, yaw: Array, eta: Array, angle: Array, weights: Array) -> Array:
+        """Weighted samples of ċ − current (eq. 3a) at the nodes: (b, n, G, 3) [m]."""
+        th = pitch[..., None] + angle[..., 0, :]
+        ps = yaw[..., None] + angle[..., 1, :]
+        weighted_surge = eta[..., 0, :] * weights
+        horizontal = weighted_surge * np.cos(th)
+        return np.stack((horizontal * np.cos(ps), horizontal * np.sin(ps), weighted_surge * np.sin(th)), axis=-1)
+
+    def _exact_interval(self, c: ResponseCoefficients, weights: Array, rows: Array | slice, center: Array, pitch: Array,
+                        yaw: Array, eta0: Array, a_c: Array, a_0: Array, length: float) -> tuple[Array, Array, Array, Array]:
+        """(center, pitch, yaw, η) after one interval of the closed form (eq. 3 under a held τ̄)."""
+        G = len(weights)
+        rates, angle = self._exact_rates(c, rows, a_c, a_0, eta0)
+        center = center + self._kinematics(pitch, yaw, rates[..., :G], angle[..., :G], weights).sum(axis=-2)
+        if self._has_current:
+            center = center + self.current[rows, None, :] * length
+        return center, pitch + angle[..., 0, G], yaw + angle[..., 1, G], rates[..., G]
+
+    def _rate_bound(self, a_c: Array, a_0: Array, eta0: Array) -> Array:
+        """max over the period of |η| per channel (b, n, 3): η stays in the hull of η₀ and a/d
+        (the applied input moves monotonically from a₀ to a_c)."""
+        d = self._damping_rate_diag
+        T = self.params.control_dt
+        demand = np.maximum(np.abs(a_c), np.abs(a_0))
+        damped = d > 0
+        hull = np.maximum(np.abs(eta0), demand / np.where(damped, d, 1.0))
+        return np.where(damped, hull, np.abs(eta0) + T * demand)
+
+    def _exact_centers_at(self, rows: Array, a_c: Array, a_0: Array, instants: Array) -> list[Array]:
+        """Centres at the given instants of the period (for contact checks), composite Gauss."""
+        s = self.state
+        nodes, weights = gauss_legendre(self._SUBSTEP_QUADRATURE, 1.0)
+        starts = np.concatenate(([0.0], instants[:-1]))
+        lengths = instants - starts
+        points = (starts[:, None] + lengths[:, None] * nodes).ravel()
+        coeffs = response_coefficients(self._damping_rate_diag[rows], self.actuator_lag, points)
+        eta, angle = self._exact_rates(coeffs, slice(None), a_c, a_0, s.body_velocity[rows])
+        samples = self._kinematics(s.pitch[rows], s.yaw[rows], eta, angle, (lengths[:, None] * weights).ravel())
+        steps = samples.reshape(*samples.shape[:2], len(instants), len(nodes), 3).sum(axis=-2)
+        current = self.current[rows, None, :] if self._has_current else 0.0
+        path = s.center[rows][..., None, :] + np.cumsum(steps, axis=-2)
+        return [path[..., k, :] + current * instants[k] for k in range(len(instants))]
+
+    def _exact_substeps(self, rows: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
+        """The closed form substep by substep with the pitch envelope projected after each (the
+        envelope makes the motion piecewise); returns what ``_substep_path`` does."""
+        s = self.state
+        h = self.params.physics_dt
+        coeffs, weights = self._exact_coefficients(h, self._SUBSTEP_QUADRATURE)
+        inertia = self.inertia_diag[rows]
+        center, pitch, yaw, eta = s.center[rows], s.pitch[rows], s.yaw[rows], s.body_velocity[rows]
+        limit = self.params.pitch_limit
+        limited = np.zeros(pitch.shape, dtype=bool)
+        a_c = tau / inertia
+        centers = []
+        for k in range(self.params.substeps):
+            a_0 = self._applied_at(tau, applied0, k * h) / inertia
+            center, pitch, yaw, eta = self._exact_interval(coeffs, weights, rows, center, pitch, yaw, eta, a_c, a_0, h)
+            over = np.abs(pitch) > limit
+            if np.any(over):  # the projection of _project_pitch
+                eta = eta.copy()
+                eta[..., 1] = np.where(over & (eta[..., 1] * pitch > 0), 0.0, eta[..., 1])
+                pitch = np.clip(pitch, -limit, limit)
+                limited |= over
+            centers.append(center)
+        x = np.concatenate((center, pitch[..., None], yaw[..., None], eta), axis=-1)
+        return x, limited, centers
 
     def _project_pitch(self, x: Array) -> Array:
         """Enforce |θ| ≤ pitch_limit in place; returns where it acted (B, n)."""
@@ -575,29 +717,30 @@ class Sim:
             hit[rows, j[pairs]] = True
         return hit, gap
 
-    def _contacts_during_step(self, centers: list[Array], times: list[Array]) -> tuple[Array, Array, Array]:
+    def _contacts_during_step(self, end: Array, travel: Array, intermediate) -> tuple[Array, Array, Array]:
         """Contacts at every substep instant, checked exactly only where one is possible.
 
-        Signed distances are 1-Lipschitz, so at substep k a vehicle's clearance is at least its
-        clearance at the end minus the chord length it travelled from k to the end (plus what
-        the obstacle moved). Where that bound stays positive for every substep no contact can
-        have happened, and the per-substep queries are skipped; elsewhere they are all run.
+        Signed distances are 1-Lipschitz, so at any instant of the step a vehicle's clearance is
+        at least its clearance at the end minus the path length ``travel`` (B, n) it covered in
+        the step (plus what the obstacle moved). Where that bound stays positive no contact can
+        have happened and the per-substep queries are skipped; elsewhere ``intermediate()``
+        gives the centres at the earlier substep instants and they are all checked.
         """
-        end = centers[-1]
-        obstacle_contact, clearance = self._obstacle_clearance(end, times[-1])
+        time = self.state.time + self.params.control_dt
+        obstacle_contact, clearance = self._obstacle_clearance(end, time)
         vehicle_contact, gap = self._vehicle_gaps(end)
-        if len(centers) == 1:
+        K = self.params.substeps
+        if K == 1:
             return obstacle_contact, vehicle_contact, clearance
-        chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip(centers[:-1], centers[1:])]
-        travel = np.sum(chords, axis=0)  # (B, n), ≥ distance from any substep to the end
         obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
         near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
         i, j = self._pairs
         near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
         if near_obstacle or near_vehicle:
-            for center, time in zip(centers[:-1], times[:-1]):
+            h = self.params.physics_dt
+            for k, center in enumerate(intermediate()):
                 if near_obstacle:
-                    obstacle_contact |= self._obstacle_clearance(center, time)[0]
+                    obstacle_contact |= self._obstacle_clearance(center, self.state.time + (k + 1) * h)[0]
                 if near_vehicle:
                     vehicle_contact |= self._vehicle_gaps(center)[0]
         return obstacle_contact, vehicle_contact, clearance
@@ -606,38 +749,71 @@ class Sim:
         """Advance every scene by one control period under the held input ``tau_bar`` (B, n, 3)."""
         tau = np.clip(self.validate_input(tau_bar), -self._limits, self._limits)
         s = self.state
-        h = self.params.physics_dt
-        advance = self._rk4 if self.params.integrator == "rk4" else self._semi_implicit
-        x = np.concatenate((s.center, s.pitch[..., None], s.yaw[..., None], s.body_velocity), axis=-1)
-        pitch_limited = np.zeros_like(s.pitch_limited)
-        applied = tau
-        if self.actuator_lag > 0:
-            # first-order lag, exact over each substep with the command held
-            decay = np.exp(-h / self.actuator_lag)
-            applied = s.applied_input
-        accel_input = tau / self.inertia_diag
-        centers, times = [], []
-        for k in range(self.params.substeps):
-            if self.actuator_lag > 0:
-                applied = tau + (applied - tau) * decay
-                accel_input = applied / self.inertia_diag
-            x = advance(x, accel_input, h, s.time + k * h)
-            pitch_limited |= self._project_pitch(x)
-            centers.append(x[..., 0:3])
-            times.append(s.time + (k + 1) * h)
-        obstacle_contact, vehicle_contact, clearance = self._contacts_during_step(centers, times)
+        T = self.params.control_dt
+        K = self.params.substeps
+        B = self.num_scenes
+        applied0 = s.applied_input if self.actuator_lag > 0 else tau
+        inertia = self.inertia_diag
+        exact = np.zeros(B, dtype=bool)
+        if self._exact_applicable():
+            a_c, a_0 = tau / inertia, applied0 / inertia
+            bound = self._rate_bound(a_c, a_0, s.body_velocity)
+            # Where the pitch may reach its envelope within the period, the envelope's
+            # projection makes the motion piecewise: those scenes go substep by substep.
+            exact = ~np.any(np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit, axis=-1)
+        center = np.empty_like(s.center)
+        pitch = np.empty_like(s.pitch)
+        yaw = np.empty_like(s.yaw)
+        eta = np.empty_like(s.body_velocity)
+        limited = np.zeros_like(s.pitch_limited)
+        travel = np.zeros(s.pitch.shape)
+        substep_centers: dict[str, list[Array]] = {}
+        if np.any(exact):
+            rows = np.flatnonzero(exact)
+            sel = slice(None) if len(rows) == B else rows
+            coeffs, weights = self._exact_coefficients(T, self._QUADRATURE)
+            ac, a0 = a_c[sel], a_0[sel]
+            center[sel], pitch[sel], yaw[sel], eta[sel] = self._exact_interval(
+                coeffs, weights, sel, s.center[sel], s.pitch[sel], s.yaw[sel], s.body_velocity[sel], ac, a0, T)
+            speed = np.sqrt(np.sum(self.current[sel] ** 2, axis=-1)) if self._has_current else np.zeros(len(rows))
+            travel[sel] = T * (bound[sel][..., 0] + speed[:, None])
+            substep_centers["exact"] = rows, ac, a0
+        if not np.all(exact):
+            rows = np.flatnonzero(~exact)
+            path = self._exact_substeps if self._exact_applicable() else self._substep_path
+            x, lim, centers = path(rows, tau[rows], applied0[rows])
+            center[rows], pitch[rows], yaw[rows], eta[rows] = x[..., 0:3], x[..., 3], x[..., 4], x[..., 5:8]
+            limited[rows] = lim
+            chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center[rows]] + centers[:-1], centers)]
+            travel[rows] = np.sum(chords, axis=0)
+            substep_centers["substep"] = rows, centers
+
+        def intermediate() -> list[Array]:
+            out = [center.copy() for _ in range(K - 1)]
+            if "exact" in substep_centers:
+                rows, ac, a0 = substep_centers["exact"]
+                instants = np.arange(1, K) * self.params.physics_dt
+                for k, c in enumerate(self._exact_centers_at(rows, ac, a0, instants)):
+                    out[k][rows] = c
+            if "substep" in substep_centers:
+                rows, centers = substep_centers["substep"]
+                for k in range(K - 1):
+                    out[k][rows] = centers[k]
+            return out
+
+        obstacle_contact, vehicle_contact, clearance = self._contacts_during_step(center, travel, intermediate)
         any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
         self.state = SimState(
-            time=s.time + self.params.control_dt,
+            time=s.time + T,
             steps=s.steps + 1,
-            center=x[..., 0:3].copy(),
-            pitch=x[..., 3].copy(),
-            yaw=wrap_angle(x[..., 4]),
-            body_velocity=x[..., 5:8].copy(),
-            applied_input=applied,
+            center=center,
+            pitch=pitch,
+            yaw=wrap_angle(yaw),
+            body_velocity=eta,
+            applied_input=self._applied_at(tau, applied0, T),
             obstacle_contact=obstacle_contact,
             vehicle_contact=vehicle_contact,
-            pitch_limited=pitch_limited,
+            pitch_limited=limited,
             obstacle_clearance=clearance,
             collision_count=s.collision_count + any_contact,
         )
