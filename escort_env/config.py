@@ -256,7 +256,13 @@ def parse_override(item: str) -> tuple[str, Any]:
     if "=" not in item:
         raise ValueError(f"override {item!r} must look like key=value (e.g. sim.control_dt=0.002)")
     key, raw = item.split("=", 1)
-    return key.strip(), yaml.safe_load(raw)
+    value = yaml.safe_load(raw)
+    if isinstance(value, str):
+        try:  # YAML 1.1 reads "1e-3" (no dot in the mantissa) as a string
+            value = float(value)
+        except ValueError:
+            pass
+    return key.strip(), value
 
 
 def with_overrides(cfg: EscortConfig, overrides: Mapping[str, Any] | Sequence[str]) -> EscortConfig:

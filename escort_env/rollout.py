@@ -48,7 +48,9 @@ class ReceiverViews:
     Attributes:
         input: an ``ExpertInput`` of B·R rows, row b·R + r being receiver r's view of scene b:
             its own measurements fresh, every other vehicle's hand position and velocity as last
-            received, the waypoint as the last received HOV position plus its broadcast e_t.
+            received, the position extrapolated to now by the message's age (dead reckoning:
+            messages carry their send time), the waypoint as the HOV's (extrapolated) position
+            plus its broadcast e_t.
             The formation schedule (d, ḋ), the waypoint's derivatives and the HOV's measured
             acceleration are not delayed (slowly varying; a simplification).
         complete: (B, R) whether receiver r has heard from every vehicle at least once; before
@@ -146,6 +148,8 @@ class Rollout:
         self.measured: tuple[Array, Array] | None = None
         #: what every receiver holds after the acoustic channel this tick (``AcousticChannel``)
         self.received: tuple[Array, Array, Array] | None = None
+        #: whether ``ReceiverViews`` extrapolate held messages to now (p + age · ṗ)
+        self.extrapolate = True
         sim.set_current_field(self.disturbances.current)
         sim.set_actuator_lag(self.disturbances.actuator_lag)
         self._nominal_vehicles = [self._vehicle_params(sim, b=0, i=i) for i in range(sim.num_vehicles)]
@@ -234,8 +238,14 @@ class Rollout:
             fresh,
             **{f.name: per_receiver(getattr(fresh, f.name)) for f in dataclasses.fields(fresh)},
         )
-        inp.hand_position = view[..., 0:3].reshape(B * R, n, 3)
-        inp.hand_velocity = view[..., 3:6].reshape(B * R, n, 3)
+        position, velocity = view[..., 0:3], view[..., 3:6]
+        if self.extrapolate:
+            # dead reckoning: a held message's age is known (messages carry their send time)
+            age = self.channel.age[:, rcv][..., None] * self.sim.params.control_dt
+            position = position + age * velocity
+            waypoint = waypoint + age[:, :, hov] * view[:, :, hov, 3:6]
+        inp.hand_position = position.reshape(B * R, n, 3)
+        inp.hand_velocity = velocity.reshape(B * R, n, 3)
         inp.waypoint = waypoint.reshape(B * R, 3)
         return ReceiverViews(input=inp, complete=np.all(ever[:, rcv], axis=-1))
 

@@ -92,3 +92,10 @@ def test_config_builds_a_sim():
     sim = escort_env.make_sim(formation={"name": "triangle"}, num_scenes=4)
     assert sim.num_vehicles == 3 and sim.num_scenes == 4
     assert to_dict(make_config())["sim"]["control_dt"] == 0.01
+
+
+def test_overrides_read_exponent_numbers_as_numbers():
+    from escort_env.config import parse_override
+
+    assert parse_override("disturbances.acoustic.dropout=1e-3") == ("disturbances.acoustic.dropout", 1e-3)
+    assert parse_override("name=spiral") == ("name", "spiral")

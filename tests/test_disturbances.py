@@ -115,15 +115,23 @@ def test_presets_and_errors():
     assert set(DISTURBANCE_PRESETS) == {"none", "pool", "realistic"}
 
 
-def test_expert_under_realistic_disturbances_stays_safe():
-    """No collision and nothing non-finite. The formation suffers: max edge error after settling
-    on the seamount's first 30 s is 2.1 m and 8.3 m (seeds 0, 1); one disturbance at a time it is
-    0.02 m (current), 0.4 m (noise), 0.02 m (mismatch) and 14.4 / 5.6 m (the 0.1 s thruster lag,
-    which the high-gain eq. 46 does not tolerate) — the room a learned residual has to win."""
-    scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
-    metrics, arrays = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [0, 1])
+def test_expert_on_delayed_views_keeps_the_formation_by_dead_reckoning():
+    """Every vehicle runs eq. 46 on its own view, 0.2 s late: extrapolating each held message by
+    its age keeps the formation RMSE below 0.15 m (without it: 8 m on seed 1, with collisions).
+    With 10 % of the messages lost as well, the copies' views differ by millimetres, eq. 46's R⁺
+    (a global solve) turns that into growing edge errors and the formation is lost (README)."""
+    scenario = make_scenario("seamount").replace(duration=30.0).with_overrides(["disturbances.acoustic.delay=20"])
+    metrics, _ = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [0, 1])
     for m in metrics:
-        assert m["collisions"] == 0
+        assert m["collisions"] == 0 and m["formation_rmse_m"] < 0.15
+
+
+def test_expert_under_the_realistic_preset_stays_finite():
+    """Under everything at once (current, noise, mismatch, 0.1 s thruster lag, the acoustic link)
+    the high-gain eq. 46 loses the formation (README, Disturbances): a finding, the room a learned
+    residual has to win. The simulation must stay finite all the same."""
+    scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
+    _, arrays = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [0, 1])
     assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")
     env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=20)
     obs, _ = env.reset(seed=0)
@@ -137,6 +145,8 @@ def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_maske
     rng = [np.random.default_rng(0)]
     for k in range(10):
         held, arrived, known = channel.transmit(np.full((1, 2, 1), float(k)), rng)
+        if k >= 3:
+            assert channel.age[0, 0, 1] == 3 and channel.age[0, 0, 0] == 0  # messages carry their age
         if k < 3:
             assert not arrived[0, 0, 1] and not known[0, 0, 1] and held[0, 0, 1, 0] == 0.0
         else:

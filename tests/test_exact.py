@@ -48,11 +48,12 @@ def test_coefficients_broadcast_over_scenes_vehicles_and_channels():
     assert response_coefficients(np.ones((1, 1, 3)), 0.0, np.array([0.01])).r is None
 
 
-def _pair(rng, lag=0.0, current=(0.0, 0.0, 0.0), B=6):
+def _pair(rng, lag=0.0, current=(0.0, 0.0, 0.0), B=6, field=None):
     sims = []
     for integrator, substeps in (("exact", 10), ("rk4", 200)):
         sim = escort_env.make_sim(num_scenes=B, sim={"integrator": integrator, "substeps": substeps, "current": current})
         sim.set_actuator_lag(lag)
+        sim.set_current_field(field)
         sims.append(sim)
     state = sims[0].reset(seed=3)
     eta = rng.normal(size=(B, 9, 3)) * np.array([1.0, 0.3, 1.0])
@@ -73,6 +74,20 @@ def test_exact_steps_match_fine_rk4(rng, lag, current):
     np.testing.assert_allclose(a.pitch, b.pitch, atol=1e-11)
     np.testing.assert_allclose(np.cos(a.yaw - b.yaw), 1.0, atol=1e-18)
     np.testing.assert_allclose(a.applied_input, b.applied_input, rtol=1e-12)
+
+
+def test_exact_steps_under_the_realistic_current_field_match_fine_rk4(rng):
+    """Gust, shear and a vortex: the Gauss rule on the Hermite path stays within 1e-8 m of fine RK4."""
+    from escort_env.core.disturbances import CurrentField
+
+    field = CurrentField(uniform=(0.15, 0.1, 0.0), gust=(0.1, 0.05, 0.0), gust_frequency=0.5, shear=0.005,
+                         shear_depth=30.0, vortex_strength=20.0, vortex_center=(0.0, 0.0, 0.0), vortex_core=5.0)
+    exact, fine = _pair(rng, lag=0.1, field=field)
+    for _ in range(100):
+        tau = rng.uniform(-1, 1, (6, 9, 3)) * np.array([100.0, 2.0, 1.0])
+        a, b = exact.step(tau), fine.step(tau)
+    np.testing.assert_allclose(a.center, b.center, atol=1e-8)
+    np.testing.assert_allclose(a.body_velocity, b.body_velocity, atol=1e-10)
 
 
 def test_scenes_near_the_pitch_envelope_take_exact_substeps_alone(rng):
@@ -112,4 +127,7 @@ def test_exact_contacts_are_checked_at_the_substep_instants():
 def test_fallbacks_where_the_model_is_nonlinear():
     sim = escort_env.make_sim(num_scenes=1, sim={"pitch_restoring": 1.0})
     assert not sim._exact_applicable()
+    D = np.diag([4.0, 1.0, 0.8])
+    D[0, 1] = 0.1
+    assert not escort_env.make_sim(num_scenes=1, vehicle=escort_env.VehicleParams(damping=D))._exact_applicable()
     assert escort_env.make_sim(num_scenes=1)._exact_applicable()

@@ -111,11 +111,12 @@ class CurrentField:
     def velocity(self, position: Array, time: Array) -> Array:
         """c at positions (B, n, 3) and per-scene times (B,), shape (B, n, 3)."""
         position = np.asarray(position, dtype=float)
-        out = np.broadcast_to(np.array(self.uniform), position.shape).copy()
+        out = np.zeros(position.shape)
+        out += self.uniform
         if any(self.gust):
-            out += np.array(self.gust) * np.sin(self.gust_frequency * np.asarray(time, dtype=float))[:, None, None]
+            out += np.multiply.outer(np.sin(self.gust_frequency * np.asarray(time, dtype=float)), self.gust)[:, None, :]
         if self.shear:
-            out += self.shear * (position[..., 2:3] - self.shear_depth) * np.array(self.shear_direction)
+            out += (self.shear * (position[..., 2:3] - self.shear_depth)) * self.shear_direction
         if self.vortex_strength:
             dx = position[..., 0] - self.vortex_center[0]
             dy = position[..., 1] - self.vortex_center[1]
@@ -208,6 +209,11 @@ class AcousticChannel:
 
     def reset(self) -> None:
         self._sent, self._held, self._ever = [], None, None
+        self.age: Array | None = None
+
+    #: ages [control periods] of the held messages (B, n, n) after the last ``transmit``
+    #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
+    age: Array | None = None
 
     def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> tuple[Array, Array, Array]:
         B, n, m = message.shape
@@ -216,6 +222,7 @@ class AcousticChannel:
         if self._held is None:
             self._held = np.zeros((B, n, n, m))
             self._ever = np.zeros((B, n, n), dtype=bool)
+            self.age = np.zeros((B, n, n), dtype=np.int64)
         arrived = np.zeros((B, n, n), dtype=bool)
         if len(self._sent) > self.link.delay:  # something sent `delay` periods ago is due now
             arrived[:] = True
@@ -224,6 +231,8 @@ class AcousticChannel:
             due = self._sent[0][:, None, :, :]  # (B, 1, n, m): sender j's message, for every receiver
             self._held = np.where(arrived[..., None], due, self._held)
         eye = np.eye(n, dtype=bool)
+        self.age = np.where(arrived, self.link.delay, self.age + 1)
+        self.age[:, eye] = 0
         arrived |= eye  # a vehicle always knows its own state
         self._ever |= arrived
         held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)

@@ -59,9 +59,10 @@ class SimParams:
             the yaw channel's ≈ 40 ms time constant (I2 / D̄33, MATH §6).
         integrator: ``"exact"`` (default: the velocity dynamics and attitudes in closed form over
             the whole period, the position by 4-point Gauss-Legendre quadrature, ``core.exact``;
-            scenes whose pitch may reach the envelope within the period, and every scene when
-            the model is nonlinear in the state — pitch restoring moment, a spatial current
-            field, non-diagonal damping — fall back to RK4 substeps), ``"rk4"`` (classical
+            a current field by the same rule along the path's Hermite interpolant; scenes whose pitch may reach the envelope
+            within the period go substep by substep with the same closed form, and every scene
+            falls back to RK4 substeps when the velocity dynamics are nonlinear — a pitch
+            restoring moment, non-diagonal damping), ``"rk4"`` (classical
             Runge-Kutta substeps) or ``"semi_implicit"`` (damping implicit, kinematics with the
             updated velocity; one evaluation per substep).
         actuator_limits: largest |surge force| [N], |pitch torque| [N·m], |yaw torque| [N·m].
@@ -578,13 +579,8 @@ class Sim:
     _SUBSTEP_QUADRATURE = 2
 
     def _exact_applicable(self) -> bool:
-        """The closed form needs linear velocity dynamics and a position-independent current."""
-        return (
-            self.params.integrator == "exact"
-            and self._diagonal_damping
-            and self.params.pitch_restoring == 0.0
-            and self.current_field is None
-        )
+        """The closed form needs linear velocity dynamics (diagonal damping, no restoring moment)."""
+        return self.params.integrator == "exact" and self._diagonal_damping and self.params.pitch_restoring == 0.0
 
     def _exact_coefficients(self, length: float, order: int) -> tuple[ResponseCoefficients, Array]:
         # Cached per parameter set: the closed form's coefficients at the quadrature nodes and
@@ -618,14 +614,46 @@ class Sim:
         return np.stack((horizontal * np.cos(ps), horizontal * np.sin(ps), weighted_surge * np.sin(th)), axis=-1)
 
     def _exact_interval(self, c: ResponseCoefficients, weights: Array, rows: Array | slice, center: Array, pitch: Array,
-                        yaw: Array, eta0: Array, a_c: Array, a_0: Array, length: float) -> tuple[Array, Array, Array, Array]:
-        """(center, pitch, yaw, η) after one interval of the closed form (eq. 3 under a held τ̄)."""
+                        yaw: Array, eta0: Array, a_c: Array, a_0: Array, length: float, time: Array,
+                        coarse_field: bool = False):
+        """(center, pitch, yaw, η, field) after one interval of the closed form (eq. 3 under a
+        held τ̄). A current field is integrated by the same Gauss rule, sampled along the cubic
+        Hermite interpolant of the path between the start and the predicted end (error O(T⁴));
+        ``field`` is then the field's sampled speed bound (b, n) and mean velocity (b, n, 3).
+        ``coarse_field``: the trapezoidal rule from the start to the predicted end instead (for
+        1 ms substeps, where its O(h³) error per substep is below 1e-9 m)."""
         G = len(weights)
         rates, angle = self._exact_rates(c, rows, a_c, a_0, eta0)
+        start = center
         center = center + self._kinematics(pitch, yaw, rates[..., :G], angle[..., :G], weights).sum(axis=-2)
         if self._has_current:
             center = center + self.current[rows, None, :] * length
-        return center, pitch + angle[..., 0, G], yaw + angle[..., 1, G], rates[..., G]
+        end_pitch, end_yaw, end_eta = pitch + angle[..., 0, G], yaw + angle[..., 1, G], rates[..., G]
+        field = None
+        if self.current_field is not None and coarse_field:
+            v0 = self.current_field.velocity(start, time)
+            mean = 0.5 * (v0 + self.current_field.velocity(center + v0 * length, time + length))
+            center = center + mean * length
+            field = (np.sqrt(np.sum(mean * mean, axis=-1)), mean)
+        elif self.current_field is not None:
+            f = self.current_field
+            uniform = self.current[rows, None, :] if self._has_current else 0.0
+            field_start = f.velocity(start, time)
+            v_start = eta0[..., 0, None] * heading(pitch, yaw) + uniform + field_start
+            own_end = end_eta[..., 0, None] * heading(end_pitch, end_yaw) + uniform
+            mean = field_start
+            for _ in range(2):  # predictor, then one corrector: the end's error drops to O(T³)
+                predicted = center + mean * length
+                v_end = own_end + f.velocity(predicted, time + length)
+                samples = []
+                for x in c.instants[:G] / length:
+                    h00, h10, h01, h11 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x, -2 * x**3 + 3 * x**2, x**3 - x**2
+                    on_path = h00 * start + h10 * length * v_start + h01 * predicted + h11 * length * v_end
+                    samples.append(f.velocity(on_path, time + x * length))
+                mean = sum(w * v for w, v in zip(weights, samples)) / length
+            center = center + mean * length
+            field = (np.max([np.linalg.norm(v, axis=-1) for v in samples], axis=0), mean)
+        return center, end_pitch, end_yaw, end_eta, field
 
     def _rate_bound(self, a_c: Array, a_0: Array, eta0: Array) -> Array:
         """max over the period of |η| per channel (b, n, 3): η stays in the hull of η₀ and a/d
@@ -637,7 +665,7 @@ class Sim:
         hull = np.maximum(np.abs(eta0), demand / np.where(damped, d, 1.0))
         return np.where(damped, hull, np.abs(eta0) + T * demand)
 
-    def _exact_centers_at(self, rows: Array, a_c: Array, a_0: Array, instants: Array) -> list[Array]:
+    def _exact_centers_at(self, rows: Array, a_c: Array, a_0: Array, field, instants: Array) -> list[Array]:
         """Centres at the given instants of the period (for contact checks), composite Gauss."""
         s = self.state
         nodes, weights = gauss_legendre(self._SUBSTEP_QUADRATURE, 1.0)
@@ -650,7 +678,10 @@ class Sim:
         steps = samples.reshape(*samples.shape[:2], len(instants), len(nodes), 3).sum(axis=-2)
         current = self.current[rows, None, :] if self._has_current else 0.0
         path = s.center[rows][..., None, :] + np.cumsum(steps, axis=-2)
-        return [path[..., k, :] + current * instants[k] for k in range(len(instants))]
+        out = [path[..., k, :] + current * instants[k] for k in range(len(instants))]
+        if field is not None:  # the field's mean velocity over the period (contact checks only)
+            out = [c + field[1] * t for c, t in zip(out, instants)]
+        return out
 
     def _exact_substeps(self, rows: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
         """The closed form substep by substep with the pitch envelope projected after each (the
@@ -663,10 +694,12 @@ class Sim:
         limit = self.params.pitch_limit
         limited = np.zeros(pitch.shape, dtype=bool)
         a_c = tau / inertia
+        t0 = s.time[rows]
         centers = []
         for k in range(self.params.substeps):
             a_0 = self._applied_at(tau, applied0, k * h) / inertia
-            center, pitch, yaw, eta = self._exact_interval(coeffs, weights, rows, center, pitch, yaw, eta, a_c, a_0, h)
+            center, pitch, yaw, eta, _ = self._exact_interval(coeffs, weights, rows, center, pitch, yaw, eta, a_c, a_0, h,
+                                                              t0 + k * h, coarse_field=True)
             over = np.abs(pitch) > limit
             if np.any(over):  # the projection of _project_pitch
                 eta = eta.copy()
@@ -773,11 +806,13 @@ class Sim:
             sel = slice(None) if len(rows) == B else rows
             coeffs, weights = self._exact_coefficients(T, self._QUADRATURE)
             ac, a0 = a_c[sel], a_0[sel]
-            center[sel], pitch[sel], yaw[sel], eta[sel] = self._exact_interval(
-                coeffs, weights, sel, s.center[sel], s.pitch[sel], s.yaw[sel], s.body_velocity[sel], ac, a0, T)
-            speed = np.sqrt(np.sum(self.current[sel] ** 2, axis=-1)) if self._has_current else np.zeros(len(rows))
-            travel[sel] = T * (bound[sel][..., 0] + speed[:, None])
-            substep_centers["exact"] = rows, ac, a0
+            center[sel], pitch[sel], yaw[sel], eta[sel], field = self._exact_interval(
+                coeffs, weights, sel, s.center[sel], s.pitch[sel], s.yaw[sel], s.body_velocity[sel], ac, a0, T, s.time[sel])
+            speed = np.sqrt(np.sum(self.current[sel] ** 2, axis=-1))[:, None] if self._has_current else 0.0
+            if field is not None:
+                speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
+            travel[sel] = T * (bound[sel][..., 0] + speed)
+            substep_centers["exact"] = rows, ac, a0, field
         if not np.all(exact):
             rows = np.flatnonzero(~exact)
             path = self._exact_substeps if self._exact_applicable() else self._substep_path
@@ -791,9 +826,9 @@ class Sim:
         def intermediate() -> list[Array]:
             out = [center.copy() for _ in range(K - 1)]
             if "exact" in substep_centers:
-                rows, ac, a0 = substep_centers["exact"]
+                rows, ac, a0, field = substep_centers["exact"]
                 instants = np.arange(1, K) * self.params.physics_dt
-                for k, c in enumerate(self._exact_centers_at(rows, ac, a0, instants)):
+                for k, c in enumerate(self._exact_centers_at(rows, ac, a0, field, instants)):
                     out[k][rows] = c
             if "substep" in substep_centers:
                 rows, centers = substep_centers["substep"]
