@@ -131,7 +131,7 @@ class RGSAPFExpert:
             # escorts translate with the HOV as it actually moves (its IMU's acceleration when
             # broadcast, else the acceleration it is told to achieve)
             w = p_dot[:, hov]
-            w_dot = v_d_dot if obs.target_accel is None else obs.target_accel
+            w_dot = v_d_dot if obs.target_accel is None else np.where(np.isnan(obs.target_accel), v_d_dot, obs.target_accel)
         v_f, v_f_dot, rt_beta, beta = formation_reference(
             p, p_dot, self.formation.edges, self.controlled, obs.distance, obs.distance_rate, obs.dv_rate,
             w, w_dot, g.k_v, g.pinv_damping,

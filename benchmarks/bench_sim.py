@@ -8,5 +8,5 @@ import sys
 from escort_env.bench import main
 
 if __name__ == "__main__":
-    sizes = [int(a) for a in sys.argv[1:]] or [1, 64, 1024]
-    main(sizes, min_time=2.0, json_path=None)
+    sizes = [int(a) for a in sys.argv[1:]] or [1, 16, 256, 1024, 4096]
+    main(sizes, min_time=1.0, json_path=None)

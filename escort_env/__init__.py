@@ -16,6 +16,7 @@ __all__ = [
     "__version__",
     "parallel_env",
     "env",
+    "vector_env",
     "EscortConfig",
     "Obstacle",
     "Sim",
@@ -40,6 +41,15 @@ def env(**kwargs: Any):
     from .escort_v0 import env as make
 
     return make(**kwargs)
+
+
+def vector_env(num_scenes: int = 16, scenario: str = "spiral", **config: Any):
+    """The stable-baselines3 ``VecEnv`` over ``num_scenes`` scenes, one row per (scene, escort)
+    (``vector.EscortVecEnv``; keywords as ``EscortParallelEnv``: ``max_cycles``,
+    ``target_is_agent``, ``overrides``, ...). Needs stable-baselines3 (the ``train`` extra)."""
+    from .vector import EscortVecEnv
+
+    return EscortVecEnv(num_scenes=num_scenes, scenario=scenario, **config)
 
 
 def make_sim(

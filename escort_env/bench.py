@@ -1,9 +1,19 @@
-"""Throughput of the simulation core (``escort-env bench``, ``make bench``).
+"""Throughput of the escort core and of its peers (``escort-env bench``, ``make bench``).
 
-Measures control steps per second and vehicle-steps per second (one vehicle advanced by one
-control period, all physics substeps included) of ``Sim.step`` at several batch sizes, on
-the default scene (the paper's 9-vehicle cube) with random inputs. A benchmark, not a test:
-numbers depend on the machine and its load; compare ratios measured in one run.
+For each batch size B it times one control step (10 ms, all physics inside it) of
+
+* ``physics``: ``Sim.step`` alone, random inputs, the paper's 9-vehicle cube;
+* ``expert``: the closed loop the expert baseline runs — ``Sim.step`` plus guidance (SAPF
+  planner, formation scaling), the HOV's autopilot and the RG-SAPF law for every escort
+  (``Rollout.step``), in the ``spiral`` scenario;
+* ``vec_env``: ``EscortVecEnv.step`` (observations, rewards, autoreset) with random actions;
+
+and, at B = 1, one ``EscortParallelEnv.step``. In the same run, when installed (the ``bench``
+extra), the peers a user would otherwise pick: PettingZoo MPE2 ``simple_spread_v3`` (one
+environment, continuous actions) and VMAS ``navigation`` and ``simple_spread`` on the CPU at the
+same B. Rates are control steps per second (scene-steps/s) and vehicle- or agent-steps/s. Peak
+memory per scene comes from a fresh subprocess per B (its peak RSS). A benchmark, not a test:
+the machines are shared and noisy, so compare the ratios measured in one run.
 """
 
 from __future__ import annotations
@@ -11,14 +21,17 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
-from .config import EscortConfig, make_config
-from .core.sim import Sim
+Array = np.ndarray
+
+DEFAULT_SCENES = (1, 16, 256, 1024, 4096)
 
 
 def _blas_info() -> str:
@@ -26,7 +39,8 @@ def _blas_info() -> str:
     try:
         from threadpoolctl import threadpool_info
 
-        libs = [f"{i['internal_api']} {i.get('version') or ''} ({i['num_threads']} threads)" for i in threadpool_info() if i.get("user_api") == "blas"]
+        libs = [f"{i['internal_api']} {i.get('version') or ''} ({i['num_threads']} threads)" for i in threadpool_info()
+                if i.get("user_api") == "blas"]
         if libs:
             return ", ".join(libs)
     except ImportError:
@@ -38,68 +52,208 @@ def _blas_info() -> str:
         return "unknown"
 
 
-def bench_sim(num_scenes: int, config: EscortConfig | None = None, min_time: float = 1.0, max_steps: int = 2000, seed: int = 0) -> dict:
-    """Time ``Sim.step`` at one batch size; returns rates and the settings used."""
-    cfg = config or make_config()
-    sim = Sim(num_scenes, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
-    sim.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    limits = np.array(cfg.sim.actuator_limits)
-    tau = rng.uniform(-1, 1, size=(num_scenes, sim.num_vehicles, 3)) * limits * 0.1
-    sim.step(tau)  # warm-up
-    steps = 0
-    start = time.perf_counter()
+def _time(step: Callable[[], object], min_time: float, max_steps: int = 5000) -> tuple[float, int]:
+    """Seconds per call of ``step`` (after one warm-up call), and the calls timed."""
+    step()
+    steps, start = 0, time.perf_counter()
     while True:
-        sim.step(tau)
+        step()
         steps += 1
         elapsed = time.perf_counter() - start
         if elapsed >= min_time or steps >= max_steps:
-            break
-    control_rate = steps * num_scenes / elapsed
-    return {
-        "num_scenes": num_scenes,
-        "num_vehicles": sim.num_vehicles,
-        "substeps": cfg.sim.substeps,
-        "integrator": cfg.sim.integrator,
-        "steps_timed": steps,
-        "seconds": elapsed,
-        "step_latency_ms": 1e3 * elapsed / steps,
-        "scene_steps_per_s": control_rate,
-        "vehicle_steps_per_s": control_rate * sim.num_vehicles,
-    }
+            return elapsed / steps, steps
 
 
-def run_bench(batch_sizes: Sequence[int] = (1, 64, 1024), min_time: float = 1.0, config: EscortConfig | None = None) -> dict:
-    """Benchmark every batch size; returns a JSON-ready report."""
-    results = [bench_sim(b, config, min_time=min_time) for b in batch_sizes]
+def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
+    from .config import make_config
+    from .core.sim import Sim
+
+    cfg = make_config()
+    sim = Sim(num_scenes, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
+    sim.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    tau = rng.uniform(-1, 1, size=(num_scenes, sim.num_vehicles, 3)) * np.array(cfg.sim.actuator_limits) * 0.1
+    seconds, steps = _time(lambda: sim.step(tau), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles, "integrator": cfg.sim.integrator}
+
+
+def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
+    from baselines import RGSAPFExpert  # a benchmark of the expert baseline: loaded by name, as the CLI does
+
+    from .rollout import Rollout
+    from .scenarios import make_scenario
+    from .core.sim import Sim
+
+    sc = make_scenario("spiral")
+    cfg = sc.with_config()
+    formation = cfg.build_formation()
+    sim = Sim(num_scenes, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
+    policy = RGSAPFExpert(formation, num_scenes, cfg.sim.control_dt, "default", actuator_limits=cfg.sim.actuator_limits)
+    rollout = Rollout(sim, formation, sc.route, policy, sc.planner, sc.reconfig)
+    rollout.reset(seed=seed)
+    seconds, steps = _time(rollout.step, min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles}
+
+
+def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
+    from .vector import EscortVecEnv
+
+    venv = EscortVecEnv(num_scenes=num_scenes, scenario="spiral", record_metrics=False)
+    venv.seed(seed)
+    venv.reset()
+    actions = np.random.default_rng(seed).uniform(-0.1, 0.1, (venv.num_envs, 3))
+    seconds, steps = _time(lambda: venv.step(actions), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene}
+
+
+def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
+    from .parallel import EscortParallelEnv
+
+    env = EscortParallelEnv(scenario="spiral", max_cycles=10**9)
+    env.reset(seed=seed)
+    actions = {a: np.full(3, 0.05, dtype=np.float32) for a in env.possible_agents}
+    seconds, steps = _time(lambda: env.step(actions), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
+
+
+def bench_mpe2(min_time: float = 1.0, seed: int = 0) -> dict | None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=10**9)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = {a: rng.uniform(0, 1, env.action_space(a).shape).astype(np.float32) for a in env.possible_agents}
+    seconds, steps = _time(lambda: env.step(actions), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
+
+
+def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict | None:
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        return None
+    env = vmas.make_env(scenario=scenario, num_envs=num_scenes, device="cpu", continuous_actions=True, seed=seed)
+    env.reset()
+    actions = env.get_random_actions()
+    with torch.no_grad():
+        seconds, steps = _time(lambda: env.step(actions), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": env.n_agents, "torch_threads": torch.get_num_threads()}
+
+
+def peak_memory_mb(num_scenes: int, what: str = "expert") -> float | None:
+    """Peak RSS [MiB] of a fresh process that builds B scenes and steps them (``expert``:
+    the closed loop; ``vec_env``: the SB3 VecEnv)."""
+    code = (
+        "import resource, sys\n"
+        "from escort_env import bench\n"
+        f"r = bench.bench_{what}({num_scenes}, min_time=0.0)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    try:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=True)
+        return int(out.stdout.strip().splitlines()[-1]) / 1024.0  # Linux reports KiB
+    except (subprocess.SubprocessError, ValueError, IndexError, OSError):
+        return None
+
+
+def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0, peers: bool = True,
+              memory: bool = True, progress: bool = False) -> dict:
+    """Benchmark every batch size; returns a JSON-ready report (see the module docstring)."""
+    sizes = list(batch_sizes)
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(sizes) + 1, desc="bench", unit="B")
+        except ImportError:
+            pass
+    rows = []
+    for B in sizes:
+        row: dict = {"num_scenes": B}
+        phys = bench_physics(B, min_time)
+        expert = bench_expert(B, min_time)
+        vec = bench_vec_env(B, min_time)
+        n = phys["vehicles"]
+        row["physics"] = {**phys, "scene_steps_per_s": B / phys["seconds_per_step"], "vehicle_steps_per_s": B * n / phys["seconds_per_step"]}
+        row["expert"] = {**expert, "scene_steps_per_s": B / expert["seconds_per_step"],
+                         "vehicle_steps_per_s": B * n / expert["seconds_per_step"],
+                         "cost_over_physics": expert["seconds_per_step"] / phys["seconds_per_step"] - 1.0}
+        row["vec_env"] = {**vec, "agent_steps_per_s": B * vec["agents"] / vec["seconds_per_step"]}
+        if peers:
+            for name in ("navigation", "simple_spread"):
+                v = bench_vmas(name, B, min_time)
+                if v is not None:
+                    v["agent_steps_per_s"] = B * v["agents"] / v["seconds_per_step"]
+                row[f"vmas_{name}"] = v
+        if memory:
+            mb = peak_memory_mb(B)
+            row["peak_rss_mib"] = mb
+            row["rss_per_scene_kib"] = None if mb is None else 1024.0 * mb / B
+        rows.append(row)
+        if bar is not None:
+            bar.update(1)
+    single = {"parallel_env": bench_parallel_env(min_time)}
+    single["parallel_env"]["agent_steps_per_s"] = single["parallel_env"]["agents"] / single["parallel_env"]["seconds_per_step"]
+    mpe = bench_mpe2(min_time) if peers else None
+    if mpe is not None:
+        mpe["agent_steps_per_s"] = mpe["agents"] / mpe["seconds_per_step"]
+    single["mpe2_simple_spread"] = mpe
+    if bar is not None:
+        bar.update(1)
+        bar.close()
+    try:
+        import torch
+
+        torch_info = {"version": torch.__version__, "threads": torch.get_num_threads()}
+    except ImportError:
+        torch_info = None
     return {
-        "machine": {
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "cpus": os.cpu_count(),
-            "blas": _blas_info(),
-        },
-        "results": results,
+        "machine": {"platform": platform.platform(), "python": platform.python_version(), "numpy": np.__version__,
+                    "cpus": os.cpu_count(), "blas": _blas_info(), "torch": torch_info},
+        "results": rows,
+        "single_env": single,
     }
 
 
 def format_report(report: dict) -> str:
+    m = report["machine"]
+    torch_info = m.get("torch") or {}
     lines = [
-        f"escort_env core benchmark — {report['machine']['platform']}, numpy {report['machine']['numpy']}, "
-        f"{report['machine']['cpus']} CPUs, BLAS {report['machine']['blas']}",
-        f"{'B':>6} {'n':>3} {'substeps':>8} {'step [ms]':>10} {'scene-steps/s':>14} {'vehicle-steps/s':>16}",
+        f"escort_env benchmark — {m['platform']}, numpy {m['numpy']}, {m['cpus']} CPUs, BLAS {m['blas']}"
+        + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else ""),
+        "one control step (10 ms) with all its physics; rates per second",
+        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'+expert ms':>10} {'expert/phys':>11} {'vec_env ms':>10} "
+        f"{'VMAS nav ag-st/s':>16} {'VMAS spread':>12} {'ratio nav':>9} {'RSS/scene':>10}",
     ]
     for r in report["results"]:
+        p, e, v = r["physics"], r["expert"], r["vec_env"]
+        nav, spread = r.get("vmas_navigation"), r.get("vmas_simple_spread")
+        nav_rate = nav["agent_steps_per_s"] if nav else None
         lines.append(
-            f"{r['num_scenes']:>6} {r['num_vehicles']:>3} {r['substeps']:>8} {r['step_latency_ms']:>10.3f} "
-            f"{r['scene_steps_per_s']:>14,.0f} {r['vehicle_steps_per_s']:>16,.0f}"
+            f"{r['num_scenes']:>5} {1e3 * p['seconds_per_step']:>10.3f} {p['vehicle_steps_per_s']:>12,.0f} "
+            f"{1e3 * e['seconds_per_step']:>10.3f} {e['cost_over_physics']:>11.2f} {1e3 * v['seconds_per_step']:>10.3f} "
+            f"{nav_rate if nav_rate is not None else float('nan'):>16,.0f} "
+            f"{spread['agent_steps_per_s'] if spread else float('nan'):>12,.0f} "
+            f"{p['vehicle_steps_per_s'] / nav_rate if nav_rate else float('nan'):>9.1f} "
+            f"{(r.get('rss_per_scene_kib') or float('nan')):>8.0f} KiB"
         )
+    s = report["single_env"]
+    pe = s["parallel_env"]
+    lines.append(f"EscortParallelEnv.step (B = 1, {pe['agents']} agents): {1e6 * pe['seconds_per_step']:.0f} µs, "
+                 f"{pe['agent_steps_per_s']:,.0f} agent-steps/s")
+    mpe = s.get("mpe2_simple_spread")
+    if mpe:
+        lines.append(f"MPE2 simple_spread_v3.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
+                     f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s")
     return "\n".join(lines)
 
 
-def main(batch_sizes: Sequence[int], min_time: float, json_path: str | None) -> dict:
-    report = run_bench(batch_sizes, min_time)
+def main(batch_sizes: Sequence[int], min_time: float, json_path: str | None, peers: bool = True, memory: bool = True) -> dict:
+    report = run_bench(batch_sizes, min_time, peers=peers, memory=memory, progress=True)
     print(format_report(report))
     if json_path:
         path = Path(json_path)

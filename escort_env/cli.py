@@ -176,7 +176,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
-    bench_main(args.scenes, args.min_time, args.json)
+    bench_main(args.scenes, args.min_time, args.json, peers=not args.no_peers, memory=not args.no_memory)
     return 0
 
 
@@ -212,9 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--json", default=None)
     compare.add_argument("--quiet", action="store_true")
     compare.set_defaults(func=_cmd_compare)
-    bench = sub.add_parser("bench", help="measure simulator throughput")
-    bench.add_argument("--scenes", type=int, nargs="+", default=[1, 64, 1024], help="batch sizes B")
-    bench.add_argument("--min-time", type=float, default=2.0, help="seconds timed per batch size")
+    bench = sub.add_parser("bench", help="measure throughput: core, expert, VecEnv, and MPE2/VMAS when installed")
+    bench.add_argument("--scenes", type=int, nargs="+", default=[1, 16, 256, 1024, 4096], help="batch sizes B")
+    bench.add_argument("--min-time", type=float, default=1.0, help="seconds timed per measurement")
+    bench.add_argument("--no-peers", action="store_true", help="skip MPE2 and VMAS")
+    bench.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
     bench.add_argument("--json", default=None, help="write the report as JSON here")
     bench.set_defaults(func=_cmd_bench)
     return parser

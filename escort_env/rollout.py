@@ -164,25 +164,32 @@ class Rollout:
         return VehicleParams(mass=sim.inertia_diag[b, i, 0], inertia_pitch=sim.inertia_diag[b, i, 1],
                              inertia_yaw=sim.inertia_diag[b, i, 2], damping=sim.damping[b, i], hand_length=sim.hand_length[b, i])
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> None:
-        """Reset scenes (seeded as ``Sim.reset``), waypoints and every adaptive estimate; draw
-        each scene's model mismatch from its own generator."""
-        self.sim.reset(seed=seed)
+    def reset(self, seed: int | Sequence[int] | None = None, mask: Array | None = None) -> None:
+        """Reset the scenes of ``mask`` (all by default; seeded as ``Sim.reset``), their
+        waypoints, every adaptive estimate and the acoustic channel; draw each scene's model
+        mismatch from its own generator."""
+        B = self.sim.num_scenes
+        rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.sim.reset(seed=seed, mask=None if mask is None else rows)
         mismatch = self.disturbances.mismatch
         if mismatch.active:
-            for b in range(self.sim.num_scenes):
-                mask = np.zeros(self.sim.num_scenes, dtype=bool)
-                mask[b] = True
+            for b in np.flatnonzero(rows):
+                one = np.zeros(B, dtype=bool)
+                one[b] = True
                 drawn = [mismatch.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
-                self.sim.set_vehicle_params(drawn, mask)
+                self.sim.set_vehicle_params(drawn, one)
         hov = self.formation.target_index
-        self.guide = self.guidance.reset(self.sim.hand_position[:, hov], self.sim.state.time)
-        self.autopilot.reset()
-        self.policy.reset()
-        self._hov_velocity = None
-        self._hov_accel = None
+        self.guide = self.guidance.reset(self.sim.hand_position[:, hov], self.sim.state.time, rows)
+        self.autopilot.reset(None if mask is None else rows)
+        self.policy.reset(None if mask is None else rows)
+        # NaN: not measured yet in that scene (the HOV's IMU needs one period)
+        if self._hov_velocity is None or mask is None:
+            self._hov_velocity = np.full((B, 3), np.nan)
+            self._hov_accel = np.full((B, 3), np.nan)
+        self._hov_velocity[rows] = np.nan
+        self._hov_accel[rows] = np.nan
         if self.channel is not None:
-            self.channel.reset()
+            self.channel.reset(None if mask is None else rows)
         self._sense()
 
     def _sense(self) -> None:
@@ -216,7 +223,8 @@ class Rollout:
             pitch=s.pitch, yaw=s.yaw, body_velocity=s.body_velocity, hand_position=position,
             hand_velocity=velocity, hand_length=self.sim.hand_length, waypoint=g.waypoint,
             waypoint_velocity=g.waypoint_velocity, waypoint_accel=g.waypoint_accel, distance=g.distance,
-            distance_rate=g.distance_rate, dv_rate=g.dv_rate, target_accel=self._hov_accel,
+            distance_rate=g.distance_rate, dv_rate=g.dv_rate,
+            target_accel=None if np.all(np.isnan(self._hov_accel)) else self._hov_accel,
         )
         if self.received is None:
             return fresh
@@ -275,8 +283,7 @@ class Rollout:
         self.guide = self.guidance.step(time, sim.obstacles)
         # The HOV's acceleration over the last period, as its IMU would report it.
         velocity = sim.hand_velocity[:, hov]
-        if self._hov_velocity is not None:
-            self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
+        self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
         self._hov_velocity = velocity
         self._sense()
 
@@ -295,11 +302,14 @@ class Rollout:
         if hasattr(self.policy, "phi_hat"):
             history.phi_hat.append(np.array(self.policy.phi_hat, copy=True))
 
-    def metrics(self, history: History, wall_time: float = 0.0, params: MetricParams | None = None) -> list[dict]:
-        """Episode metrics of every scene from ``history`` (the DESIGN.md keys)."""
+    def metrics(self, history: History, wall_time: float = 0.0, params: MetricParams | None = None,
+                num_scenes: int | None = None) -> list[dict]:
+        """Episode metrics of every scene recorded in ``history`` (the DESIGN.md keys);
+        ``num_scenes``: how many scenes it holds (default: all of the batch)."""
         a = history.arrays()
         route = self.guidance.route
-        goal = np.broadcast_to(np.array(route.goal), (self.sim.num_scenes, 3)) if route.has_goal else None
+        count = self.sim.num_scenes if num_scenes is None else int(num_scenes)
+        goal = np.broadcast_to(np.array(route.goal), (count, 3)) if route.has_goal else None
         return episode_metrics(
             a["time"], a["hand_position"], a["center"], a["waypoint"], a["distance"], self.formation.edges,
             a["applied_input"], a["obstacle_clearance"], a["contact"], self.sim.params.control_dt,

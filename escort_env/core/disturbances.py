@@ -206,10 +206,19 @@ class AcousticChannel:
         self._sent: list[Array] = []
         self._held: Array | None = None
         self._ever: Array | None = None
+        self._count: Array | None = None
 
-    def reset(self) -> None:
-        self._sent, self._held, self._ever = [], None, None
-        self.age: Array | None = None
+    def reset(self, mask: Array | None = None) -> None:
+        """Forget everything (or, with a boolean ``mask`` (B,), the scenes it selects)."""
+        if mask is None or self._held is None:
+            self._sent, self._held, self._ever, self._count = [], None, None, None
+            self.age = None
+            return
+        rows = np.asarray(mask, dtype=bool)
+        self._held[rows] = 0.0
+        self._ever[rows] = False
+        self.age[rows] = 0
+        self._count[rows] = 0
 
     #: ages [control periods] of the held messages (B, n, n) after the last ``transmit``
     #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
@@ -223,11 +232,15 @@ class AcousticChannel:
             self._held = np.zeros((B, n, n, m))
             self._ever = np.zeros((B, n, n), dtype=bool)
             self.age = np.zeros((B, n, n), dtype=np.int64)
+            self._count = np.zeros(B, dtype=np.int64)
+        self._count += 1  # messages sent since each scene's reset
         arrived = np.zeros((B, n, n), dtype=bool)
-        if len(self._sent) > self.link.delay:  # something sent `delay` periods ago is due now
-            arrived[:] = True
+        due_rows = self._count > self.link.delay  # a message sent `delay` periods ago is due now
+        if np.any(due_rows):
+            arrived[due_rows] = True
             if self.link.dropout > 0:
-                arrived = np.stack([rng.random((n, n)) >= self.link.dropout for rng in rngs])
+                for b in np.flatnonzero(due_rows):  # each scene's own generator, for reproducible scenes
+                    arrived[b] = rngs[b].random((n, n)) >= self.link.dropout
             due = self._sent[0][:, None, :, :]  # (B, 1, n, m): sender j's message, for every receiver
             self._held = np.where(arrived[..., None], due, self._held)
         eye = np.eye(n, dtype=bool)

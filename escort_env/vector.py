@@ -1,0 +1,144 @@
+"""``EscortVecEnv``: a stable-baselines3 ``VecEnv`` over B scenes, one row per (scene, escort).
+
+For parameter-shared learning: every agent of every scene is a row, ``num_envs = B · A`` (A
+agents per scene: the escorts, plus the HOV when ``target_is_agent``), row ``b · A + a`` being
+agent a of scene b. Observations, actions and rewards are those of ``EscortParallelEnv`` (both
+are fronts over ``batch.EscortBatch``); scene b is the scene a single environment reset with
+seed s + b plays, and a test holds the two equal step for step.
+
+SB3's contract: when a scene's episode ends, every row of the scene is ``done``, its
+``infos[i]["terminal_observation"]`` holds the last observation, ``infos[i]["TimeLimit.truncated"]``
+is True where it ended by the time limit and not by a termination, and the returned
+observation is already the first of the scene's next episode (autoreset, drawn from the
+scene's own generator). The episode metrics (DESIGN.md keys) are in
+``infos[i]["episode_metrics"]`` of those rows when ``record_metrics`` (default).
+
+    >>> import escort_env
+    >>> venv = escort_env.vector_env(num_scenes=16, scenario="spiral")
+    >>> venv.seed(0); obs = venv.reset()        # (16 · 8, size)
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from .batch import TERMINATION_REASONS, EscortBatch
+from .core.reward import RewardWeights
+from .scenarios import Scenario, make_scenario
+
+Array = np.ndarray
+
+__all__ = ["EscortVecEnv"]
+
+
+class EscortVecEnv(VecEnv):
+    """B escort scenes as one SB3 ``VecEnv`` (module docstring).
+
+    Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
+    the scenario's duration), ``target_is_agent``, ``reward_weights``, ``num_obstacles``,
+    ``sensor_range``, ``max_edge_error``, ``overrides`` — as ``EscortParallelEnv`` — and
+    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording).
+    """
+
+    render_mode = None
+
+    def __init__(self, num_scenes: int = 16, scenario: str | Scenario = "spiral", max_cycles: int | None = None,
+                 target_is_agent: bool = False, reward_weights: RewardWeights | None = None, num_obstacles: int = 4,
+                 sensor_range: float = 30.0, max_edge_error: float = 20.0,
+                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True) -> None:
+        sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
+        if not isinstance(sc, Scenario):
+            raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+        sc = sc.with_overrides(overrides) if overrides else sc
+        dt = sc.with_config().sim.control_dt
+        cycles = int(round(sc.duration / dt)) if max_cycles is None else int(max_cycles)
+        self.batch = EscortBatch(sc, num_scenes, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
+                                 max_edge_error, record_metrics)
+        self.num_scenes = self.batch.num_scenes
+        self.agents_per_scene = self.batch.num_agents
+        self._scene_seed: int | None = None
+        self._actions: Array | None = None
+        self._started = False
+        super().__init__(self.num_scenes * self.agents_per_scene, self.batch.observation_space, self.batch.action_space)
+
+    # ------------------------------------------------------------------ seeding / reset
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Seed the next ``reset``: scene b gets ``seed + b`` (every row of a scene shares it)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._scene_seed = int(seed)
+        return [self._scene_seed + b for b in np.repeat(np.arange(self.num_scenes), self.agents_per_scene)]
+
+    def reset(self) -> Array:
+        seed, self._scene_seed = self._scene_seed, None
+        obs = self.batch.reset(seed=seed)
+        self._started = True
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._flat(obs)
+
+    def _flat(self, per_agent: Array) -> Array:
+        return per_agent.reshape(self.num_envs, *per_agent.shape[2:])
+
+    # ------------------------------------------------------------------ stepping
+    def step_async(self, actions: Array) -> None:
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one row per scene × agent: surge, pitch, "
+                             f"yaw in [-1, 1]), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))[0].tolist()
+            raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
+        self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
+
+    def step_wait(self):
+        if not self._started:
+            raise ValueError("step() before reset(): call reset() first")
+        if self._actions is None:
+            raise ValueError("step_wait() without step_async(actions)")
+        actions, self._actions = self._actions, None
+        result = self.batch.step(actions)
+        done_scenes = result.terminated | result.truncated
+        A = self.agents_per_scene
+        rewards = result.reward.reshape(-1).astype(np.float32)
+        dones = np.repeat(done_scenes, A)
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        obs = result.observation
+        if np.any(done_scenes):
+            scenes = np.flatnonzero(done_scenes)
+            metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
+            for b, m in zip(scenes, metrics):
+                for a in range(A):
+                    info = infos[b * A + a]
+                    info["terminal_observation"] = obs[b, a].copy()
+                    info["TimeLimit.truncated"] = bool(result.truncated[b] and not result.terminated[b])
+                    info["termination_reason"] = TERMINATION_REASONS[int(result.reason[b])]
+                    if m is not None:
+                        info["episode_metrics"] = m
+            obs = obs.copy()
+            obs[scenes] = self.batch.reset(mask=done_scenes)[scenes]
+        return self._flat(obs), rewards, dones, infos
+
+    # ------------------------------------------------------------------ VecEnv plumbing
+    def close(self) -> None:
+        pass
+
+    def _indices(self, indices: None | int | Iterable[int]) -> list[int]:
+        return list(range(self.num_envs)) if indices is None else [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._indices(indices)]
+        value = getattr(self.batch, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise ValueError(f"EscortVecEnv rows share one batched simulator; set {attr_name!r} on the scenario instead")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise ValueError(f"EscortVecEnv rows are not separate environments; no per-row {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
+        return [False for _ in self._indices(indices)]

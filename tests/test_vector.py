@@ -1,0 +1,77 @@
+"""EscortVecEnv: step-for-step equal to B separate PettingZoo environments, SB3's VecEnv contract,
+and PPO trains on it."""
+
+import numpy as np
+import pytest
+
+import escort_env
+from escort_env import escort_v0
+
+pytest.importorskip("stable_baselines3")
+
+
+@pytest.mark.parametrize("scenario, overrides", [("dynamic_obstacles", ()), ("random", ("disturbances=realistic",))])
+def test_vec_env_equals_separate_parallel_envs_step_for_step(scenario, overrides):
+    B, steps, cycles = 3, 120, 40  # short episodes: autoreset is part of the comparison
+    venv = escort_env.vector_env(num_scenes=B, scenario=scenario, max_cycles=cycles, overrides=list(overrides))
+    envs = [escort_v0.parallel_env(scenario=scenario, max_cycles=cycles, overrides=list(overrides)) for _ in range(B)]
+    venv.seed(11)
+    obs = venv.reset()
+    A = venv.agents_per_scene
+    singles = [env.reset(seed=11 + b)[0] for b, env in enumerate(envs)]
+    agents = envs[0].possible_agents
+    for b in range(B):
+        np.testing.assert_array_equal(obs[b * A:(b + 1) * A], np.stack([singles[b][a] for a in agents]))
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, (B * A, 3)).astype(np.float32)
+        obs, rewards, dones, infos = venv.step(actions)
+        for b, env in enumerate(envs):
+            o, r, te, tr, inf = env.step({a: actions[b * A + k] for k, a in enumerate(agents)})
+            rows = slice(b * A, (b + 1) * A)
+            np.testing.assert_array_equal(rewards[rows], np.array([r[a] for a in agents], dtype=np.float32))
+            done = te[agents[0]] or tr[agents[0]]
+            assert np.all(dones[rows] == done)
+            if done:
+                ended += 1
+                last = np.stack([o[a] for a in agents])
+                np.testing.assert_array_equal(np.stack([infos[i]["terminal_observation"] for i in range(b * A, (b + 1) * A)]), last)
+                assert infos[b * A]["TimeLimit.truncated"] == (tr[agents[0]] and not te[agents[0]])
+                assert infos[b * A]["episode_metrics"] == inf[agents[0]]["episode_metrics"]
+                o = env.reset()[0]  # autoreset: the next episode from the scene's own generator
+            np.testing.assert_array_equal(obs[rows], np.stack([o[a] for a in agents]))
+    assert ended >= B  # every scene went through at least one autoreset
+
+
+def test_vec_env_contract_and_clear_errors():
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = escort_env.vector_env(num_scenes=4, scenario="spiral", max_cycles=5)
+    assert venv.num_envs == 4 * 8
+    venv.seed(0)
+    obs = venv.reset()
+    assert obs.shape == (32,) + venv.observation_space.shape and obs.dtype == np.float32
+    assert not np.array_equal(obs[0], obs[8])  # scenes differ
+    for k in range(5):
+        obs, rewards, dones, infos = venv.step(np.zeros((32, 3), dtype=np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    with pytest.raises(ValueError, match=r"shape \(32, 3\)"):
+        venv.step(np.zeros((31, 3)))
+    bad = np.zeros((32, 3))
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="row 5"):
+        venv.step(bad)
+    norm = VecNormalize(venv)
+    norm.reset()
+    norm.step(np.zeros((32, 3)))
+
+
+def test_ppo_trains_on_the_vec_env_with_16_scenes():
+    from stable_baselines3 import PPO
+
+    venv = escort_env.vector_env(num_scenes=16, scenario="spiral", max_cycles=100, record_metrics=False)
+    venv.seed(0)
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=256, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=4 * 16 * 8 * 16)  # 4 rollouts of 16 steps × 128 rows
+    assert model.num_timesteps >= 8192
