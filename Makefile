@@ -28,7 +28,7 @@ test: $(VENV)/.installed-test,render,train
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
 
 bench: $(VENV)/.installed-bench
-	$(BIN)/escort-env bench --json benchmarks/results/bench_sim.json
+	$(BIN)/escort-env bench --json benchmarks/results/bench.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

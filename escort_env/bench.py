@@ -2,7 +2,9 @@
 
 For each batch size B it times one control step (10 ms, all physics inside it) of
 
-* ``physics``: ``Sim.step`` alone, random inputs, the paper's 9-vehicle cube;
+* ``physics``: ``Sim.step`` of the paper's 9-vehicle cube, timed inside the expert's closed loop
+  (the τ̄ a controller sends), and alone under held random torques (a worst case: the
+  vehicles pitch to their envelope, where the exact integrator goes substep by substep);
 * ``expert``: the closed loop the expert baseline runs — ``Sim.step`` plus guidance (SAPF
   planner, formation scaling), the HOV's autopilot and the RG-SAPF law for every escort
   (``Rollout.step``), in the ``spiral`` scenario;
@@ -91,8 +93,22 @@ def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
     policy = RGSAPFExpert(formation, num_scenes, cfg.sim.control_dt, "default", actuator_limits=cfg.sim.actuator_limits)
     rollout = Rollout(sim, formation, sc.route, policy, sc.planner, sc.reconfig)
     rollout.reset(seed=seed)
+    physics = [0.0]
+    step = sim.step
+
+    def timed_step(tau):  # the physics' share of the closed loop, under the expert's own τ̄
+        start = time.perf_counter()
+        out = step(tau)
+        physics[0] += time.perf_counter() - start
+        return out
+
+    sim.step = timed_step
+    rollout.step()  # warm-up
+    physics[0] = 0.0
     seconds, steps = _time(rollout.step, min_time)
-    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles}
+    physics_share = physics[0] / (steps + 1)  # _time makes one more (warm-up) call
+    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles,
+            "physics_seconds_per_step": physics_share}
 
 
 def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
@@ -179,9 +195,11 @@ def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0
         vec = bench_vec_env(B, min_time)
         n = phys["vehicles"]
         row["physics"] = {**phys, "scene_steps_per_s": B / phys["seconds_per_step"], "vehicle_steps_per_s": B * n / phys["seconds_per_step"]}
+        ps = expert["physics_seconds_per_step"]
         row["expert"] = {**expert, "scene_steps_per_s": B / expert["seconds_per_step"],
                          "vehicle_steps_per_s": B * n / expert["seconds_per_step"],
-                         "cost_over_physics": expert["seconds_per_step"] / phys["seconds_per_step"] - 1.0}
+                         "physics_vehicle_steps_per_s": B * n / ps,
+                         "cost_over_physics": expert["seconds_per_step"] / ps - 1.0}
         row["vec_env"] = {**vec, "agent_steps_per_s": B * vec["agents"] / vec["seconds_per_step"]}
         if peers:
             for name in ("navigation", "simple_spread"):
@@ -226,20 +244,23 @@ def format_report(report: dict) -> str:
         f"escort_env benchmark — {m['platform']}, numpy {m['numpy']}, {m['cpus']} CPUs, BLAS {m['blas']}"
         + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else ""),
         "one control step (10 ms) with all its physics; rates per second",
-        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'+expert ms':>10} {'expert/phys':>11} {'vec_env ms':>10} "
-        f"{'VMAS nav ag-st/s':>16} {'VMAS spread':>12} {'ratio nav':>9} {'RSS/scene':>10}",
+        "physics: Sim.step in the expert's closed loop (spiral); random τ̄: held random torques, pitch at its envelope",
+        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'random τ̄':>11} {'loop ms':>9} {'(loop-phys)/phys':>16} "
+        f"{'vec_env ms':>10} {'VMAS nav':>10} {'VMAS spread':>11} {'÷nav':>5} {'÷spread':>7} {'RSS/scene':>10}",
     ]
     for r in report["results"]:
         p, e, v = r["physics"], r["expert"], r["vec_env"]
         nav, spread = r.get("vmas_navigation"), r.get("vmas_simple_spread")
         nav_rate = nav["agent_steps_per_s"] if nav else None
+        ours = e["physics_vehicle_steps_per_s"]
+        spread_rate = spread["agent_steps_per_s"] if spread else None
+        nan = float("nan")
         lines.append(
-            f"{r['num_scenes']:>5} {1e3 * p['seconds_per_step']:>10.3f} {p['vehicle_steps_per_s']:>12,.0f} "
-            f"{1e3 * e['seconds_per_step']:>10.3f} {e['cost_over_physics']:>11.2f} {1e3 * v['seconds_per_step']:>10.3f} "
-            f"{nav_rate if nav_rate is not None else float('nan'):>16,.0f} "
-            f"{spread['agent_steps_per_s'] if spread else float('nan'):>12,.0f} "
-            f"{p['vehicle_steps_per_s'] / nav_rate if nav_rate else float('nan'):>9.1f} "
-            f"{(r.get('rss_per_scene_kib') or float('nan')):>8.0f} KiB"
+            f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} {ours:>12,.0f} {p['vehicle_steps_per_s']:>11,.0f} "
+            f"{1e3 * e['seconds_per_step']:>9.3f} {e['cost_over_physics']:>16.2f} {1e3 * v['seconds_per_step']:>10.3f} "
+            f"{nav_rate if nav_rate else nan:>10,.0f} {spread_rate if spread_rate else nan:>11,.0f} "
+            f"{ours / nav_rate if nav_rate else nan:>5.1f} {ours / spread_rate if spread_rate else nan:>7.1f} "
+            f"{(r.get('rss_per_scene_kib') or nan):>6.0f} KiB"
         )
     s = report["single_env"]
     pe = s["parallel_env"]
@@ -247,8 +268,10 @@ def format_report(report: dict) -> str:
                  f"{pe['agent_steps_per_s']:,.0f} agent-steps/s")
     mpe = s.get("mpe2_simple_spread")
     if mpe:
+        best = max(r["expert"]["physics_vehicle_steps_per_s"] for r in report["results"])
         lines.append(f"MPE2 simple_spread_v3.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
-                     f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s")
+                     f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours (best B) per vehicle-step: "
+                     f"{best / mpe['agent_steps_per_s']:.0f}× faster")
     return "\n".join(lines)
 
 

@@ -615,7 +615,7 @@ class Sim:
 
     def _exact_interval(self, c: ResponseCoefficients, weights: Array, rows: Array | slice, center: Array, pitch: Array,
                         yaw: Array, eta0: Array, a_c: Array, a_0: Array, length: float, time: Array,
-                        coarse_field: bool = False):
+                        coarse_field: bool = False, uniform: Array | None = None):
         """(center, pitch, yaw, η, field) after one interval of the closed form (eq. 3 under a
         held τ̄). A current field is integrated by the same Gauss rule, sampled along the cubic
         Hermite interpolant of the path between the start and the predicted end (error O(T⁴));
@@ -626,8 +626,10 @@ class Sim:
         rates, angle = self._exact_rates(c, rows, a_c, a_0, eta0)
         start = center
         center = center + self._kinematics(pitch, yaw, rates[..., :G], angle[..., :G], weights).sum(axis=-2)
-        if self._has_current:
-            center = center + self.current[rows, None, :] * length
+        if uniform is None and self._has_current:
+            uniform = self.current[rows, None, :]
+        if uniform is not None:
+            center = center + uniform * length
         end_pitch, end_yaw, end_eta = pitch + angle[..., 0, G], yaw + angle[..., 1, G], rates[..., G]
         field = None
         if self.current_field is not None and coarse_field:
@@ -637,7 +639,7 @@ class Sim:
             field = (np.sqrt(np.sum(mean * mean, axis=-1)), mean)
         elif self.current_field is not None:
             f = self.current_field
-            uniform = self.current[rows, None, :] if self._has_current else 0.0
+            uniform = 0.0 if uniform is None else uniform
             field_start = f.velocity(start, time)
             v_start = eta0[..., 0, None] * heading(pitch, yaw) + uniform + field_start
             own_end = end_eta[..., 0, None] * heading(end_pitch, end_yaw) + uniform
@@ -663,7 +665,8 @@ class Sim:
         demand = np.maximum(np.abs(a_c), np.abs(a_0))
         damped = d > 0
         hull = np.maximum(np.abs(eta0), demand / np.where(damped, d, 1.0))
-        return np.where(damped, hull, np.abs(eta0) + T * demand)
+        # and d|η|/dt ≤ |a|: the hull is loose when the terminal speed a/d is far away
+        return np.minimum(np.where(damped, hull, np.inf), np.abs(eta0) + T * demand)
 
     def _exact_centers_at(self, rows: Array, a_c: Array, a_0: Array, field, instants: Array) -> list[Array]:
         """Centres at the given instants of the period (for contact checks), composite Gauss."""
@@ -683,32 +686,43 @@ class Sim:
             out = [c + field[1] * t for c, t in zip(out, instants)]
         return out
 
-    def _exact_substeps(self, rows: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
-        """The closed form substep by substep with the pitch envelope projected after each (the
-        envelope makes the motion piecewise); returns what ``_substep_path`` does."""
+    def _exact_substeps(self, vehicles: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
+        """The closed form substep by substep, with the pitch envelope projected after each (the
+        envelope makes the motion piecewise), for the vehicles of the (B, n) mask ``vehicles``
+        only: each is treated as a scene of one, so its neighbours keep the one-period closed
+        form. ``tau`` and ``applied0`` are (B, n, 3); returns the end state (k, 8), pitch-limited
+        flags (k,) and the centres (k, 3) at every substep instant."""
         s = self.state
         h = self.params.physics_dt
-        coeffs, weights = self._exact_coefficients(h, self._SUBSTEP_QUADRATURE)
-        inertia = self.inertia_diag[rows]
-        center, pitch, yaw, eta = s.center[rows], s.pitch[rows], s.yaw[rows], s.body_velocity[rows]
+        full, weights = self._exact_coefficients(h, self._SUBSTEP_QUADRATURE)
+
+        def pick(a: Array | None) -> Array | None:  # (B, n, ...) → (k, 1, ...)
+            return None if a is None else a[vehicles][:, None]
+
+        coeffs = ResponseCoefficients(instants=full.instants, decay=pick(full.decay), p1=pick(full.p1), p2=pick(full.p2),
+                                      r=pick(full.r), big_r=pick(full.big_r))
+        inertia = pick(self.inertia_diag)
+        tau, applied0 = pick(tau), pick(applied0)
+        center, pitch, yaw, eta = pick(s.center), pick(s.pitch), pick(s.yaw), pick(s.body_velocity)
+        uniform = pick(np.broadcast_to(self.current[:, None, :], s.center.shape)) if self._has_current else None
+        t0 = np.broadcast_to(s.time[:, None], s.pitch.shape)[vehicles]
         limit = self.params.pitch_limit
         limited = np.zeros(pitch.shape, dtype=bool)
         a_c = tau / inertia
-        t0 = s.time[rows]
         centers = []
         for k in range(self.params.substeps):
             a_0 = self._applied_at(tau, applied0, k * h) / inertia
-            center, pitch, yaw, eta, _ = self._exact_interval(coeffs, weights, rows, center, pitch, yaw, eta, a_c, a_0, h,
-                                                              t0 + k * h, coarse_field=True)
+            center, pitch, yaw, eta, _ = self._exact_interval(coeffs, weights, slice(None), center, pitch, yaw, eta, a_c,
+                                                              a_0, h, t0 + k * h, coarse_field=True, uniform=uniform)
             over = np.abs(pitch) > limit
             if np.any(over):  # the projection of _project_pitch
                 eta = eta.copy()
                 eta[..., 1] = np.where(over & (eta[..., 1] * pitch > 0), 0.0, eta[..., 1])
                 pitch = np.clip(pitch, -limit, limit)
                 limited |= over
-            centers.append(center)
-        x = np.concatenate((center, pitch[..., None], yaw[..., None], eta), axis=-1)
-        return x, limited, centers
+            centers.append(center[:, 0])
+        x = np.concatenate((center, pitch[..., None], yaw[..., None], eta), axis=-1)[:, 0]
+        return x, limited[:, 0], centers
 
     def _project_pitch(self, x: Array) -> Array:
         """Enforce |θ| ≤ pitch_limit in place; returns where it acted (B, n)."""
@@ -787,53 +801,52 @@ class Sim:
         B = self.num_scenes
         applied0 = s.applied_input if self.actuator_lag > 0 else tau
         inertia = self.inertia_diag
-        exact = np.zeros(B, dtype=bool)
-        if self._exact_applicable():
-            a_c, a_0 = tau / inertia, applied0 / inertia
-            bound = self._rate_bound(a_c, a_0, s.body_velocity)
-            # Where the pitch may reach its envelope within the period, the envelope's
-            # projection makes the motion piecewise: those scenes go substep by substep.
-            exact = ~np.any(np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit, axis=-1)
         center = np.empty_like(s.center)
         pitch = np.empty_like(s.pitch)
         yaw = np.empty_like(s.yaw)
         eta = np.empty_like(s.body_velocity)
         limited = np.zeros_like(s.pitch_limited)
         travel = np.zeros(s.pitch.shape)
-        substep_centers: dict[str, list[Array]] = {}
-        if np.any(exact):
-            rows = np.flatnonzero(exact)
-            sel = slice(None) if len(rows) == B else rows
+        exact_path = piecewise = rk4 = None
+        if self._exact_applicable():
+            a_c, a_0 = tau / inertia, applied0 / inertia
+            bound = self._rate_bound(a_c, a_0, s.body_velocity)
             coeffs, weights = self._exact_coefficients(T, self._QUADRATURE)
-            ac, a0 = a_c[sel], a_0[sel]
-            center[sel], pitch[sel], yaw[sel], eta[sel], field = self._exact_interval(
-                coeffs, weights, sel, s.center[sel], s.pitch[sel], s.yaw[sel], s.body_velocity[sel], ac, a0, T, s.time[sel])
-            speed = np.sqrt(np.sum(self.current[sel] ** 2, axis=-1))[:, None] if self._has_current else 0.0
+            center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
+                coeffs, weights, slice(None), s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time)
+            speed = np.sqrt(np.sum(self.current**2, axis=-1))[:, None] if self._has_current else 0.0
             if field is not None:
                 speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
-            travel[sel] = T * (bound[sel][..., 0] + speed)
-            substep_centers["exact"] = rows, ac, a0, field
-        if not np.all(exact):
-            rows = np.flatnonzero(~exact)
-            path = self._exact_substeps if self._exact_applicable() else self._substep_path
-            x, lim, centers = path(rows, tau[rows], applied0[rows])
-            center[rows], pitch[rows], yaw[rows], eta[rows] = x[..., 0:3], x[..., 3], x[..., 4], x[..., 5:8]
-            limited[rows] = lim
-            chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center[rows]] + centers[:-1], centers)]
-            travel[rows] = np.sum(chords, axis=0)
-            substep_centers["substep"] = rows, centers
+            travel[:] = T * (bound[..., 0] + speed)
+            exact_path = a_c, a_0, field
+            # Vehicles whose pitch may reach its envelope within the period: the envelope's
+            # projection makes their motion piecewise, so they go substep by substep.
+            near = np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit
+            if np.any(near):
+                x, lim, centers = self._exact_substeps(near, tau, applied0)
+                center[near], pitch[near], yaw[near], eta[near] = x[:, 0:3], x[:, 3], x[:, 4], x[:, 5:8]
+                limited[near] = lim
+                chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center[near]] + centers[:-1], centers)]
+                travel[near] = np.sum(chords, axis=0)
+                piecewise = near, centers
+        else:
+            rows = np.arange(B)
+            x, lim, centers = self._substep_path(rows, tau, applied0)
+            center[:], pitch[:], yaw[:], eta[:] = x[..., 0:3], x[..., 3], x[..., 4], x[..., 5:8]
+            limited[:] = lim
+            chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center] + centers[:-1], centers)]
+            travel[:] = np.sum(chords, axis=0)
+            rk4 = centers
 
         def intermediate() -> list[Array]:
-            out = [center.copy() for _ in range(K - 1)]
-            if "exact" in substep_centers:
-                rows, ac, a0, field = substep_centers["exact"]
-                instants = np.arange(1, K) * self.params.physics_dt
-                for k, c in enumerate(self._exact_centers_at(rows, ac, a0, field, instants)):
-                    out[k][rows] = c
-            if "substep" in substep_centers:
-                rows, centers = substep_centers["substep"]
+            if rk4 is not None:
+                return rk4[:-1]
+            a_c, a_0, field = exact_path
+            out = self._exact_centers_at(np.arange(B), a_c, a_0, field, np.arange(1, K) * self.params.physics_dt)
+            if piecewise is not None:
+                near, centers = piecewise
                 for k in range(K - 1):
-                    out[k][rows] = centers[k]
+                    out[k][near] = centers[k]
             return out
 
         obstacle_contact, vehicle_contact, clearance = self._contacts_during_step(center, travel, intermediate)
