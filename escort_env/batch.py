@@ -148,7 +148,7 @@ class EscortBatch:
         # keep only what an unfinished episode still needs
         first = int(self._episode_start.min()) if len(self.history.time) else 0
         if first > 0:
-            for name, values in self.history.__dict__.items():
+            for values in self.history.__dict__.values():
                 del values[:first]
             self._episode_start -= first
 

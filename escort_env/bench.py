@@ -80,11 +80,13 @@ def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict
 
 
 def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
-    from baselines import RGSAPFExpert  # a benchmark of the expert baseline: loaded by name, as the CLI does
+    from baselines import (
+        RGSAPFExpert,  # a benchmark of the expert baseline: loaded by name, as the CLI does
+    )
 
+    from .core.sim import Sim
     from .rollout import Rollout
     from .scenarios import make_scenario
-    from .core.sim import Sim
 
     sc = make_scenario("spiral")
     cfg = sc.with_config()

@@ -1,0 +1,71 @@
+"""ResidualVecEnv: with a zero residual it is the expert; the residual is scaled, held and clipped."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from baselines import RGSAPFExpert
+from escort_env.rollout import run_scenario
+from escort_env.scenarios import make_scenario
+from training.residual import ResidualConfig, ResidualVecEnv
+
+
+def test_zero_residual_reproduces_the_expert_on_the_core():
+    steps, period = 700, 5
+    venv = ResidualVecEnv(ResidualConfig(num_scenes=2, scenario="seamount", decision_period=period, max_cycles=steps))
+    venv.seed(3)
+    venv.reset()
+    infos = None
+    for _ in range(steps // period):
+        _, _, dones, infos = venv.step(np.zeros((venv.num_envs, 3)))
+    assert dones.all()
+    scenario = make_scenario("seamount").replace(duration=steps * 0.01)
+
+    class Normalised(RGSAPFExpert):
+        def act(self, obs):  # τ̄ rounded through the [-1, 1] scale, as in the environment
+            return super().act(obs) / self.limits * self.limits
+
+    core, _ = run_scenario(scenario, lambda f, B, dt, l: Normalised(f, B, dt, "default", actuator_limits=l), [3, 4])
+    for b in range(2):
+        got = infos[b * venv.agents_per_scene]["episode_metrics"]
+        for key in ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_path_length_m"):
+            assert got[key] == pytest.approx(core[b][key], rel=1e-9, abs=1e-12), key
+
+
+def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
+    venv = ResidualVecEnv(num_scenes=1, scenario="spiral", decision_period=4, residual_scale=0.1)
+    venv.seed(0)
+    obs = venv.reset()
+    size = venv.batch.layout.size
+    assert obs.shape == (8, size + 3)
+    assert np.all(np.abs(obs[:, size:]) <= 1.0)  # the expert's τ̄ as a fraction of the limits
+    sent, experts = [], [obs[:, size:].reshape(1, 8, 3).astype(float)]
+    step, expert_tau = venv.batch.step, venv._expert_tau
+    venv.batch.step = lambda tau: (sent.append(tau.copy()), step(tau))[1]
+    venv._expert_tau = lambda: (experts.append(expert_tau()), experts[-1])[1]
+    action = np.zeros((8, 3))
+    action[0] = [1.0, -1.0, 0.5]
+    action[3] = [-0.4, 0.2, 0.0]
+    venv.step(action)
+    assert len(sent) == 4  # one decision = 4 control ticks, the expert recomputed at each
+    for tick, tau in enumerate(sent):
+        expected = np.clip(experts[tick] + 0.1 * action.reshape(1, 8, 3), -1.0, 1.0)
+        np.testing.assert_allclose(tau, expected, atol=1e-6)  # float32 observation of tick 0's τ̄
+    assert not np.allclose(sent[0], sent[-1])  # the expert's part changes, the residual is held
+    with pytest.raises(ValueError, match=r"shape \(8, 3\)"):
+        venv.step(np.zeros((7, 3)))
+    with pytest.raises(ValueError, match="decision_period"):
+        ResidualConfig(decision_period=0)
+    with pytest.raises(ValueError, match="residual_scale"):
+        ResidualConfig(residual_scale=2.0)
+
+
+def test_ppo_learns_a_residual_for_a_few_decisions():
+    from stable_baselines3 import PPO
+
+    venv = ResidualVecEnv(num_scenes=2, scenario="spiral", decision_period=5, record_metrics=False)
+    venv.seed(0)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=2 * 8 * 16)
+    assert model.num_timesteps >= 256

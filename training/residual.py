@@ -1,0 +1,205 @@
+"""Residual policies on top of the RG-SAPF expert: ``ResidualVecEnv``, an SB3 ``VecEnv``.
+
+MATH §6: torque actions held for 20 ms or more cannot stabilise these vehicles, so a policy
+that decides every ``decision_period`` control ticks acts *inside* the expert's loop: at every
+tick the expert recomputes τ̄ from what the environment exposes (``Rollout.expert_input``,
+behind an acoustic link every vehicle's own view), and the learned residual — scaled by
+``residual_scale`` (a fraction of the actuator limits) and held across the ticks of one
+decision — is added; the sum is clipped to the limits.
+
+Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. A step's
+reward is the sum of the per-tick rewards of the escort (``core.reward``). A scene whose
+episode ends within a decision stops collecting reward at that tick, reports its terminal
+observation, ``TimeLimit.truncated`` and episode metrics in the infos, and is reset at the end
+of the decision (SB3 autoreset). With ``include_expert_action`` the observation ends with the
+expert's τ̄ of the agent at the decision's start, as a fraction of the limits (3 values; in a
+terminal observation, the τ̄ of the episode's last tick).
+
+    >>> from training.residual import ResidualConfig, ResidualVecEnv
+    >>> venv = ResidualVecEnv(ResidualConfig(num_scenes=16, scenario="spiral", decision_period=5))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from baselines import RGSAPFExpert
+from escort_env.batch import TERMINATION_REASONS, EscortBatch
+from escort_env.rollout import PerReceiverPolicy
+from escort_env.scenarios import make_scenario
+
+Array = np.ndarray
+
+__all__ = ["ResidualConfig", "ResidualVecEnv"]
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    """What the residual environment is made of.
+
+    Attributes:
+        num_scenes: B scenes stepped together.
+        scenario: a named scenario.
+        overrides: ``key=value`` strings, as ``escort-env run --set`` (e.g. ``disturbances=realistic``).
+        decision_period: control ticks per policy decision (the residual is held across them).
+        residual_scale: the residual's largest size, a fraction of the actuator limits (0..1].
+        include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
+        gains: the expert's gain preset.
+        max_cycles: control ticks per episode (default: the scenario's duration).
+        record_metrics: episode metrics in the infos of the last step of each episode.
+    """
+
+    num_scenes: int = 16
+    scenario: str = "spiral"
+    overrides: tuple[str, ...] = ()
+    decision_period: int = 5
+    residual_scale: float = 0.2
+    include_expert_action: bool = True
+    gains: str = "default"
+    max_cycles: int | None = None
+    record_metrics: bool = True
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.decision_period, bool) or not isinstance(self.decision_period, int) or self.decision_period < 1:
+            raise ValueError(f"ResidualConfig.decision_period must be an integer >= 1 control ticks, got {self.decision_period!r}")
+        if not (0.0 <= self.residual_scale <= 1.0):
+            raise ValueError(f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
+                             f"got {self.residual_scale!r}")
+        object.__setattr__(self, "overrides", tuple(self.overrides))
+
+
+class ResidualVecEnv(VecEnv):
+    """The expert plus a held, scaled residual; one row per (scene, escort) (module docstring)."""
+
+    render_mode = None
+
+    def __init__(self, config: ResidualConfig | None = None, **kwargs: Any) -> None:
+        cfg = config or ResidualConfig()
+        if kwargs:
+            cfg = dataclasses.replace(cfg, **kwargs)
+        self.config = cfg
+        sc = make_scenario(cfg.scenario)
+        sc = sc.with_overrides(list(cfg.overrides)) if cfg.overrides else sc
+        dt = sc.with_config().sim.control_dt
+        cycles = int(round(sc.duration / dt)) if cfg.max_cycles is None else int(cfg.max_cycles)
+        self.batch = EscortBatch(sc, cfg.num_scenes, cycles, record_metrics=cfg.record_metrics, **cfg.extra)
+        b = self.batch
+        B, A = b.num_scenes, b.num_agents
+        self.num_scenes, self.agents_per_scene = B, A
+        limits = tuple(b.config.sim.actuator_limits)
+        if sc.disturbances.acoustic.active:
+            expert = PerReceiverPolicy(RGSAPFExpert(b.formation, B * A, dt, cfg.gains, actuator_limits=limits), A)
+        else:
+            expert = RGSAPFExpert(b.formation, B, dt, cfg.gains, actuator_limits=limits)
+        self.expert = expert
+        b.rollout.policy = expert  # the rollout resets the expert's estimates with its scenes
+        size = b.layout.size + (3 if cfg.include_expert_action else 0)
+        observation_space = gymnasium.spaces.Box(-1.0e7, 1.0e7, (size,), np.float32)
+        self._pending = np.zeros((B, A, 3))
+        self._actions: Array | None = None
+        self._scene_seed: int | None = None
+        self._started = False
+        super().__init__(B * A, observation_space, b.action_space)
+
+    # ------------------------------------------------------------------ helpers
+    def _expert_tau(self) -> Array:
+        """The expert's τ̄ now as a fraction of the limits, (B, A, 3)."""
+        return self.expert.act(self.batch.rollout.expert_input()) / self.batch.limits
+
+    def _observation(self, per_agent: Array, expert_tau: Array) -> Array:
+        if self.config.include_expert_action:
+            per_agent = np.concatenate((per_agent, expert_tau.astype(np.float32)), axis=-1)
+        return per_agent.reshape(self.num_envs, -1)
+
+    # ------------------------------------------------------------------ VecEnv API
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Seed the next ``reset``: scene b gets ``seed + b``."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._scene_seed = int(seed)
+        return [self._scene_seed + b for b in np.repeat(np.arange(self.num_scenes), self.agents_per_scene)]
+
+    def reset(self) -> Array:
+        seed, self._scene_seed = self._scene_seed, None
+        obs = self.batch.reset(seed=seed)
+        self._started = True
+        # The expert's act integrates its adaptive estimates: it is called exactly once per
+        # control tick, and the call for the observation serves the next decision's first tick.
+        self._pending = self._expert_tau()
+        return self._observation(obs, self._pending)
+
+    def step_async(self, actions: Array) -> None:
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one residual per scene × escort, "
+                             f"in [-1, 1]), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))[0].tolist()
+            raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
+        self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
+
+    def step_wait(self):
+        if not self._started:
+            raise ValueError("step() before reset(): call reset() first")
+        if self._actions is None:
+            raise ValueError("step_wait() without step_async(actions)")
+        residual, self._actions = self._actions * self.config.residual_scale, None
+        B, A = self.num_scenes, self.agents_per_scene
+        rewards = np.zeros((B, A))
+        ended = np.zeros(B, dtype=bool)
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        result = None
+        for k in range(self.config.decision_period):
+            expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
+            tau = np.clip(expert_tau + residual, -1.0, 1.0)
+            result = self.batch.step(tau)
+            live = ~ended
+            rewards[live] += result.reward[live]
+            done_now = live & (result.terminated | result.truncated)
+            if np.any(done_now):
+                scenes = np.flatnonzero(done_now)
+                metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
+                last = self._observation(result.observation, expert_tau).reshape(B, A, -1)
+                for b, m in zip(scenes, metrics):
+                    for a in range(A):
+                        info = infos[b * A + a]
+                        info["terminal_observation"] = last[b, a].copy()
+                        info["TimeLimit.truncated"] = bool(result.truncated[b] and not result.terminated[b])
+                        info["termination_reason"] = TERMINATION_REASONS[int(result.reason[b])]
+                        if m is not None:
+                            info["episode_metrics"] = m
+                ended |= done_now
+        obs = result.observation
+        if np.any(ended):
+            obs = obs.copy()
+            obs[ended] = self.batch.reset(mask=ended)[ended]
+        self._pending = self._expert_tau()
+        return self._observation(obs, self._pending), rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos
+
+    def close(self) -> None:
+        pass
+
+    def _indices(self, indices) -> list[int]:
+        return list(range(self.num_envs)) if indices is None else [indices] if isinstance(indices, int) else list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._indices(indices)]
+        value = getattr(self.batch, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise ValueError(f"ResidualVecEnv rows share one batched simulator; set {attr_name!r} in ResidualConfig instead")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise ValueError(f"ResidualVecEnv rows are not separate environments; no per-row {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
