@@ -31,40 +31,25 @@ from .scenarios import Scenario, make_scenario
 
 Array = np.ndarray
 
-__all__ = ["EscortVecEnv"]
+__all__ = ["EscortVecEnv", "BatchVecEnv"]
 
 
-class EscortVecEnv(VecEnv):
-    """B escort scenes as one SB3 ``VecEnv`` (module docstring).
-
-    Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
-    the scenario's duration), ``target_is_agent``, ``reward_weights``, ``num_obstacles``,
-    ``sensor_range``, ``max_edge_error``, ``overrides`` — as ``EscortParallelEnv`` — and
-    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording).
-    """
+class BatchVecEnv(VecEnv):
+    """What every ``VecEnv`` over an ``EscortBatch`` shares: rows (scene, agent), per-scene seeds,
+    action checks, SB3's terminal infos, and the plumbing of rows that are not separate envs.
+    Subclasses set ``self.batch`` before calling ``_init_rows`` and implement ``reset`` and
+    ``step_wait``."""
 
     render_mode = None
 
-    def __init__(self, num_scenes: int = 16, scenario: str | Scenario = "spiral", max_cycles: int | None = None,
-                 target_is_agent: bool = False, reward_weights: RewardWeights | None = None, num_obstacles: int = 4,
-                 sensor_range: float = 30.0, max_edge_error: float = 20.0,
-                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True) -> None:
-        sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
-        if not isinstance(sc, Scenario):
-            raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
-        sc = sc.with_overrides(overrides) if overrides else sc
-        dt = sc.with_config().sim.control_dt
-        cycles = int(round(sc.duration / dt)) if max_cycles is None else int(max_cycles)
-        self.batch = EscortBatch(sc, num_scenes, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
-                                 max_edge_error, record_metrics)
+    def _init_rows(self, observation_space) -> None:
         self.num_scenes = self.batch.num_scenes
         self.agents_per_scene = self.batch.num_agents
         self._scene_seed: int | None = None
         self._actions: Array | None = None
         self._started = False
-        super().__init__(self.num_scenes * self.agents_per_scene, self.batch.observation_space, self.batch.action_space)
+        VecEnv.__init__(self, self.num_scenes * self.agents_per_scene, observation_space, self.batch.action_space)
 
-    # ------------------------------------------------------------------ seeding / reset
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed the next ``reset``: scene b gets ``seed + b`` (every row of a scene shares it)."""
         if seed is None:
@@ -72,17 +57,11 @@ class EscortVecEnv(VecEnv):
         self._scene_seed = int(seed)
         return [self._scene_seed + b for b in np.repeat(np.arange(self.num_scenes), self.agents_per_scene)]
 
-    def reset(self) -> Array:
+    def _take_seed(self) -> int | None:
         seed, self._scene_seed = self._scene_seed, None
-        obs = self.batch.reset(seed=seed)
         self._started = True
-        self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._flat(obs)
+        return seed
 
-    def _flat(self, per_agent: Array) -> Array:
-        return per_agent.reshape(self.num_envs, *per_agent.shape[2:])
-
-    # ------------------------------------------------------------------ stepping
     def step_async(self, actions: Array) -> None:
         a = np.asarray(actions, dtype=float)
         if a.shape != (self.num_envs, 3):
@@ -93,35 +72,27 @@ class EscortVecEnv(VecEnv):
             raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
         self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
 
-    def step_wait(self):
+    def _take_actions(self) -> Array:
         if not self._started:
             raise ValueError("step() before reset(): call reset() first")
         if self._actions is None:
             raise ValueError("step_wait() without step_async(actions)")
         actions, self._actions = self._actions, None
-        result = self.batch.step(actions)
-        done_scenes = result.terminated | result.truncated
-        A = self.agents_per_scene
-        rewards = result.reward.reshape(-1).astype(np.float32)
-        dones = np.repeat(done_scenes, A)
-        infos: list[dict] = [{} for _ in range(self.num_envs)]
-        obs = result.observation
-        if np.any(done_scenes):
-            scenes = np.flatnonzero(done_scenes)
-            metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
-            for b, m in zip(scenes, metrics):
-                for a in range(A):
-                    info = infos[b * A + a]
-                    info["terminal_observation"] = obs[b, a].copy()
-                    info["TimeLimit.truncated"] = bool(result.truncated[b] and not result.terminated[b])
-                    info["termination_reason"] = TERMINATION_REASONS[int(result.reason[b])]
-                    if m is not None:
-                        info["episode_metrics"] = m
-            obs = obs.copy()
-            obs[scenes] = self.batch.reset(mask=done_scenes)[scenes]
-        return self._flat(obs), rewards, dones, infos
+        return actions
 
-    # ------------------------------------------------------------------ VecEnv plumbing
+    def _terminal_infos(self, infos: list[dict], result, scenes: Array, last: Array) -> None:
+        """SB3's infos for the rows of the ``scenes`` whose episode just ended; ``last`` (B, A, ...)."""
+        A = self.agents_per_scene
+        metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
+        for b, m in zip(scenes, metrics):
+            for a in range(A):
+                info = infos[b * A + a]
+                info["terminal_observation"] = last[b, a].copy()
+                info["TimeLimit.truncated"] = bool(result.truncated[b] and not result.terminated[b])
+                info["termination_reason"] = TERMINATION_REASONS[int(result.reason[b])]
+                if m is not None:
+                    info["episode_metrics"] = m
+
     def close(self) -> None:
         pass
 
@@ -135,10 +106,52 @@ class EscortVecEnv(VecEnv):
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise ValueError(f"EscortVecEnv rows share one batched simulator; set {attr_name!r} on the scenario instead")
+        raise ValueError(f"{type(self).__name__} rows share one batched simulator; set {attr_name!r} in its configuration")
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise ValueError(f"EscortVecEnv rows are not separate environments; no per-row {method_name!r}")
+        raise ValueError(f"{type(self).__name__} rows are not separate environments; no per-row {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
         return [False for _ in self._indices(indices)]
+
+
+class EscortVecEnv(BatchVecEnv):
+    """B escort scenes as one SB3 ``VecEnv`` (module docstring).
+
+    Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
+    the scenario's duration), ``target_is_agent``, ``reward_weights``, ``num_obstacles``,
+    ``sensor_range``, ``max_edge_error``, ``overrides`` — as ``EscortParallelEnv`` — and
+    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording).
+    """
+
+    def __init__(self, num_scenes: int = 16, scenario: str | Scenario = "spiral", max_cycles: int | None = None,
+                 target_is_agent: bool = False, reward_weights: RewardWeights | None = None, num_obstacles: int = 4,
+                 sensor_range: float = 30.0, max_edge_error: float = 20.0,
+                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True) -> None:
+        sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
+        if not isinstance(sc, Scenario):
+            raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+        sc = sc.with_overrides(overrides) if overrides else sc
+        dt = sc.with_config().sim.control_dt
+        cycles = int(round(sc.duration / dt)) if max_cycles is None else int(max_cycles)
+        self.batch = EscortBatch(sc, num_scenes, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
+                                 max_edge_error, record_metrics)
+        self._init_rows(self.batch.observation_space)
+
+    def reset(self) -> Array:
+        obs = self.batch.reset(seed=self._take_seed())
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs.reshape(self.num_envs, -1)
+
+    def step_wait(self):
+        result = self.batch.step(self._take_actions())
+        done_scenes = result.terminated | result.truncated
+        rewards = result.reward.reshape(-1).astype(np.float32)
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        obs = result.observation
+        if np.any(done_scenes):
+            scenes = np.flatnonzero(done_scenes)
+            self._terminal_infos(infos, result, scenes, obs)
+            obs = obs.copy()
+            obs[scenes] = self.batch.reset(mask=done_scenes)[scenes]
+        return obs.reshape(self.num_envs, -1), rewards, np.repeat(done_scenes, self.agents_per_scene), infos

@@ -27,12 +27,11 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-
 from baselines import RGSAPFExpert
-from escort_env.batch import TERMINATION_REASONS, EscortBatch
+from escort_env.batch import EscortBatch
 from escort_env.rollout import PerReceiverPolicy
 from escort_env.scenarios import make_scenario
+from escort_env.vector import BatchVecEnv
 
 Array = np.ndarray
 
@@ -75,10 +74,8 @@ class ResidualConfig:
         object.__setattr__(self, "overrides", tuple(self.overrides))
 
 
-class ResidualVecEnv(VecEnv):
+class ResidualVecEnv(BatchVecEnv):
     """The expert plus a held, scaled residual; one row per (scene, escort) (module docstring)."""
-
-    render_mode = None
 
     def __init__(self, config: ResidualConfig | None = None, **kwargs: Any) -> None:
         cfg = config or ResidualConfig()
@@ -92,7 +89,6 @@ class ResidualVecEnv(VecEnv):
         self.batch = EscortBatch(sc, cfg.num_scenes, cycles, record_metrics=cfg.record_metrics, **cfg.extra)
         b = self.batch
         B, A = b.num_scenes, b.num_agents
-        self.num_scenes, self.agents_per_scene = B, A
         limits = tuple(b.config.sim.actuator_limits)
         if sc.disturbances.acoustic.active:
             expert = PerReceiverPolicy(RGSAPFExpert(b.formation, B * A, dt, cfg.gains, actuator_limits=limits), A)
@@ -101,12 +97,8 @@ class ResidualVecEnv(VecEnv):
         self.expert = expert
         b.rollout.policy = expert  # the rollout resets the expert's estimates with its scenes
         size = b.layout.size + (3 if cfg.include_expert_action else 0)
-        observation_space = gymnasium.spaces.Box(-1.0e7, 1.0e7, (size,), np.float32)
         self._pending = np.zeros((B, A, 3))
-        self._actions: Array | None = None
-        self._scene_seed: int | None = None
-        self._started = False
-        super().__init__(B * A, observation_space, b.action_space)
+        self._init_rows(gymnasium.spaces.Box(-1.0e7, 1.0e7, (size,), np.float32))
 
     # ------------------------------------------------------------------ helpers
     def _expert_tau(self) -> Array:
@@ -119,38 +111,15 @@ class ResidualVecEnv(VecEnv):
         return per_agent.reshape(self.num_envs, -1)
 
     # ------------------------------------------------------------------ VecEnv API
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed the next ``reset``: scene b gets ``seed + b``."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._scene_seed = int(seed)
-        return [self._scene_seed + b for b in np.repeat(np.arange(self.num_scenes), self.agents_per_scene)]
-
     def reset(self) -> Array:
-        seed, self._scene_seed = self._scene_seed, None
-        obs = self.batch.reset(seed=seed)
-        self._started = True
+        obs = self.batch.reset(seed=self._take_seed())
         # The expert's act integrates its adaptive estimates: it is called exactly once per
         # control tick, and the call for the observation serves the next decision's first tick.
         self._pending = self._expert_tau()
         return self._observation(obs, self._pending)
 
-    def step_async(self, actions: Array) -> None:
-        a = np.asarray(actions, dtype=float)
-        if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one residual per scene × escort, "
-                             f"in [-1, 1]), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            bad = np.argwhere(~np.isfinite(a))[0].tolist()
-            raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
-        self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
-
     def step_wait(self):
-        if not self._started:
-            raise ValueError("step() before reset(): call reset() first")
-        if self._actions is None:
-            raise ValueError("step_wait() without step_async(actions)")
-        residual, self._actions = self._actions * self.config.residual_scale, None
+        residual = self._take_actions() * self.config.residual_scale
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
         ended = np.zeros(B, dtype=bool)
@@ -158,23 +127,13 @@ class ResidualVecEnv(VecEnv):
         result = None
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
-            tau = np.clip(expert_tau + residual, -1.0, 1.0)
-            result = self.batch.step(tau)
+            result = self.batch.step(np.clip(expert_tau + residual, -1.0, 1.0))
             live = ~ended
             rewards[live] += result.reward[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
-                scenes = np.flatnonzero(done_now)
-                metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
                 last = self._observation(result.observation, expert_tau).reshape(B, A, -1)
-                for b, m in zip(scenes, metrics):
-                    for a in range(A):
-                        info = infos[b * A + a]
-                        info["terminal_observation"] = last[b, a].copy()
-                        info["TimeLimit.truncated"] = bool(result.truncated[b] and not result.terminated[b])
-                        info["termination_reason"] = TERMINATION_REASONS[int(result.reason[b])]
-                        if m is not None:
-                            info["episode_metrics"] = m
+                self._terminal_infos(infos, result, np.flatnonzero(done_now), last)
                 ended |= done_now
         obs = result.observation
         if np.any(ended):
@@ -182,24 +141,3 @@ class ResidualVecEnv(VecEnv):
             obs[ended] = self.batch.reset(mask=ended)[ended]
         self._pending = self._expert_tau()
         return self._observation(obs, self._pending), rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos
-
-    def close(self) -> None:
-        pass
-
-    def _indices(self, indices) -> list[int]:
-        return list(range(self.num_envs)) if indices is None else [indices] if isinstance(indices, int) else list(indices)
-
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        if attr_name == "render_mode":
-            return [None for _ in self._indices(indices)]
-        value = getattr(self.batch, attr_name)
-        return [value for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise ValueError(f"ResidualVecEnv rows share one batched simulator; set {attr_name!r} in ResidualConfig instead")
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise ValueError(f"ResidualVecEnv rows are not separate environments; no per-row {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
