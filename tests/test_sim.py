@@ -233,7 +233,7 @@ def test_packed_derivative_is_the_vehicle_model(rng):
     x = np.concatenate((rng.normal(size=(3, 9, 3)), rng.uniform(-1.3, 1.3, (3, 9, 1)), rng.uniform(-3, 3, (3, 9, 1)),
                         rng.normal(size=(3, 9, 3))), axis=-1)
     tau = rng.normal(size=(3, 9, 3))
-    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3), np.arange(3))
+    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3))
     eta = x[..., 5:8]
     external = np.zeros_like(eta)
     external[..., 1] = -1.5 * np.sin(x[..., 3])

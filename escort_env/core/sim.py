@@ -198,6 +198,13 @@ class SimState:
         return SimState(**{f.name: np.array(getattr(self, f.name)[b : b + 1], copy=True) for f in fields(self)})
 
 
+def _path_length(start: Array, points: list[Array]) -> Array:
+    """Length of the polyline start → points[0] → … ((..., 3) each), shape (...) [m]: the
+    chord sum the contact broad phase bounds distances with."""
+    chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([start] + points[:-1], points)]
+    return np.sum(chords, axis=0)
+
+
 def wrap_angle(angle: Array) -> Array:
     """Wrap to [−π, π)."""
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
@@ -491,8 +498,8 @@ class Sim:
     # per-call overhead, not arithmetic, is what the step costs.
     _C, _PITCH, _YAW, _ETA = slice(0, 3), 3, 4, slice(5, 8)
 
-    def _derivative(self, x: Array, accel_input: Array, time: Array, rows: Array) -> Array:
-        """ẋ of the packed state of scenes ``rows``; ``accel_input`` is M̄⁻¹τ̄ (b, n, 3)."""
+    def _derivative(self, x: Array, accel_input: Array, time: Array) -> Array:
+        """ẋ of the packed state; ``accel_input`` is M̄⁻¹τ̄ (B, n, 3)."""
         out = np.empty_like(x)
         pitch, yaw = x[..., 3], x[..., 4]
         eta = x[..., 5:8]
@@ -502,37 +509,36 @@ class Sim:
         out[..., 1] = horizontal * np.sin(yaw)
         out[..., 2] = surge * np.sin(pitch)
         if self._has_current:
-            out[..., 0:3] += self.current[rows, None, :]
+            out[..., 0:3] += self.current[:, None, :]
         if self.current_field is not None:
             out[..., 0:3] += self.current_field.velocity(x[..., 0:3], time)
         out[..., 3:5] = eta[..., 1:3]
         if self._diagonal_damping:
-            out[..., 5:8] = accel_input - self._damping_rate_diag[rows] * eta  # eq. 3b
+            out[..., 5:8] = accel_input - self._damping_rate_diag * eta  # eq. 3b
         else:
-            D = self._damping_rate[rows]
+            D = self._damping_rate
             out[..., 5:8] = accel_input - (
                 D[..., :, 0] * eta[..., 0, None] + D[..., :, 1] * eta[..., 1, None] + D[..., :, 2] * eta[..., 2, None]
             )
         if self.params.pitch_restoring > 0:
-            out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[rows, :, 1]
+            out[..., 6] -= self.params.pitch_restoring * np.sin(pitch) / self.inertia_diag[..., 1]
         return out
 
-    def _rk4(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array, rows: Array) -> Array:
+    def _rk4(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array) -> Array:
         """One RK4 substep; ``accel`` is M̄⁻¹τ̄ at the substep's start, middle and end."""
-        k1 = self._derivative(x, accel[0], time, rows)
-        k2 = self._derivative(x + (0.5 * h) * k1, accel[1], time + 0.5 * h, rows)
-        k3 = self._derivative(x + (0.5 * h) * k2, accel[1], time + 0.5 * h, rows)
-        k4 = self._derivative(x + h * k3, accel[2], time + h, rows)
+        k1 = self._derivative(x, accel[0], time)
+        k2 = self._derivative(x + (0.5 * h) * k1, accel[1], time + 0.5 * h)
+        k3 = self._derivative(x + (0.5 * h) * k2, accel[1], time + 0.5 * h)
+        k4 = self._derivative(x + h * k3, accel[2], time + h)
         return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-    def _semi_implicit(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array, rows: Array) -> Array:
+    def _semi_implicit(self, x: Array, accel: tuple[Array, Array, Array], h: float, time: Array) -> Array:
         # (M̄ + hD̄) η⁺ = M̄ η + h (τ̄ + τ_ext): damping implicit, unconditionally stable;
         # then the pose with the new velocity.
-        inertia = self.inertia_diag[rows]
-        rhs = inertia * (x[..., 5:8] + h * accel[1])
+        rhs = self.inertia_diag * (x[..., 5:8] + h * accel[1])
         if self.params.pitch_restoring > 0:
             rhs[..., 1] -= h * self.params.pitch_restoring * np.sin(x[..., 3])
-        inv = self._implicit_inverse[rows]
+        inv = self._implicit_inverse
         out = np.empty_like(x)
         eta = out[..., 5:8]
         eta[...] = inv[..., :, 0] * rhs[..., 0, None] + inv[..., :, 1] * rhs[..., 1, None] + inv[..., :, 2] * rhs[..., 2, None]
@@ -543,7 +549,7 @@ class Sim:
         out[..., 1] = x[..., 1] + h * horizontal * np.sin(out[..., 4])
         out[..., 2] = x[..., 2] + h * eta[..., 0] * np.sin(out[..., 3])
         if self._has_current:
-            out[..., 0:3] += h * self.current[rows, None, :]
+            out[..., 0:3] += h * self.current[:, None, :]
         if self.current_field is not None:
             out[..., 0:3] += h * self.current_field.velocity(x[..., 0:3], time)
         return out
@@ -554,20 +560,18 @@ class Sim:
             return tau + (applied0 - tau) * np.exp(-offset / self.actuator_lag)
         return tau
 
-    def _substep_path(self, rows: Array, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
-        """RK4 or semi-implicit substeps for scenes ``rows``: end state (b, n, 8), pitch-limited
-        flags (b, n) and the centres at every substep instant."""
+    def _substep_path(self, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
+        """RK4 or semi-implicit substeps for every scene: end state (B, n, 8), pitch-limited
+        flags (B, n) and the centres at every substep instant."""
         s = self.state
         h = self.params.physics_dt
         advance = self._semi_implicit if self.params.integrator == "semi_implicit" else self._rk4
-        x = np.concatenate((s.center[rows], s.pitch[rows, :, None], s.yaw[rows, :, None], s.body_velocity[rows]), axis=-1)
-        inertia = self.inertia_diag[rows]
-        t0 = s.time[rows]
+        x = np.concatenate((s.center, s.pitch[..., None], s.yaw[..., None], s.body_velocity), axis=-1)
         limited = np.zeros(x.shape[:2], dtype=bool)
         centers = []
         for k in range(self.params.substeps):
-            accel = tuple(self._applied_at(tau, applied0, (k + f) * h) / inertia for f in (0.0, 0.5, 1.0))
-            x = advance(x, accel, h, t0 + k * h, rows)
+            accel = tuple(self._applied_at(tau, applied0, (k + f) * h) / self.inertia_diag for f in (0.0, 0.5, 1.0))
+            x = advance(x, accel, h, s.time + k * h)
             limited |= self._project_pitch(x)
             centers.append(x[..., 0:3])
         return x, limited, centers
@@ -714,25 +718,28 @@ class Sim:
             a_0 = self._applied_at(tau, applied0, k * h) / inertia
             center, pitch, yaw, eta, _ = self._exact_interval(coeffs, weights, slice(None), center, pitch, yaw, eta, a_c,
                                                               a_0, h, t0 + k * h, coarse_field=True, uniform=uniform)
-            over = np.abs(pitch) > limit
-            if np.any(over):  # the projection of _project_pitch
-                eta = eta.copy()
-                eta[..., 1] = np.where(over & (eta[..., 1] * pitch > 0), 0.0, eta[..., 1])
-                pitch = np.clip(pitch, -limit, limit)
+            pitch, rate, over = self._pitch_envelope(pitch, eta[..., 1])
+            if np.any(over):
+                eta = np.concatenate((eta[..., :1], rate[..., None], eta[..., 2:]), axis=-1)
                 limited |= over
             centers.append(center[:, 0])
         x = np.concatenate((center, pitch[..., None], yaw[..., None], eta), axis=-1)[:, 0]
         return x, limited[:, 0], centers
 
     def _project_pitch(self, x: Array) -> Array:
-        """Enforce |θ| ≤ pitch_limit in place; returns where it acted (B, n)."""
-        limit = self.params.pitch_limit
-        over = np.abs(x[..., 3]) > limit
-        if np.any(over):
-            outward = over & (x[..., 6] * x[..., 3] > 0)
-            np.clip(x[..., 3], -limit, limit, out=x[..., 3])
-            x[..., 6] = np.where(outward, 0.0, x[..., 6])
+        """Enforce |θ| ≤ pitch_limit on a packed state in place; returns where it acted (B, n)."""
+        x[..., 3], x[..., 6], over = self._pitch_envelope(x[..., 3], x[..., 6])
         return over
+
+    def _pitch_envelope(self, pitch: Array, pitch_rate: Array) -> tuple[Array, Array, Array]:
+        """(pitch clamped to ±pitch_limit, pitch rate without its outward part where clamped,
+        where the envelope acted): the projection applied after every substep."""
+        limit = self.params.pitch_limit
+        over = np.abs(pitch) > limit
+        if not np.any(over):
+            return pitch, pitch_rate, over
+        outward = over & (pitch_rate * pitch > 0)
+        return np.clip(pitch, -limit, limit), np.where(outward, 0.0, pitch_rate), over
 
     def _contacts(self, center: Array, time: Array) -> tuple[Array, Array, Array]:
         """Obstacle contact (B, n), vehicle contact (B, n) and obstacle clearance (B, n)."""
@@ -826,16 +833,13 @@ class Sim:
                 x, lim, centers = self._exact_substeps(near, tau, applied0)
                 center[near], pitch[near], yaw[near], eta[near] = x[:, 0:3], x[:, 3], x[:, 4], x[:, 5:8]
                 limited[near] = lim
-                chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center[near]] + centers[:-1], centers)]
-                travel[near] = np.sum(chords, axis=0)
+                travel[near] = _path_length(s.center[near], centers)
                 piecewise = near, centers
         else:
-            rows = np.arange(B)
-            x, lim, centers = self._substep_path(rows, tau, applied0)
+            x, lim, centers = self._substep_path(tau, applied0)
             center[:], pitch[:], yaw[:], eta[:] = x[..., 0:3], x[..., 3], x[..., 4], x[..., 5:8]
             limited[:] = lim
-            chords = [np.sqrt(np.sum((b - a) ** 2, axis=-1)) for a, b in zip([s.center] + centers[:-1], centers)]
-            travel[:] = np.sum(chords, axis=0)
+            travel[:] = _path_length(s.center, centers)
             rk4 = centers
 
         def intermediate() -> list[Array]:
