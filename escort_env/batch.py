@@ -67,7 +67,7 @@ class EscortBatch:
 
     def __init__(self, scenario: Scenario, num_scenes: int, max_cycles: int, target_is_agent: bool = False,
                  reward_weights: RewardWeights | None = None, num_obstacles: int = 4, sensor_range: float = 30.0,
-                 max_edge_error: float = 20.0, record_metrics: bool = True) -> None:
+                 max_edge_error: float = 20.0, record_metrics: bool = True, terminate_on_contact: bool = True) -> None:
         if isinstance(num_scenes, bool) or not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
             raise ValueError(f"num_scenes must be an integer >= 1, got {num_scenes!r}")
         if max_cycles < 1:
@@ -84,6 +84,8 @@ class EscortBatch:
         self.max_edge_error = float(max_edge_error)
         self.sensor_range = float(sensor_range)
         self.record_metrics = bool(record_metrics)
+        # off for fixed-length evaluation episodes (metrics over the same horizon for every policy)
+        self.terminate_on_contact = bool(terminate_on_contact)
         self.vehicles = np.arange(n) if self.target_is_agent else np.arange(n - 1)
         self.num_agents = len(self.vehicles)
         self.table = neighbour_table(self.formation.edges, n)
@@ -192,9 +194,9 @@ class EscortBatch:
         if self._goal is not None:
             reached = np.linalg.norm(p[:, hov] - self._goal, axis=-1) <= self._goal_tolerance
         broken = edge_error.max(axis=-1) > self.max_edge_error
-        terminated = any_contact | reached | broken
+        terminated = (any_contact & self.terminate_on_contact) | reached | broken
         truncated = ~terminated & (self.steps >= self.max_cycles)
-        reason = np.where(any_contact, 1, np.where(reached, 2, np.where(broken, 3, 0)))
+        reason = np.where(any_contact & self.terminate_on_contact, 1, np.where(reached, 2, np.where(broken, 3, 0)))
         return StepResult(
             observation=self.observe(), reward=rewards, terminated=terminated, truncated=truncated, reward_terms=terms,
             edge_error_max=edge_error.max(axis=-1), tracking_error=tracking, contact=contact, goal_reached=reached,

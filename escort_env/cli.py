@@ -6,6 +6,8 @@
                    [--full-law] [--set key=value ...] [--json OUT] [--out DIR]
     escort-env compare [--scenario apf_vs_sapf]   RG-APF against RG-SAPF, beside the paper's §5.6 table
     escort-env bench [--scenes 1 64 1024] [--json OUT]   simulator throughput
+    escort-env train [--algo ppo|sac] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
+    escort-env evaluate [--residual DIR] [--scratch DIR] [--episodes N] ...   learned policies against the expert
 
 Policies are loaded by name when asked (``escort_env`` itself never imports ``baselines``).
 """
@@ -15,8 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 
 def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
@@ -164,7 +166,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(f"{key:<24} {rows['rg-apf'][key]:>10.2f} {rows['rg-sapf'][key]:>10.2f} {p_apf:>10.2f} {p_sapf:>10.2f}")
     for key in ("goal_reached", "time_to_goal_s", "collisions", "min_obstacle_clearance_m", "formation_rmse_m"):
         a, b = rows["rg-apf"][key], rows["rg-sapf"][key]
-        fmt = lambda v: "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))  # noqa: E731
+        fmt = lambda v: "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
         print(f"{key:<24} {fmt(a):>10} {fmt(b):>10} {'':>10} {'':>10}")
     print("episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
           "1 ms RK4 physics, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values")
@@ -178,6 +180,30 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     bench_main(args.scenes, args.min_time, args.json, peers=not args.no_peers, memory=not args.no_memory)
     return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from training.train import run_from_args  # training stands on the package, never the reverse
+
+    return run_from_args(args)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from training.evaluate import run_from_args
+
+    return run_from_args(args)
+
+
+def _training_arguments(module: str):
+    try:
+        import importlib
+
+        return importlib.import_module(module).add_arguments
+    except ImportError as err:  # the train extra is missing
+        def missing(parser: argparse.ArgumentParser, err=err) -> None:
+            parser.set_defaults(func=lambda args: (_ for _ in ()).throw(
+                ValueError(f"{err}; install the training extra: pip install 'escort-env[train]'")))
+        return missing
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -219,6 +245,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
     bench.add_argument("--json", default=None, help="write the report as JSON here")
     bench.set_defaults(func=_cmd_bench)
+    train = sub.add_parser("train", help="train a residual (or from-scratch) policy with SB3 PPO/SAC")
+    train.set_defaults(func=_cmd_train)
+    _training_arguments("training.train")(train)
+    evaluate = sub.add_parser("evaluate", help="expert vs residual vs from-scratch on held-out seeds: table + plots")
+    evaluate.set_defaults(func=_cmd_evaluate)
+    _training_arguments("training.evaluate")(evaluate)
     return parser
 
 

@@ -121,13 +121,16 @@ class EscortVecEnv(BatchVecEnv):
     Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
     the scenario's duration), ``target_is_agent``, ``reward_weights``, ``num_obstacles``,
     ``sensor_range``, ``max_edge_error``, ``overrides`` — as ``EscortParallelEnv`` — and
-    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording).
+    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording) and
+    ``terminate_on_contact`` (off: a contact is counted, the episode goes on — fixed-length
+    evaluation episodes; with ``max_edge_error=inf`` an episode ends only at ``max_cycles``).
     """
 
     def __init__(self, num_scenes: int = 16, scenario: str | Scenario = "spiral", max_cycles: int | None = None,
                  target_is_agent: bool = False, reward_weights: RewardWeights | None = None, num_obstacles: int = 4,
                  sensor_range: float = 30.0, max_edge_error: float = 20.0,
-                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True) -> None:
+                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True,
+                 terminate_on_contact: bool = True) -> None:
         sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
         if not isinstance(sc, Scenario):
             raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
@@ -135,7 +138,7 @@ class EscortVecEnv(BatchVecEnv):
         dt = sc.with_config().sim.control_dt
         cycles = int(round(sc.duration / dt)) if max_cycles is None else int(max_cycles)
         self.batch = EscortBatch(sc, num_scenes, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
-                                 max_edge_error, record_metrics)
+                                 max_edge_error, record_metrics, terminate_on_contact)
         self._init_rows(self.batch.observation_space)
 
     def reset(self) -> Array:

@@ -27,6 +27,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+
 from baselines import RGSAPFExpert
 from escort_env.batch import EscortBatch
 from escort_env.rollout import PerReceiverPolicy

@@ -1,0 +1,154 @@
+"""escort-env train / evaluate: kill and resume with the same step count, atomic checkpoints,
+VecNormalize statistics and SAC's replay buffer restored, the evaluation table and plots."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from training import evaluate as ev
+from training.train import TrainConfig, _read_evaluations, latest_checkpoint, load_policy, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = ["--num-scenes", "2", "--episode-seconds", "2", "--n-steps", "16", "--batch-size", "128", "--n-epochs", "1",
+        "--eval-every", "512", "--eval-seeds", "50", "51", "--eval-seconds", "0.5", "--checkpoint-every", "256",
+        "--no-progress-bar", "--torch-threads", "1"]
+
+
+def _train_cli(out: Path, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "escort_env.cli", "train", "--out", str(out), *TINY, *extra]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path):
+    out = tmp_path / "run"
+    proc = _train_cli(out, "--total-steps", "1000000")
+    deadline = time.monotonic() + 120
+    while (latest_checkpoint(out) is None or int(latest_checkpoint(out).name.split("_")[1]) < 512) \
+            and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)  # no chance to clean up: only complete checkpoints may remain
+    proc.wait()
+    ckpt = latest_checkpoint(out)
+    assert ckpt is not None, proc.stdout.read()
+    step = json.loads((ckpt / "state.json").read_text())["num_timesteps"]
+    assert step == int(ckpt.name.split("_")[1]) >= 512
+    saved, _ = load_policy(ckpt)
+
+    rollout = 2 * 8 * 16  # rows × n_steps
+    done = subprocess.run([sys.executable, "-m", "escort_env.cli", "train", "--out", str(out), "--resume",
+                           "--total-steps", str(step + 2 * rollout), "--no-progress-bar"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    resumed = sorted((out / "logs").glob("progress_resume*.csv"))
+    assert resumed, "the resumed run logs beside the first"
+    first = resumed[0].read_text().splitlines()
+    col = first[0].split(",").index("time/total_timesteps")
+    assert int(first[1].split(",")[col]) == step + rollout  # it went on from the checkpoint's count
+    final = json.loads((out / "final" / "state.json").read_text())
+    assert final["num_timesteps"] == step + 2 * rollout
+    rows = _read_evaluations(out)
+    assert [r["timesteps"] for r in rows] == sorted({r["timesteps"] for r in rows})  # redone ones replaced
+    # the resumed weights started from the checkpoint's (not a fresh network)
+    model, _ = load_policy(out / "final")
+    before = saved.policy.state_dict()["mlp_extractor.policy_net.0.weight"]
+    after = model.policy.state_dict()["mlp_extractor.policy_net.0.weight"]
+    assert float((after - before).abs().max()) < 0.5
+
+    report = tmp_path / "eval"
+    code = subprocess.run([sys.executable, "-m", "escort_env.cli", "evaluate", "--residual", str(out / "final"),
+                           "--scratch", "none", "--scenarios", "spiral", "--presets", "none", "--episodes", "2",
+                           "--seconds", "6", "--seed", "900", "--out", str(report), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert code.returncode == 0, code.stdout + code.stderr
+    table = (report / "results.md").read_text()
+    assert "| spiral | none | expert |" in table and "| spiral | none | residual |" in table
+    for name in ("results.json", "error_vs_time_spiral_none.png", "learning_curves.png"):
+        assert (report / name).is_file(), name
+
+
+def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
+    cfg = TrainConfig(algo="sac", num_scenes=1, episode_seconds=1.0, decision_period=5, total_steps=160,
+                      learning_starts=32, batch_size=32, buffer_size=2000, eval_every=0, checkpoint_every=80,
+                      progress_bar=False, net_arch=(16,), out=str(tmp_path / "sac"))
+    state = train(cfg)
+    assert state["num_timesteps"] == 160
+    ckpt = latest_checkpoint(cfg.out)
+    assert (ckpt / "replay_buffer.pkl").is_file() and (ckpt / "vecnormalize.pkl").is_file()
+    import pickle
+
+    with open(ckpt / "vecnormalize.pkl", "rb") as f:
+        count = pickle.load(f).obs_rms.count
+    from dataclasses import replace
+
+    state = train(replace(cfg, total_steps=240), resume=True)
+    assert state["num_timesteps"] == 240
+    from stable_baselines3 import SAC
+
+    model = SAC.load(Path(cfg.out) / "final" / "model.zip")
+    model.load_replay_buffer(Path(cfg.out) / "final" / "replay_buffer.pkl")
+    assert model.replay_buffer.size() == 240 // 8  # every transition kept across the resume, 8 rows a step
+    with open(Path(cfg.out) / "final" / "vecnormalize.pkl", "rb") as f:
+        assert pickle.load(f).obs_rms.count > count  # statistics carried on, not restarted
+
+
+def test_a_checkpoint_that_fails_midway_leaves_no_partial_folder(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    import training.train as tr
+
+    cfg = TrainConfig(num_scenes=1, episode_seconds=1.0, total_steps=128, n_steps=16, batch_size=64, n_epochs=1,
+                      eval_every=0, checkpoint_every=64, progress_bar=False, net_arch=(8,), out=str(tmp_path / "r"))
+    train(cfg)
+    good = latest_checkpoint(cfg.out)
+
+    def broken(self, path, *a, **k):
+        Path(path).write_bytes(b"half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(PPO, "save", broken)
+    model, _ = load_policy(good)
+    with pytest.raises(OSError):
+        tr.save_policy(model, Path(cfg.out) / "checkpoints" / "step_999", {"algo": "ppo", "num_timesteps": 999})
+    assert latest_checkpoint(cfg.out) == good
+
+
+def test_configuration_errors_are_clear(tmp_path):
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="mode"):
+        TrainConfig(mode="imitation")
+    with pytest.raises(ValueError, match="unknown TrainConfig keys"):
+        TrainConfig.from_json({"algo": "ppo", "learning_rat": 1e-3})
+    with pytest.raises(ValueError, match="eval_every"):
+        TrainConfig(eval_every=-1)
+    with pytest.raises(ValueError, match="no complete checkpoint"):
+        train(TrainConfig(out=str(tmp_path / "empty"), progress_bar=False), resume=True)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "x").write_text("")
+    with pytest.raises(ValueError, match="not empty"):
+        train(TrainConfig(out=str(tmp_path / "busy"), progress_bar=False))
+    from escort_env.cli import main
+
+    assert main(["train", "--out", str(tmp_path / "none"), "--resume"]) == 2
+
+
+def test_confidence_interval_and_table():
+    mean, low, high = ev.confidence_interval([1.0, 2.0, 3.0, 4.0])
+    assert mean == 2.5 and 1.0 <= low < mean < high <= 4.0
+    assert ev.confidence_interval([0, 0, 0]) == (0.0, 0.0, 0.0)
+    episode = {k: 1.0 for k in ev.METRICS} | {"collisions": 0}
+    results = {"spiral": {"none": {"expert": {"episodes": [episode, episode]},
+                                   "residual": {"episodes": [dict(episode, formation_rmse_m=0.5)] * 2}}}}
+    table = ev.markdown_table(results, 1000, 2, 30.0)
+    assert "| spiral | none | residual | -50.0 % | +0.0 % | +0 |" in table

@@ -1,0 +1,335 @@
+"""``escort-env evaluate``: the expert, a residual policy and a from-scratch policy on held-out seeds.
+
+Every policy plays the same fixed-length episodes (a contact is counted and the episode goes
+on; the formation is never declared lost) of each scenario under each disturbance preset, on
+the seeds ``seed .. seed + episodes − 1`` — none of them a training or training-evaluation
+seed. The expert is the residual environment with a zero residual (a test holds that equal to
+the expert on the core to 1e-9), so all three run through the same code.
+
+Reported per (scenario, preset, policy), as the mean over seeds with a 95 % bootstrap
+confidence interval: formation RMSE, HOV tracking RMSE, collisions (contact onsets), escort
+ratio, control energy (Σ‖τ̄‖²·dt). Written: ``results.md`` (the table), ``results.json`` (every
+episode), ``learning_curves.png`` and ``error_vs_time_<scenario>_<preset>.png``.
+
+    escort-env evaluate                                   # the shipped policies
+    escort-env evaluate --residual runs/residual/final --scratch runs/scratch/final --episodes 16
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
+
+Array = np.ndarray
+
+#: The policies shipped with the package (trained by the README's commands).
+POLICY_ROOT = Path(__file__).resolve().parent / "policies"
+SHIPPED = {"residual": POLICY_ROOT / "residual_ppo", "scratch": POLICY_ROOT / "scratch_ppo"}
+
+METRICS = ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_ratio", "control_energy")
+HEADERS = ("formation RMSE [m]", "tracking RMSE [m]", "collisions", "escort ratio", "control energy")
+
+
+def run_episodes(venv, act: Callable[[Array], Array] | None) -> dict:
+    """One fixed-length episode in every scene of an evaluation ``venv`` (seeded by the caller).
+
+    ``act`` maps observations (rows, size) to actions (rows, 3); None plays zero actions (the
+    expert, in a residual environment). Returns per-scene ``metrics`` (dicts), per-scene mean
+    ``returns`` of its rows, and the formation's RMS edge error against ``time`` (T,) as
+    ``error`` (T, B) [m].
+    """
+    from escort_env.rollout import edge_errors
+
+    batch = venv.unwrapped.batch if hasattr(venv, "unwrapped") else venv.batch
+    B, A = batch.num_scenes, batch.num_agents
+    obs = venv.reset()
+    returns = np.zeros(venv.num_envs)
+    finished = np.zeros(venv.num_envs, dtype=bool)
+    metrics: list[dict | None] = [None] * B
+    while not finished.all():
+        actions = np.zeros((venv.num_envs, 3)) if act is None else act(obs)
+        obs, rewards, dones, infos = venv.step(actions)
+        returns += np.where(finished, 0.0, rewards)
+        for i in np.flatnonzero(dones & ~finished):
+            if i % A == 0:
+                metrics[i // A] = infos[i]["episode_metrics"]
+        finished |= dones
+    steps = int(metrics[0]["steps"])
+    h = batch.history
+    hand = np.stack(h.hand_position[:steps])
+    error = edge_errors(hand, np.stack(h.distance[:steps]), batch.formation.edges)
+    return {"metrics": metrics, "returns": returns.reshape(B, A).mean(axis=1),
+            "time": np.stack(h.time[:steps])[:, 0] - h.time[0][0], "error": np.sqrt(np.mean(error**2, axis=-1))}
+
+
+def _policy_act(model, norm) -> Callable[[Array], Array]:
+    def act(obs: Array) -> Array:
+        x = norm.normalize_obs(obs) if norm is not None else obs
+        return model.predict(x, deterministic=True)[0]
+
+    return act
+
+
+def evaluate_model(model, cfg, seeds: Sequence[int], seconds: float) -> dict:
+    """Mean return and mean metrics of a model being trained (``TrainConfig`` ``cfg``) on ``seeds``
+    (consecutive), with the model's current VecNormalize statistics."""
+    from .train import make_venv
+
+    seeds = list(seeds)
+    venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, len(seeds), seconds, cfg.decision_period,
+                     cfg.residual_scale, evaluation=True)
+    venv.seed(seeds[0])
+    out = run_episodes(venv, _policy_act(model, model.get_vec_normalize_env()))
+    m = out["metrics"]
+    summary = {"mean_return": float(np.mean(out["returns"]))}
+    for k in METRICS:
+        values = [x[k] for x in m if x[k] is not None]
+        summary[k] = float(np.mean(values)) if values else float("nan")
+    return summary
+
+
+def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
+    """What ``evaluate_model`` reports, for the expert alone (zero residual) on the same episodes:
+    the reference line of the learning curves."""
+    from .train import make_venv
+
+    seeds = list(seeds)
+    venv = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True)
+    venv.seed(seeds[0])
+    out = run_episodes(venv, None)
+    summary = {"mean_return": float(np.mean(out["returns"]))}
+    for k in METRICS:
+        values = [x[k] for x in out["metrics"] if x[k] is not None]
+        summary[k] = float(np.mean(values)) if values else float("nan")
+    return summary
+
+
+def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """(mean, low, high): a percentile bootstrap of the mean (10 000 resamples, seeded)."""
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    if x.size == 0:
+        return (float("nan"),) * 3
+    mean = float(x.mean())
+    if x.size == 1 or np.all(x == x[0]):
+        return mean, mean, mean
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (10_000, x.size))].mean(axis=1)
+    low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return mean, float(low), float(high)
+
+
+def _policy_config(folder: Path) -> dict:
+    path = folder / "config.json"
+    if not path.is_file():
+        path = folder.parent / "config.json"  # runs/<name>/final/ beside runs/<name>/config.json
+    if not path.is_file():
+        raise ValueError(f"no config.json for the policy in {folder} (looked there and in its parent)")
+    return json.loads(path.read_text())
+
+
+def evaluate(residual: str | Path | None, scratch: str | Path | None, scenarios: Sequence[str],
+             presets: Sequence[str], seed: int, episodes: int, seconds: float, progress: bool = True) -> dict:
+    """Every (scenario, preset, policy) on seeds ``seed .. seed + episodes − 1``; a nested dict
+    results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}."""
+    from tqdm.auto import tqdm
+
+    from .train import load_policy, make_venv
+
+    policies: list[tuple[str, Path | None, dict]] = [("expert", None, {})]
+    for name, folder in (("residual", residual), ("scratch", scratch)):
+        if folder is not None:
+            folder = Path(folder)
+            policies.append((name, folder, _policy_config(folder)))
+    jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
+    results: dict = {}
+    bar = tqdm(jobs, desc="evaluate", disable=not progress)
+    for scenario, preset, (name, folder, cfg) in bar:
+        bar.set_postfix_str(f"{scenario} / {preset} / {name}")
+        overrides = [f"disturbances={preset}"]
+        if name == "expert":
+            venv = make_venv("residual", scenario, overrides, episodes, seconds, evaluation=True)
+            act = None
+        else:
+            venv = make_venv(cfg["mode"], scenario, overrides, episodes, seconds, cfg["decision_period"],
+                             cfg["residual_scale"], evaluation=True)
+            model, norm = load_policy(folder, venv)
+            if norm is not None:
+                venv = norm
+            act = _policy_act(model, None)  # the frozen VecNormalize wrapper normalises
+        venv.seed(seed)
+        out = run_episodes(venv, act)
+        results.setdefault(scenario, {}).setdefault(preset, {})[name] = {
+            "episodes": out["metrics"], "returns": out["returns"].tolist(), "time": out["time"], "error": out["error"]}
+    return results
+
+
+def _fmt(mean: float, low: float, high: float) -> str:
+    if not np.isfinite(mean):
+        return "-"
+    digits = 3 if abs(mean) < 10 else 1
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> str:
+    """The comparison as a markdown table: mean [95 % CI] over the seeds."""
+    lines = [f"Held-out seeds {seed}..{seed + episodes - 1}, {seconds:g} s episodes; mean [95 % bootstrap CI].", "",
+             "| scenario | disturbances | policy | " + " | ".join(HEADERS) + " |",
+             "|---|---|---|" + "---:|" * len(HEADERS)]
+    for scenario, by_preset in results.items():
+        for preset, by_policy in by_preset.items():
+            for name, r in by_policy.items():
+                cells = [_fmt(*confidence_interval([e[k] for e in r["episodes"]])) for k in METRICS]
+                lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Relative to the expert (mean over the seeds; negative: lower than the expert's):", "",
+              "| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) |",
+              "|---|---|---|---:|---:|---:|"]
+    for scenario, by_preset in results.items():
+        for preset, by_policy in by_preset.items():
+            ref = by_policy["expert"]["episodes"]
+            for name, r in by_policy.items():
+                if name == "expert":
+                    continue
+                cells = []
+                for k in ("formation_rmse_m", "tracking_rmse_m"):
+                    a, b = np.mean([e[k] for e in r["episodes"]]), np.mean([e[k] for e in ref])
+                    cells.append(f"{100 * (a - b) / b:+.1f} %" if b > 0 else "-")
+                dc = sum(e["collisions"] for e in r["episodes"]) - sum(e["collisions"] for e in ref)
+                lines.append(f"| {scenario} | {preset} | {name} | {cells[0]} | {cells[1]} | {dc:+d} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_error_vs_time(by_policy: dict, path: Path, title: str) -> Path:
+    """The formation's RMS edge error against time, median and inter-quartile band per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, r in by_policy.items():
+        t, e = np.asarray(r["time"]), np.asarray(r["error"])
+        q1, med, q3 = np.quantile(e, [0.25, 0.5, 0.75], axis=1)
+        ax.plot(t, med, label=name)
+        ax.fill_between(t, q1, q3, alpha=0.2)
+    if all(np.all(np.asarray(r["error"]) > 0) for r in by_policy.values()):
+        ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("formation RMS edge error [m]")
+    ax.set_title(title + " (median, inter-quartile band)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | None:
+    """Evaluation return and formation RMSE against training steps, from each run's evaluations.csv."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves, baseline = {}, None
+    for name, folder in folders.items():
+        if folder is None:
+            continue
+        for root in (Path(folder), Path(folder).parent):
+            if (root / "evaluations.csv").is_file():
+                with (root / "evaluations.csv").open() as f:
+                    curves[name] = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+                if baseline is None and (root / "expert_baseline.json").is_file():
+                    baseline = json.loads((root / "expert_baseline.json").read_text())
+                break
+    if not curves:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for name, rows in curves.items():
+        steps = [r["timesteps"] for r in rows]
+        axes[0].plot(steps, [r["mean_return"] for r in rows], marker="o", label=name)
+        axes[1].plot(steps, [r["formation_rmse_m"] for r in rows], marker="o", label=name)
+    if baseline is not None:  # the expert on the same evaluation episodes
+        axes[0].axhline(baseline["mean_return"], color="k", ls="--", label="expert")
+        axes[1].axhline(baseline["formation_rmse_m"], color="k", ls="--", label="expert")
+    axes[0].set_ylabel("evaluation return (per escort)")
+    axes[1].set_ylabel("evaluation formation RMSE [m]")
+    rmse = [r["formation_rmse_m"] for rows in curves.values() for r in rows]
+    if rmse and all(np.isfinite(v) and v > 0 for v in rmse):
+        axes[1].set_yscale("log")  # errors span decades between a stable and a lost formation
+    for ax in axes:
+        ax.set_xlabel("training timesteps")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.suptitle("learning curves (fixed evaluation seeds)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _jsonable(results: dict) -> dict:
+    return {s: {p: {n: {"episodes": r["episodes"], "returns": r["returns"]} for n, r in bp.items()}
+                for p, bp in bs.items()} for s, bs in results.items()}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--residual", default=str(SHIPPED["residual"]), help="a residual policy folder ('none': skip)")
+    parser.add_argument("--scratch", default=str(SHIPPED["scratch"]), help="a from-scratch policy folder ('none': skip)")
+    parser.add_argument("--scenarios", nargs="+", default=["spiral", "static_obstacles"])
+    parser.add_argument("--presets", nargs="+", default=["none", "realistic"], help="disturbance presets")
+    parser.add_argument("--seed", type=int, default=1000, help="first held-out seed")
+    parser.add_argument("--episodes", type=int, default=8, help="seeds per (scenario, preset)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per episode")
+    parser.add_argument("--out", default="out/evaluate", help="folder for the table, JSON and plots")
+    parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    if args.episodes < 1 or not args.seconds > 0:
+        raise ValueError(f"--episodes must be >= 1 and --seconds > 0, got {args.episodes} and {args.seconds}")
+    residual = None if args.residual == "none" else args.residual
+    scratch = None if args.scratch == "none" else args.scratch
+    results = evaluate(residual, scratch, args.scenarios, args.presets, args.seed, args.episodes, args.seconds,
+                       progress=not args.quiet)
+    table = markdown_table(results, args.seed, args.episodes, args.seconds)
+    print(table)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.md").write_text(table)
+    (out / "results.json").write_text(json.dumps({"seed": args.seed, "episodes": args.episodes, "seconds": args.seconds,
+                                                  "results": _jsonable(results)}, indent=2))
+    written = [out / "results.md", out / "results.json"]
+    if not args.no_plots:
+        for scenario, by_preset in results.items():
+            for preset, by_policy in by_preset.items():
+                written.append(plot_error_vs_time(by_policy, out / f"error_vs_time_{scenario}_{preset}.png",
+                                                  f"{scenario}, disturbances={preset}"))
+        curve = plot_learning_curves({"residual": residual and Path(residual), "scratch": scratch and Path(scratch)},
+                                     out / "learning_curves.png")
+        if curve is not None:
+            written.append(curve)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="escort-env evaluate", description=__doc__.split("\n")[0])
+    add_arguments(parser)
+    return run_from_args(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,517 @@
+"""``escort-env train``: SB3 PPO or SAC, residual on top of the expert or from scratch.
+
+One policy is shared by every escort (parameter sharing: each (scene, escort) is a row of one
+``VecEnv``). ``TrainConfig`` says what is trained; a run writes into ``TrainConfig.out``::
+
+    config.json                 the TrainConfig (what --resume reads back)
+    logs/                       progress*.csv and TensorBoard events (SB3's logger)
+    evaluations.csv             the periodic evaluation on fixed seeds (the learning curve)
+    expert_baseline.json        the expert on the same evaluation episodes
+    checkpoints/step_*/         model.zip, vecnormalize.pkl, replay_buffer.pkl (SAC), state.json
+    best/, final/               the best evaluated and the last policy, same files
+
+A checkpoint is written into a temporary folder and renamed (an atomic ``os.replace``), so a
+run killed at any instant leaves only complete checkpoints; ``--resume`` continues from the
+newest one with its step count, its VecNormalize statistics and (SAC) its replay buffer.
+
+    escort-env train --algo ppo --mode residual --scenario spiral --set disturbances=realistic \\
+        --total-steps 2000000 --out runs/residual
+    escort-env train --out runs/residual --resume
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TrainConfig", "latest_checkpoint", "load_policy", "main", "make_venv", "train"]
+
+ALGOS = ("ppo", "sac")
+MODES = ("residual", "scratch")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What a training run is.
+
+    Attributes:
+        algo: ``ppo`` or ``sac`` (stable-baselines3).
+        mode: ``residual`` (``training.residual.ResidualVecEnv``: expert + held, scaled residual)
+            or ``scratch`` (``EscortVecEnv``: the policy's τ̄ alone, one decision per control tick).
+        scenario: a named scenario.
+        overrides: ``key=value`` scenario overrides, as ``escort-env run --set``.
+        num_scenes: B scenes stepped together (B × 8 rows).
+        episode_seconds: simulated seconds per training episode.
+        decision_period: control ticks per residual decision (residual mode).
+        residual_scale: the residual's largest size, a fraction of the actuator limits.
+        reward: training reward weights (``RewardWeights`` fields; the rest keep their defaults).
+            Per-tick rewards are mostly negative, so without a bonus for going on an agent
+            learns to end its episodes (a contact costs 10 once); the escort bonus (HOV inside
+            the hull) is that bonus.
+        max_edge_error: a training episode ends when an edge error exceeds it [m] (``inf``: never).
+        terminate_on_contact: a training episode ends at a contact (else the contact is penalised
+            and the episode goes on).
+        total_steps: SB3 timesteps (one per row per VecEnv step).
+        seed: seeds the policy, the training scenes (seed + b) and nothing else.
+        eval_every: timesteps between evaluations (0: none).
+        eval_seeds: the fixed evaluation scenes (kept apart from the training seeds).
+        eval_seconds: simulated seconds per evaluation episode (no early termination).
+        checkpoint_every: timesteps between checkpoints (0: only the final one).
+        keep_checkpoints: how many checkpoints to keep (the newest).
+        normalize: VecNormalize observations and rewards.
+        net_arch: hidden layer sizes of the actor and critic.
+        learning_rate, gamma, batch_size: the algorithm's.
+        n_steps, n_epochs, gae_lambda, clip_range, log_std_init: PPO's.
+        buffer_size, learning_starts, train_freq, gradient_steps: SAC's.
+        torch_threads: torch's intra-op threads (None: torch's default).
+        progress_bar: SB3's progress bar (tqdm/rich).
+        out: the run's folder.
+    """
+
+    algo: str = "ppo"
+    mode: str = "residual"
+    scenario: str = "spiral"
+    overrides: tuple[str, ...] = ("disturbances=realistic",)
+    num_scenes: int = 16
+    episode_seconds: float = 30.0
+    decision_period: int = 5
+    residual_scale: float = 0.2
+    reward: dict = field(default_factory=lambda: {"escort": 2.0})
+    max_edge_error: float = 5.0
+    terminate_on_contact: bool = True
+    total_steps: int = 1_000_000
+    seed: int = 0
+    eval_every: int = 100_000
+    eval_seeds: tuple[int, ...] = (10_000, 10_001, 10_002, 10_003)
+    eval_seconds: float = 30.0
+    checkpoint_every: int = 100_000
+    keep_checkpoints: int = 2
+    normalize: bool = True
+    net_arch: tuple[int, ...] = (64, 64)
+    learning_rate: float = 3e-4
+    gamma: float = 0.98
+    batch_size: int = 2048
+    n_steps: int = 64
+    n_epochs: int = 5
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    log_std_init: float = -1.0
+    buffer_size: int = 200_000
+    learning_starts: int = 5_000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    torch_threads: int | None = None
+    progress_bar: bool = True
+    out: str = "runs/residual"
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"TrainConfig.mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("num_scenes", "total_steps", "batch_size", "n_steps", "n_epochs", "decision_period"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
+        for name in ("eval_every", "checkpoint_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= 0 timesteps, got {v!r}")
+        if not self.episode_seconds > 0 or not self.eval_seconds > 0:
+            raise ValueError("TrainConfig.episode_seconds and eval_seconds must be > 0 s")
+        if self.keep_checkpoints < 1:
+            raise ValueError(f"TrainConfig.keep_checkpoints must be >= 1, got {self.keep_checkpoints!r}")
+        for name in ("overrides", "eval_seeds", "net_arch"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        from escort_env.core.reward import RewardWeights
+
+        known = {f.name for f in dataclasses.fields(RewardWeights)}
+        if not isinstance(self.reward, dict) or set(self.reward) - known:
+            raise ValueError(f"TrainConfig.reward must map RewardWeights fields {sorted(known)} to weights, "
+                             f"got {self.reward!r}")
+        RewardWeights(**self.reward)  # validates the values
+        if not self.max_edge_error > 0:
+            raise ValueError(f"TrainConfig.max_edge_error must be > 0 m, got {self.max_edge_error!r}")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys {unknown}; expected some of {sorted(names)}")
+        return cls(**data)
+
+
+# ---------------------------------------------------------------------------- environments
+def make_venv(mode: str, scenario: str, overrides: Sequence[str], num_scenes: int, seconds: float,
+              decision_period: int = 5, residual_scale: float = 0.2, evaluation: bool = False,
+              record_metrics: bool | None = None, reward: dict | None = None, max_edge_error: float = 20.0,
+              terminate_on_contact: bool = True):
+    """The training (or evaluation) ``VecEnv``. Evaluation episodes are fixed-length: a contact is
+    counted and the episode goes on, the formation is never declared lost, and the rewards are
+    the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's)."""
+    from escort_env.core.reward import RewardWeights
+    from escort_env.scenarios import make_scenario
+    from escort_env.vector import EscortVecEnv
+
+    from .residual import ResidualConfig, ResidualVecEnv
+
+    sc = make_scenario(scenario)
+    sc = sc.with_overrides(list(overrides)) if overrides else sc
+    cycles = max(1, round(seconds / sc.with_config().sim.control_dt))
+    if evaluation:
+        extra: dict[str, Any] = {"max_edge_error": float("inf"), "terminate_on_contact": False}
+    else:
+        extra = {"max_edge_error": float(max_edge_error), "reward_weights": RewardWeights(**(reward or {})),
+                 "terminate_on_contact": bool(terminate_on_contact)}
+    metrics = evaluation if record_metrics is None else record_metrics
+    if mode == "residual":
+        return ResidualVecEnv(ResidualConfig(num_scenes=num_scenes, scenario=scenario, overrides=tuple(overrides),
+                                             decision_period=decision_period, residual_scale=residual_scale,
+                                             max_cycles=cycles, record_metrics=metrics, extra=extra))
+    if mode == "scratch":
+        return EscortVecEnv(num_scenes, sc, max_cycles=cycles, record_metrics=metrics, **extra)
+    raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+
+
+def _train_venv(cfg: TrainConfig):
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, cfg.num_scenes, cfg.episode_seconds, cfg.decision_period,
+                     cfg.residual_scale, evaluation=False, record_metrics=False, reward=cfg.reward,
+                     max_edge_error=cfg.max_edge_error, terminate_on_contact=cfg.terminate_on_contact)
+    return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
+
+
+def _algo_class(algo: str):
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
+def _new_model(cfg: TrainConfig, venv):
+    policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
+    common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "batch_size": cfg.batch_size, "seed": cfg.seed,
+              "device": "cpu", "verbose": 0}
+    if cfg.algo == "ppo":
+        from stable_baselines3 import PPO
+
+        policy_kwargs["log_std_init"] = cfg.log_std_init
+        return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
+                   clip_range=cfg.clip_range, policy_kwargs=policy_kwargs, **common)
+    from stable_baselines3 import SAC
+
+    return SAC("MlpPolicy", venv, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+               train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps, policy_kwargs=policy_kwargs, **common)
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def _write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def save_policy(model, folder: Path, state: dict) -> Path:
+    """Model, VecNormalize statistics, (SAC) replay buffer and ``state.json`` into ``folder``,
+    atomically: written beside it under a temporary name, then renamed over it."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.with_name(f".{folder.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    norm = model.get_vec_normalize_env()
+    if norm is not None:
+        norm.save(str(tmp / "vecnormalize.pkl"))
+    if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+        model.save_replay_buffer(tmp / "replay_buffer.pkl")
+    (tmp / "state.json").write_text(json.dumps(state, indent=2))
+    if folder.exists():  # best/ and final/ are replaced; a rename cannot replace a non-empty folder
+        old = folder.with_name(f".{folder.name}.old{os.getpid()}")
+        os.replace(folder, old)
+        os.replace(tmp, folder)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, folder)
+    return folder
+
+
+def latest_checkpoint(out: str | Path) -> Path | None:
+    """The newest complete checkpoint of a run (temporary folders are never complete)."""
+    root = Path(out) / "checkpoints"
+    done = [p for p in root.glob("step_*") if (p / "state.json").is_file() and (p / "model.zip").is_file()]
+    return max(done, key=lambda p: int(p.name.split("_")[1]), default=None)
+
+
+def load_policy(folder: str | Path, venv=None):
+    """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
+    frozen (evaluation: no updates, raw rewards)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = Path(folder)
+    if not (folder / "model.zip").is_file():
+        raise ValueError(f"no policy in {folder}: expected {folder / 'model.zip'}")
+    state = json.loads((folder / "state.json").read_text())
+    cls = _algo_class(state["algo"])
+    model = cls.load(folder / "model.zip", device="cpu")
+    norm = None
+    if venv is not None and (folder / "vecnormalize.pkl").is_file():
+        norm = VecNormalize.load(str(folder / "vecnormalize.pkl"), venv)
+        norm.training = False
+        norm.norm_reward = False
+    return model, norm
+
+
+# ---------------------------------------------------------------------------- callbacks
+EVAL_FIELDS = ("timesteps", "wall_s", "mean_return", "formation_rmse_m", "tracking_rmse_m", "collisions",
+               "escort_ratio", "control_energy")
+
+
+def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .evaluate import evaluate_model
+
+    class Periodic(BaseCallback):
+        """Evaluation on fixed seeds and atomic checkpoints, every so many timesteps. PPO's
+        checkpoints are taken between rollouts (after an update) so a resumed run starts where
+        the killed one would have gone on; SAC's at any step."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.start = time.perf_counter()
+            self.next_eval = self.next_ckpt = 0
+            self.best = -np.inf
+
+        def _init_callback(self) -> None:
+            n = self.model.num_timesteps
+            self.next_eval = (n // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else np.inf
+            self.next_ckpt = (n // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else np.inf
+            rows = _read_evaluations(out)
+            self.best = max((r["mean_return"] for r in rows), default=-np.inf)
+
+        def wall(self) -> float:
+            return wall_offset + time.perf_counter() - self.start
+
+        def state(self) -> dict:
+            return {"algo": cfg.algo, "mode": cfg.mode, "num_timesteps": int(self.model.num_timesteps),
+                    "wall_s": round(self.wall(), 3)}
+
+        def _due(self) -> None:
+            n = self.model.num_timesteps
+            if n >= self.next_eval:
+                self.next_eval = (n // cfg.eval_every + 1) * cfg.eval_every
+                self.evaluate()
+            if n >= self.next_ckpt:
+                self.next_ckpt = (n // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                self.checkpoint()
+
+        def evaluate(self) -> None:
+            summary = evaluate_model(self.model, cfg, seeds=cfg.eval_seeds, seconds=cfg.eval_seconds)
+            row = {"timesteps": int(self.model.num_timesteps), "wall_s": round(self.wall(), 3), **summary}
+            for k in EVAL_FIELDS[2:]:
+                self.logger.record(f"eval/{k}", row[k])
+            _append_evaluation(out, row)
+            if row["mean_return"] > self.best:
+                self.best = row["mean_return"]
+                save_policy(self.model, out / "best", self.state())
+
+        def checkpoint(self) -> None:
+            save_policy(self.model, out / "checkpoints" / f"step_{self.model.num_timesteps}", self.state())
+            for old in sorted((out / "checkpoints").glob("step_*"), key=lambda p: int(p.name.split("_")[1]))[
+                    :-cfg.keep_checkpoints]:
+                shutil.rmtree(old, ignore_errors=True)
+
+        def _on_rollout_start(self) -> None:
+            if cfg.algo == "ppo":
+                self._due()
+
+        def _on_step(self) -> bool:
+            if cfg.algo != "ppo":
+                self._due()
+            return True
+
+    return Periodic()
+
+
+def _read_evaluations(out: Path) -> list[dict]:
+    path = out / "evaluations.csv"
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _append_evaluation(out: Path, row: dict) -> None:
+    path = out / "evaluations.csv"
+    new = not path.is_file()
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow({k: row[k] for k in EVAL_FIELDS})
+
+
+def _truncate_evaluations(out: Path, upto: int) -> None:
+    """Drop the evaluations a killed run made after its last checkpoint (they are redone)."""
+    rows = [r for r in _read_evaluations(out) if r["timesteps"] <= upto]
+    path = out / "evaluations.csv"
+    if path.is_file():
+        path.unlink()
+    for r in rows:
+        _append_evaluation(out, {k: (int(r[k]) if k == "timesteps" else r[k]) for k in EVAL_FIELDS})
+
+
+# ---------------------------------------------------------------------------- training
+def train(cfg: TrainConfig, resume: bool = False) -> dict:
+    """Train (or resume) a run; returns its final ``state.json`` (timesteps, wall seconds)."""
+    from stable_baselines3.common.logger import Logger, make_output_format
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out = Path(cfg.out)
+    if cfg.torch_threads:
+        import torch
+
+        torch.set_num_threads(int(cfg.torch_threads))
+    venv = _train_venv(cfg)
+    wall_offset, parts = 0.0, 0
+    ckpt = latest_checkpoint(out) if resume else None
+    if resume and ckpt is None:
+        raise ValueError(f"--resume: no complete checkpoint under {out / 'checkpoints'}")
+    if ckpt is not None:
+        state = json.loads((ckpt / "state.json").read_text())
+        wall_offset = float(state["wall_s"])
+        parts = len(list((out / "logs").glob("progress*.csv")))
+        if (ckpt / "vecnormalize.pkl").is_file():
+            venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        model = _algo_class(cfg.algo).load(ckpt / "model.zip", env=venv, device="cpu")
+        if (ckpt / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+        _truncate_evaluations(out, int(state["num_timesteps"]))
+        venv.seed(cfg.seed + 7919 * (parts + 1))  # fresh training episodes, still reproducible
+    else:
+        if out.exists() and any(out.iterdir()):
+            raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(out / "config.json", cfg.to_json())
+        if cfg.normalize:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg.gamma)
+        venv.seed(cfg.seed)
+        model = _new_model(cfg, venv)
+        if cfg.eval_every:
+            from .evaluate import expert_baseline
+
+            _write_json_atomic(out / "expert_baseline.json", expert_baseline(cfg, cfg.eval_seeds, cfg.eval_seconds))
+    suffix = "" if parts == 0 else f"_resume{parts}"
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    model.set_logger(Logger(str(logs), [make_output_format("csv", str(logs), suffix),
+                                        make_output_format("tensorboard", str(logs), suffix)]))
+    callback = _callbacks(cfg, out, wall_offset)
+    remaining = cfg.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
+                    progress_bar=cfg.progress_bar)
+    if getattr(callback, "model", None) is None:  # nothing left to learn: the callback still evaluates and saves
+        callback.init_callback(model)
+    if cfg.eval_every and not any(r["timesteps"] >= model.num_timesteps for r in _read_evaluations(out)):
+        callback.evaluate()
+    callback.checkpoint()  # the last one too, so that --resume --total-steps N can go further
+    state = callback.state()
+    save_policy(model, out / "final", state)
+    return state
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``escort-env train`` options: one per ``TrainConfig`` field, same names."""
+    defaults = TrainConfig()
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    parser.add_argument("--config", default=None, help="a JSON TrainConfig (fields below override it)")
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        default = getattr(defaults, f.name)
+        if f.name == "overrides":
+            parser.add_argument("--set", dest="overrides", nargs="*", default=None, metavar="KEY=VALUE",
+                                help=f"scenario overrides (default: {' '.join(default)})")
+        elif isinstance(default, dict):
+            parser.add_argument(flag, dest=f.name, nargs="*", default=None, metavar="NAME=WEIGHT", type=_weight,
+                                help=f"reward weights (default: {default})")
+        elif isinstance(default, bool):
+            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
+                                help=f"(default: {default})")
+        elif isinstance(default, tuple):
+            parser.add_argument(flag, dest=f.name, type=int, nargs="+", default=None, help=f"(default: {default})")
+        else:
+            kind = type(default) if default is not None else int
+            parser.add_argument(flag, dest=f.name, type=kind, default=None, help=f"(default: {default})")
+
+
+def _weight(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT (e.g. escort=2.0), got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT (e.g. escort=2.0), got {text!r}") from None
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The run's config: the saved one on --resume, else --config, then the flags given."""
+    base: dict = {}
+    saved = Path(args.out or TrainConfig.out) / "config.json"
+    if args.resume:
+        if not saved.is_file():
+            raise ValueError(f"--resume: no run in {saved.parent} (expected {saved})")
+        base = json.loads(saved.read_text())
+    elif args.config:
+        base = json.loads(Path(args.config).read_text())
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    if "reward" in given:
+        given["reward"] = dict(given["reward"])
+    if args.resume:
+        changed = {k for k, v in given.items() if k not in ("out", "total_steps", "progress_bar", "torch_threads")
+                   and TrainConfig.from_json({**base, k: v}).to_json()[k] != TrainConfig.from_json(base).to_json()[k]}
+        if changed:
+            raise ValueError(f"--resume continues a run as it was configured; cannot change {sorted(changed)}")
+    return TrainConfig.from_json({**base, **given})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="escort-env train", description=__doc__.split("\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    return run_from_args(args)
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    state = train(cfg, resume=args.resume)
+    print(f"trained {state['num_timesteps']} timesteps in {state['wall_s']:.1f} s wall; policy in {Path(cfg.out) / 'final'}")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    try:
+        sys.exit(main())
+    except ValueError as err:
+        print(f"escort-env train: error: {err}", file=sys.stderr)
+        sys.exit(2)
