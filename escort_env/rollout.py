@@ -217,18 +217,23 @@ class Rollout:
     def expert_input(self) -> ExpertInput | ReceiverViews:
         """What the formation policy sees this tick: the measured state and the guidance; behind
         an acoustic link, every controlled vehicle's own view (``ReceiverViews``)."""
+        fresh = self.measured_input()
+        if self.received is None:
+            return fresh
+        return self._receiver_views(fresh)
+
+    def measured_input(self) -> ExpertInput:
+        """This tick's measurements of every vehicle, as if they were all in one place: what a
+        centralised law would see without the acoustic link (a privileged teacher's input)."""
         s, g = self.sim.state, self.guide
         position, velocity = self.measured
-        fresh = ExpertInput(
+        return ExpertInput(
             pitch=s.pitch, yaw=s.yaw, body_velocity=s.body_velocity, hand_position=position,
             hand_velocity=velocity, hand_length=self.sim.hand_length, waypoint=g.waypoint,
             waypoint_velocity=g.waypoint_velocity, waypoint_accel=g.waypoint_accel, distance=g.distance,
             distance_rate=g.distance_rate, dv_rate=g.dv_rate,
             target_accel=None if np.all(np.isnan(self._hov_accel)) else self._hov_accel,
         )
-        if self.received is None:
-            return fresh
-        return self._receiver_views(fresh)
 
     def _receiver_views(self, fresh: ExpertInput) -> ReceiverViews:
         held, _, ever = self.received

@@ -75,6 +75,8 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     assert "| spiral | none | expert |" in table and "| spiral | none | residual |" in table
     for name in ("results.json", "error_vs_time_spiral_none.png", "learning_curves.png"):
         assert (report / name).is_file(), name
+    episodes = json.loads((report / "results.json").read_text())["results"]["spiral"]["none"]["expert"]["episodes"]
+    assert [e["formation_held_s"] for e in episodes] == [pytest.approx(6.0)] * 2  # nominal: never lost
 
 
 def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
@@ -151,4 +153,19 @@ def test_confidence_interval_and_table():
     results = {"spiral": {"none": {"expert": {"episodes": [episode, episode]},
                                    "residual": {"episodes": [dict(episode, formation_rmse_m=0.5)] * 2}}}}
     table = ev.markdown_table(results, 1000, 2, 30.0)
-    assert "| spiral | none | residual | -50.0 % | +0.0 % | +0 |" in table
+    assert "| spiral | none | residual | -50.0 % | +0.0 % | +0 | +0.0 s |" in table
+
+
+def test_the_shipped_policies_load_offline():
+    for name, folder in ev.SHIPPED.items():
+        assert (folder / "model.zip").is_file(), f"shipped {name} policy missing: {folder}"
+        config = ev._policy_config(folder)
+        from training.train import make_venv
+
+        venv = make_venv(config["mode"], "spiral", (), 1, 0.1, config["decision_period"], config["residual_scale"],
+                         evaluation=True)
+        model, norm = load_policy(folder, venv)
+        assert norm is not None
+        venv.seed(0)
+        actions, _ = model.predict(norm.reset(), deterministic=True)
+        assert actions.shape == (8, 3) and np.all(np.isfinite(actions))

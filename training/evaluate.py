@@ -8,7 +8,10 @@ the expert on the core to 1e-9), so all three run through the same code.
 
 Reported per (scenario, preset, policy), as the mean over seeds with a 95 % bootstrap
 confidence interval: formation RMSE, HOV tracking RMSE, collisions (contact onsets), escort
-ratio, control energy (Σ‖τ̄‖²·dt). Written: ``results.md`` (the table), ``results.json`` (every
+ratio, control energy (Σ‖τ̄‖²·dt), and how long the formation held (until an edge error first
+exceeds 5 m; the whole episode if never) — under ``realistic`` the expert's formation can be
+lost within seconds, and the RMSE of a lost formation measures how far the vehicles drifted
+apart rather than how well they escorted. Written: ``results.md`` (the table), ``results.json`` (every
 episode), ``learning_curves.png`` and ``error_vs_time_<scenario>_<preset>.png``.
 
     escort-env evaluate                                   # the shipped policies
@@ -33,8 +36,11 @@ Array = np.ndarray
 POLICY_ROOT = Path(__file__).resolve().parent / "policies"
 SHIPPED = {"residual": POLICY_ROOT / "residual_ppo", "scratch": POLICY_ROOT / "scratch_ppo"}
 
-METRICS = ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_ratio", "control_energy")
-HEADERS = ("formation RMSE [m]", "tracking RMSE [m]", "collisions", "escort ratio", "control energy")
+METRICS = ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_ratio", "control_energy", "formation_held_s")
+HEADERS = ("formation RMSE [m]", "tracking RMSE [m]", "collisions", "escort ratio", "control energy",
+           "formation held [s]")
+#: an edge error above this counts as the formation lost (``formation_held_s``; training's default cut) [m]
+LOST_M = 5.0
 
 
 def run_episodes(venv, act: Callable[[Array], Array] | None) -> dict:
@@ -65,8 +71,14 @@ def run_episodes(venv, act: Callable[[Array], Array] | None) -> dict:
     h = batch.history
     hand = np.stack(h.hand_position[:steps])
     error = edge_errors(hand, np.stack(h.distance[:steps]), batch.formation.edges)
-    return {"metrics": metrics, "returns": returns.reshape(B, A).mean(axis=1),
-            "time": np.stack(h.time[:steps])[:, 0] - h.time[0][0], "error": np.sqrt(np.mean(error**2, axis=-1))}
+    time = np.stack(h.time[:steps])[:, 0]  # simulated time at the end of each tick (episodes start at 0)
+    # how long the formation held: until an edge error first exceeds LOST_M (the whole episode if never)
+    lost = error.max(axis=-1) > LOST_M
+    held = np.where(lost.any(axis=0), time[np.argmax(lost, axis=0)], time[-1])
+    for m, t in zip(metrics, held):
+        m["formation_held_s"] = float(t)
+    return {"metrics": metrics, "returns": returns.reshape(B, A).mean(axis=1), "time": time,
+            "error": np.sqrt(np.mean(error**2, axis=-1))}
 
 
 def _policy_act(model, norm) -> Callable[[Array], Array]:
@@ -86,11 +98,14 @@ def evaluate_model(model, cfg, seeds: Sequence[int], seconds: float) -> dict:
     venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, len(seeds), seconds, cfg.decision_period,
                      cfg.residual_scale, evaluation=True)
     venv.seed(seeds[0])
-    out = run_episodes(venv, _policy_act(model, model.get_vec_normalize_env()))
-    m = out["metrics"]
+    return _summary(run_episodes(venv, _policy_act(model, model.get_vec_normalize_env())))
+
+
+def _summary(out: dict) -> dict:
+    """Mean return and the mean of each metric over the scenes of ``run_episodes``' result."""
     summary = {"mean_return": float(np.mean(out["returns"]))}
     for k in METRICS:
-        values = [x[k] for x in m if x[k] is not None]
+        values = [x[k] for x in out["metrics"] if x[k] is not None]
         summary[k] = float(np.mean(values)) if values else float("nan")
     return summary
 
@@ -103,12 +118,7 @@ def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
     seeds = list(seeds)
     venv = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True)
     venv.seed(seeds[0])
-    out = run_episodes(venv, None)
-    summary = {"mean_return": float(np.mean(out["returns"]))}
-    for k in METRICS:
-        values = [x[k] for x in out["metrics"] if x[k] is not None]
-        summary[k] = float(np.mean(values)) if values else float("nan")
-    return summary
+    return _summary(run_episodes(venv, None))
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
@@ -187,9 +197,10 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
             for name, r in by_policy.items():
                 cells = [_fmt(*confidence_interval([e[k] for e in r["episodes"]])) for k in METRICS]
                 lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Relative to the expert (mean over the seeds; negative: lower than the expert's):", "",
-              "| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) |",
-              "|---|---|---|---:|---:|---:|"]
+    lines += ["", "Relative to the expert (means over the seeds; negative: lower than the expert's):", "",
+              ("| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) "
+               "| formation held (policy − expert) |"),
+              "|---|---|---|---:|---:|---:|---:|"]
     for scenario, by_preset in results.items():
         for preset, by_policy in by_preset.items():
             ref = by_policy["expert"]["episodes"]
@@ -201,7 +212,9 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
                     a, b = np.mean([e[k] for e in r["episodes"]]), np.mean([e[k] for e in ref])
                     cells.append(f"{100 * (a - b) / b:+.1f} %" if b > 0 else "-")
                 dc = sum(e["collisions"] for e in r["episodes"]) - sum(e["collisions"] for e in ref)
-                lines.append(f"| {scenario} | {preset} | {name} | {cells[0]} | {cells[1]} | {dc:+d} |")
+                held = [e.get("formation_held_s") for e in r["episodes"]], [e.get("formation_held_s") for e in ref]
+                dh = f"{np.mean(held[0]) - np.mean(held[1]):+.1f} s" if None not in held[0] + held[1] else "-"
+                lines.append(f"| {scenario} | {preset} | {name} | {cells[0]} | {cells[1]} | {dc:+d} | {dh} |")
     return "\n".join(lines) + "\n"
 
 

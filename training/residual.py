@@ -53,6 +53,8 @@ class ResidualConfig:
         gains: the expert's gain preset.
         max_cycles: control ticks per episode (default: the scenario's duration).
         record_metrics: episode metrics in the infos of the last step of each episode.
+        extra: further keywords for ``EscortBatch`` (``reward_weights``, ``max_edge_error``,
+            ``terminate_on_contact``, ``num_obstacles``, ``sensor_range``).
     """
 
     num_scenes: int = 16
@@ -86,7 +88,7 @@ class ResidualVecEnv(BatchVecEnv):
         sc = make_scenario(cfg.scenario)
         sc = sc.with_overrides(list(cfg.overrides)) if cfg.overrides else sc
         dt = sc.with_config().sim.control_dt
-        cycles = int(round(sc.duration / dt)) if cfg.max_cycles is None else int(cfg.max_cycles)
+        cycles = round(sc.duration / dt) if cfg.max_cycles is None else int(cfg.max_cycles)
         self.batch = EscortBatch(sc, cfg.num_scenes, cycles, record_metrics=cfg.record_metrics, **cfg.extra)
         b = self.batch
         B, A = b.num_scenes, b.num_agents

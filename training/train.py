@@ -90,17 +90,17 @@ class TrainConfig:
     reward: dict = field(default_factory=lambda: {"escort": 2.0})
     max_edge_error: float = 5.0
     terminate_on_contact: bool = True
-    total_steps: int = 1_000_000
+    total_steps: int = 2_000_000
     seed: int = 0
-    eval_every: int = 100_000
-    eval_seeds: tuple[int, ...] = (10_000, 10_001, 10_002, 10_003)
-    eval_seconds: float = 30.0
-    checkpoint_every: int = 100_000
+    eval_every: int = 250_000
+    eval_seeds: tuple[int, ...] = tuple(range(10_000, 10_008))
+    eval_seconds: float = 20.0
+    checkpoint_every: int = 250_000
     keep_checkpoints: int = 2
     normalize: bool = True
     net_arch: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-4
-    gamma: float = 0.98
+    gamma: float = 0.99
     batch_size: int = 2048
     n_steps: int = 64
     n_epochs: int = 5
@@ -279,7 +279,7 @@ def load_policy(folder: str | Path, venv=None):
 
 # ---------------------------------------------------------------------------- callbacks
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_return", "formation_rmse_m", "tracking_rmse_m", "collisions",
-               "escort_ratio", "control_energy")
+               "escort_ratio", "control_energy", "formation_held_s")
 
 
 def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
@@ -354,7 +354,7 @@ def _read_evaluations(out: Path) -> list[dict]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def _append_evaluation(out: Path, row: dict) -> None:
@@ -364,7 +364,7 @@ def _append_evaluation(out: Path, row: dict) -> None:
         writer = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
         if new:
             writer.writeheader()
-        writer.writerow({k: row[k] for k in EVAL_FIELDS})
+        writer.writerow({k: row.get(k, "") for k in EVAL_FIELDS})
 
 
 def _truncate_evaluations(out: Path, upto: int) -> None:
@@ -374,7 +374,7 @@ def _truncate_evaluations(out: Path, upto: int) -> None:
     if path.is_file():
         path.unlink()
     for r in rows:
-        _append_evaluation(out, {k: (int(r[k]) if k == "timesteps" else r[k]) for k in EVAL_FIELDS})
+        _append_evaluation(out, {k: (int(r[k]) if k == "timesteps" else r.get(k, "")) for k in EVAL_FIELDS})
 
 
 # ---------------------------------------------------------------------------- training
@@ -438,9 +438,27 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
 
 
 # ---------------------------------------------------------------------------- CLI
+def _field_help() -> dict[str, str]:
+    """Each field's line of the ``TrainConfig`` docstring (one place documents them)."""
+    out: dict[str, str] = {}
+    current = None
+    for line in (TrainConfig.__doc__ or "").split("Attributes:")[-1].splitlines():
+        head, sep, text = line.strip().partition(": ")
+        names = [n.strip() for n in head.split(",")]
+        if sep and all(n.isidentifier() for n in names):
+            current = names
+            for n in names:
+                out[n] = text
+        elif current and line.strip():
+            for n in current:
+                out[n] += " " + line.strip()
+    return out
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``escort-env train`` options: one per ``TrainConfig`` field, same names."""
     defaults = TrainConfig()
+    docs = _field_help()
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     parser.add_argument("--config", default=None, help="a JSON TrainConfig (fields below override it)")
     for f in dataclasses.fields(TrainConfig):
@@ -448,18 +466,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default = getattr(defaults, f.name)
         if f.name == "overrides":
             parser.add_argument("--set", dest="overrides", nargs="*", default=None, metavar="KEY=VALUE",
-                                help=f"scenario overrides (default: {' '.join(default)})")
+                                help=f"{docs.get(f.name, '')} (default: {' '.join(default)})")
         elif isinstance(default, dict):
             parser.add_argument(flag, dest=f.name, nargs="*", default=None, metavar="NAME=WEIGHT", type=_weight,
-                                help=f"reward weights (default: {default})")
+                                help=f"{docs.get(f.name, '')} (default: {default})")
         elif isinstance(default, bool):
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"(default: {default})")
+                                help=f"{docs.get(f.name, '')} (default: {default})")
         elif isinstance(default, tuple):
-            parser.add_argument(flag, dest=f.name, type=int, nargs="+", default=None, help=f"(default: {default})")
+            parser.add_argument(flag, dest=f.name, type=int, nargs="+", default=None,
+                                help=f"{docs.get(f.name, '')} (default: {default})")
         else:
             kind = type(default) if default is not None else int
-            parser.add_argument(flag, dest=f.name, type=kind, default=None, help=f"(default: {default})")
+            parser.add_argument(flag, dest=f.name, type=kind, default=None,
+                                help=f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%"))
 
 
 def _weight(text: str) -> tuple[str, float]:
