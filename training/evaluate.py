@@ -273,6 +273,7 @@ def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | 
     if baseline is not None:  # the expert on the same evaluation episodes
         axes[0].axhline(baseline["mean_return"], color="k", ls="--", label="expert")
         axes[1].axhline(baseline["formation_rmse_m"], color="k", ls="--", label="expert")
+    axes[0].set_yscale("symlog")  # returns span decades once a formation is lost
     axes[0].set_ylabel("evaluation return (per escort)")
     axes[1].set_ylabel("evaluation formation RMSE [m]")
     rmse = [r["formation_rmse_m"] for rows in curves.values() for r in rows]
