@@ -15,7 +15,14 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from training import evaluate as ev
-from training.train import TrainConfig, _read_evaluations, latest_checkpoint, load_policy, train
+from training.train import (
+    TrainConfig,
+    _read_evaluations,
+    checkpoint_step,
+    latest_checkpoint,
+    load_policy,
+    train,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +41,7 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     out = tmp_path / "run"
     proc = _train_cli(out, "--total-steps", "1000000")
     deadline = time.monotonic() + 120
-    while (latest_checkpoint(out) is None or int(latest_checkpoint(out).name.split("_")[1]) < 512) \
+    while (latest_checkpoint(out) is None or checkpoint_step(latest_checkpoint(out)) < 512) \
             and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)  # no chance to clean up: only complete checkpoints may remain
@@ -42,7 +49,7 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     ckpt = latest_checkpoint(out)
     assert ckpt is not None, proc.stdout.read()
     step = json.loads((ckpt / "state.json").read_text())["num_timesteps"]
-    assert step == int(ckpt.name.split("_")[1]) >= 512
+    assert step == checkpoint_step(ckpt) >= 512
     saved, _ = load_policy(ckpt)
 
     rollout = 2 * 8 * 16  # rows × n_steps

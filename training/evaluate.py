@@ -21,7 +21,6 @@ episode), ``learning_curves.png`` and ``error_vs_time_<scenario>_<preset>.png``.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -92,13 +91,27 @@ def _policy_act(model, norm) -> Callable[[Array], Array]:
 def evaluate_model(model, cfg, seeds: Sequence[int], seconds: float) -> dict:
     """Mean return and mean metrics of a model being trained (``TrainConfig`` ``cfg``) on ``seeds``
     (consecutive), with the model's current VecNormalize statistics."""
+    return _evaluate_on(cfg, seeds, seconds, model)
+
+
+def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
+    """What ``evaluate_model`` reports, for the expert alone (zero residual) on the same episodes:
+    the reference line of the learning curves."""
+    return _evaluate_on(cfg, seeds, seconds, None)
+
+
+def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
     from .train import make_venv
 
     seeds = list(seeds)
-    venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, len(seeds), seconds, cfg.decision_period,
-                     cfg.residual_scale, evaluation=True)
+    if model is None:  # the expert: a zero residual
+        venv, act = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True), None
+    else:
+        venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, len(seeds), seconds, cfg.decision_period,
+                         cfg.residual_scale, evaluation=True)
+        act = _policy_act(model, model.get_vec_normalize_env())
     venv.seed(seeds[0])
-    return _summary(run_episodes(venv, _policy_act(model, model.get_vec_normalize_env())))
+    return _summary(run_episodes(venv, act))
 
 
 def _summary(out: dict) -> dict:
@@ -108,17 +121,6 @@ def _summary(out: dict) -> dict:
         values = [x[k] for x in out["metrics"] if x[k] is not None]
         summary[k] = float(np.mean(values)) if values else float("nan")
     return summary
-
-
-def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
-    """What ``evaluate_model`` reports, for the expert alone (zero residual) on the same episodes:
-    the reference line of the learning curves."""
-    from .train import make_venv
-
-    seeds = list(seeds)
-    venv = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True)
-    venv.seed(seeds[0])
-    return _summary(run_episodes(venv, None))
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
@@ -252,14 +254,15 @@ def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .train import _read_evaluations
+
     curves, baseline = {}, None
     for name, folder in folders.items():
         if folder is None:
             continue
         for root in (Path(folder), Path(folder).parent):
             if (root / "evaluations.csv").is_file():
-                with (root / "evaluations.csv").open() as f:
-                    curves[name] = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+                curves[name] = _read_evaluations(root)
                 if baseline is None and (root / "expert_baseline.json").is_file():
                     baseline = json.loads((root / "expert_baseline.json").read_text())
                 break

@@ -207,15 +207,12 @@ def _new_model(cfg: TrainConfig, venv):
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
     common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "batch_size": cfg.batch_size, "seed": cfg.seed,
               "device": "cpu", "verbose": 0}
+    cls = _algo_class(cfg.algo)
     if cfg.algo == "ppo":
-        from stable_baselines3 import PPO
-
         policy_kwargs["log_std_init"] = cfg.log_std_init
-        return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
+        return cls("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
                    clip_range=cfg.clip_range, policy_kwargs=policy_kwargs, **common)
-    from stable_baselines3 import SAC
-
-    return SAC("MlpPolicy", venv, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+    return cls("MlpPolicy", venv, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
                train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps, policy_kwargs=policy_kwargs, **common)
 
 
@@ -251,11 +248,22 @@ def save_policy(model, folder: Path, state: dict) -> Path:
     return folder
 
 
+def checkpoints(out: str | Path) -> list[Path]:
+    """A run's complete checkpoints, oldest first (temporary folders are never complete)."""
+    done = [p for p in (Path(out) / "checkpoints").glob("step_*")
+            if (p / "state.json").is_file() and (p / "model.zip").is_file()]
+    return sorted(done, key=checkpoint_step)
+
+
+def checkpoint_step(folder: Path) -> int:
+    """The timestep count a ``step_N`` checkpoint folder was taken at."""
+    return int(Path(folder).name.split("_")[1])
+
+
 def latest_checkpoint(out: str | Path) -> Path | None:
-    """The newest complete checkpoint of a run (temporary folders are never complete)."""
-    root = Path(out) / "checkpoints"
-    done = [p for p in root.glob("step_*") if (p / "state.json").is_file() and (p / "model.zip").is_file()]
-    return max(done, key=lambda p: int(p.name.split("_")[1]), default=None)
+    """The newest complete checkpoint of a run."""
+    done = checkpoints(out)
+    return done[-1] if done else None
 
 
 def load_policy(folder: str | Path, venv=None):
@@ -333,8 +341,7 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
 
         def checkpoint(self) -> None:
             save_policy(self.model, out / "checkpoints" / f"step_{self.model.num_timesteps}", self.state())
-            for old in sorted((out / "checkpoints").glob("step_*"), key=lambda p: int(p.name.split("_")[1]))[
-                    :-cfg.keep_checkpoints]:
+            for old in checkpoints(out)[:-cfg.keep_checkpoints]:
                 shutil.rmtree(old, ignore_errors=True)
 
         def _on_rollout_start(self) -> None:
