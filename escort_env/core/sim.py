@@ -672,19 +672,19 @@ class Sim:
         # and d|η|/dt ≤ |a|: the hull is loose when the terminal speed a/d is far away
         return np.minimum(np.where(damped, hull, np.inf), np.abs(eta0) + T * demand)
 
-    def _exact_centers_at(self, rows: Array, a_c: Array, a_0: Array, field, instants: Array) -> list[Array]:
-        """Centres at the given instants of the period (for contact checks), composite Gauss."""
+    def _exact_centers_at(self, a_c: Array, a_0: Array, field, instants: Array) -> list[Array]:
+        """Centres of every scene at the given instants of the period (for contact checks), composite Gauss."""
         s = self.state
         nodes, weights = gauss_legendre(self._SUBSTEP_QUADRATURE, 1.0)
         starts = np.concatenate(([0.0], instants[:-1]))
         lengths = instants - starts
         points = (starts[:, None] + lengths[:, None] * nodes).ravel()
-        coeffs = response_coefficients(self._damping_rate_diag[rows], self.actuator_lag, points)
-        eta, angle = self._exact_rates(coeffs, slice(None), a_c, a_0, s.body_velocity[rows])
-        samples = self._kinematics(s.pitch[rows], s.yaw[rows], eta, angle, (lengths[:, None] * weights).ravel())
+        coeffs = response_coefficients(self._damping_rate_diag, self.actuator_lag, points)
+        eta, angle = self._exact_rates(coeffs, slice(None), a_c, a_0, s.body_velocity)
+        samples = self._kinematics(s.pitch, s.yaw, eta, angle, (lengths[:, None] * weights).ravel())
         steps = samples.reshape(*samples.shape[:2], len(instants), len(nodes), 3).sum(axis=-2)
-        current = self.current[rows, None, :] if self._has_current else 0.0
-        path = s.center[rows][..., None, :] + np.cumsum(steps, axis=-2)
+        current = self.current[:, None, :] if self._has_current else 0.0
+        path = s.center[..., None, :] + np.cumsum(steps, axis=-2)
         out = [path[..., k, :] + current * instants[k] for k in range(len(instants))]
         if field is not None:  # the field's mean velocity over the period (contact checks only)
             out = [c + field[1] * t for c, t in zip(out, instants)]
@@ -805,7 +805,6 @@ class Sim:
         s = self.state
         T = self.params.control_dt
         K = self.params.substeps
-        B = self.num_scenes
         applied0 = s.applied_input if self.actuator_lag > 0 else tau
         inertia = self.inertia_diag
         center = np.empty_like(s.center)
@@ -846,7 +845,7 @@ class Sim:
             if rk4 is not None:
                 return rk4[:-1]
             a_c, a_0, field = exact_path
-            out = self._exact_centers_at(np.arange(B), a_c, a_0, field, np.arange(1, K) * self.params.physics_dt)
+            out = self._exact_centers_at(a_c, a_0, field, np.arange(1, K) * self.params.physics_dt)
             if piecewise is not None:
                 near, centers = piecewise
                 for k in range(K - 1):
