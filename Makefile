@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 TORCH  := torch==2.13.0
 PIP    := $(BIN)/python -m pip --disable-pip-version-check -q
 
-.PHONY: demo test bench clean
+.PHONY: demo test lint format bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,9 +23,18 @@ $(VENV)/.installed-%: pyproject.toml $(VENV)/.torch
 demo: $(VENV)/.installed-render
 	$(BIN)/escort-env demo
 
-# The suite runs on every core (pytest-xdist), one BLAS thread per worker.
-test: $(VENV)/.installed-test,render,train
+# Style first (ruff, settings in pyproject.toml), then the suite on every core (pytest-xdist),
+# one BLAS thread per worker.
+test: lint
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
+
+lint: $(VENV)/.installed-test,render,train
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
+
+format: $(VENV)/.installed-test,render,train
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
 
 bench: $(VENV)/.installed-bench
 	$(BIN)/escort-env bench --json benchmarks/results/bench.json

@@ -16,11 +16,16 @@ class RandomPolicy:
     Takes the experts' constructor arguments so that the CLI can swap it in; ``gains`` is ignored.
     """
 
-    planner_method = None
-
-    def __init__(self, formation: Formation, num_scenes: int, control_dt: float, gains: object = None,
-                 control_target: bool = False, actuator_limits: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        formation: Formation,
+        num_scenes: int,
+        control_dt: float,
+        gains: object = None,
+        control_target: bool = False,
+        actuator_limits: tuple[float, float, float] = (1.0, 1.0, 1.0),
+        seed: int = 0,
+    ) -> None:
         self.control_target = control_target
         self.count = formation.num_vehicles if control_target else formation.num_escorts
         self.num_scenes = num_scenes

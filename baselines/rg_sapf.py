@@ -21,7 +21,7 @@ acceleration when it broadcasts one (``ExpertInput.target_accel``, an IMU in the
 hardware), else the same ``v̇_d``.
 
 Everything is batched over scenes; there is no Python loop over scenes, vehicles or edges.
-``RGAPFExpert`` (``baselines.apf``) is this class with the traditional APF planner.
+The paper's RG-APF is this law in a world whose planner is APF (``planner.method=apf``).
 """
 
 from __future__ import annotations
@@ -40,8 +40,17 @@ __all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
 
 
 def formation_reference(
-    p: Array, p_dot: Array, edges: Array, controlled: Array, d: Array, d_dot: Array, dv_dot: Array,
-    w: Array, w_dot: Array, k_v: float, damping: float,
+    p: Array,
+    p_dot: Array,
+    edges: Array,
+    controlled: Array,
+    d: Array,
+    d_dot: Array,
+    dv_dot: Array,
+    w: Array,
+    w_dot: Array,
+    k_v: float,
+    damping: float,
 ) -> tuple[Array, Array, Array, Array]:
     """v_f, v̇_f and R_cᵀβ of the controlled vehicles, and β.
 
@@ -93,10 +102,15 @@ class RGSAPFExpert:
         actuator_limits: τ̄ is clipped to these (surge N, pitch N·m, yaw N·m).
     """
 
-    planner_method = "sapf"
-
-    def __init__(self, formation: Formation, num_scenes: int, control_dt: float, gains: Gains | str = "default",
-                 control_target: bool = False, actuator_limits: tuple[float, float, float] | None = None) -> None:
+    def __init__(
+        self,
+        formation: Formation,
+        num_scenes: int,
+        control_dt: float,
+        gains: Gains | str = "default",
+        control_target: bool = False,
+        actuator_limits: tuple[float, float, float] | None = None,
+    ) -> None:
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
                 raise ValueError(f"unknown gain preset {gains!r}; expected one of {sorted(GAIN_PRESETS)}")
@@ -124,25 +138,50 @@ class RGSAPFExpert:
         g = self.gains
         hov = self.formation.target_index
         p, p_dot = obs.hand_position, obs.hand_velocity
-        v_d, v_d_dot = desired_velocity(obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel, p[:, hov], p_dot[:, hov], g.k_t)
+        v_d, v_d_dot = desired_velocity(
+            obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel, p[:, hov], p_dot[:, hov], g.k_t
+        )
         if self.control_target:
             w, w_dot = v_d, v_d_dot
         else:
             # escorts translate with the HOV as it actually moves (its IMU's acceleration when
             # broadcast, else the acceleration it is told to achieve)
             w = p_dot[:, hov]
-            w_dot = v_d_dot if obs.target_accel is None else np.where(np.isnan(obs.target_accel), v_d_dot, obs.target_accel)
+            w_dot = (
+                v_d_dot if obs.target_accel is None else np.where(np.isnan(obs.target_accel), v_d_dot, obs.target_accel)
+            )
         v_f, v_f_dot, rt_beta, beta = formation_reference(
-            p, p_dot, self.formation.edges, self.controlled, obs.distance, obs.distance_rate, obs.dv_rate,
-            w, w_dot, g.k_v, g.pinv_damping,
+            p,
+            p_dot,
+            self.formation.edges,
+            self.controlled,
+            obs.distance,
+            obs.distance_rate,
+            obs.dv_rate,
+            w,
+            w_dot,
+            g.k_v,
+            g.pinv_damping,
         )
         self.last_beta = beta
         c = self.controlled
         tau_bar, self.phi_hat = adaptive_tracking(
-            obs.pitch[:, c], obs.yaw[:, c], obs.body_velocity[:, c], p_dot[:, c], obs.hand_length[:, c],
-            v_f, v_f_dot, self.phi_hat, g.k_a, g.gamma, self.control_dt, extra=-rt_beta,
+            obs.pitch[:, c],
+            obs.yaw[:, c],
+            obs.body_velocity[:, c],
+            p_dot[:, c],
+            obs.hand_length[:, c],
+            v_f,
+            v_f_dot,
+            self.phi_hat,
+            g.k_a,
+            g.gamma,
+            self.control_dt,
+            extra=-rt_beta,
         )
-        tau_bar = pitch_guard(tau_bar, obs.pitch[:, c], obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
+        tau_bar = pitch_guard(
+            tau_bar, obs.pitch[:, c], obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping
+        )
         if self.limits is not None:
             tau_bar = np.clip(tau_bar, -self.limits, self.limits)
         return tau_bar

@@ -5,8 +5,9 @@ The same as ``escort-env bench`` (and ``make bench``); see ``escort_env/bench.py
 
 import sys
 
+from baselines import make_expert
 from escort_env.bench import main
 
 if __name__ == "__main__":
     sizes = [int(a) for a in sys.argv[1:]] or [1, 16, 256, 1024, 4096]
-    main(sizes, min_time=1.0, json_path=None)
+    main(sizes, min_time=1.0, json_path=None, make_expert=make_expert)

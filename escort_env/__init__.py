@@ -1,6 +1,10 @@
 """escort_env: cooperative underwater escort by AUV formations (RG-SAPF, Sensors 2025).
 
-The simulation core is ``escort_env.core``; ``make_sim`` builds it from a configuration.
+The layers (README "Architecture"): a ``Scenario`` (``scenarios``) defines a ``World``
+(``world``: the plant of B scenes over the batched core ``escort_env.core``); an ``EscortSpec``
+(``spec``) defines the task that ``EscortTask`` (``task``) computes over a world; the PettingZoo
+and vectorised environments are thin fronts over the task. ``make_sim`` builds the bare core
+from a configuration.
 """
 
 from __future__ import annotations
@@ -9,6 +13,8 @@ from typing import Any, Sequence
 
 from .config import EscortConfig, load_config, make_config, with_overrides
 from .core import Obstacle, Sim, SimParams, VehicleParams
+from .scenarios import Scenario, make_scenario
+from .spec import EscortSpec
 
 __version__ = "0.1.0"
 
@@ -18,6 +24,9 @@ __all__ = [
     "env",
     "vector_env",
     "EscortConfig",
+    "EscortSpec",
+    "Scenario",
+    "make_scenario",
     "Obstacle",
     "Sim",
     "SimParams",

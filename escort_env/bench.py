@@ -7,7 +7,8 @@ For each batch size B it times one control step (10 ms, all physics inside it) o
   vehicles pitch to their envelope, where the exact integrator goes substep by substep);
 * ``expert``: the closed loop the expert baseline runs — ``Sim.step`` plus guidance (SAPF
   planner, formation scaling), the HOV's autopilot and the RG-SAPF law for every escort
-  (``Rollout.step``), in the ``spiral`` scenario;
+  (``episode.step_policy``), in the ``spiral`` scenario; the expert is built by the caller's
+  ``make_expert`` (the CLI loads ``baselines.make_expert`` by name);
 * ``vec_env``: ``EscortVecEnv.step`` (observations, rewards, autoreset) with random actions;
 
 and, at B = 1, one ``EscortParallelEnv.step``. In the same run, when installed (the ``bench``
@@ -41,8 +42,11 @@ def _blas_info() -> str:
     try:
         from threadpoolctl import threadpool_info
 
-        libs = [f"{i['internal_api']} {i.get('version') or ''} ({i['num_threads']} threads)" for i in threadpool_info()
-                if i.get("user_api") == "blas"]
+        libs = [
+            f"{i['internal_api']} {i.get('version') or ''} ({i['num_threads']} threads)"
+            for i in threadpool_info()
+            if i.get("user_api") == "blas"
+        ]
         if libs:
             return ", ".join(libs)
     except ImportError:
@@ -76,25 +80,27 @@ def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict
     rng = np.random.default_rng(seed)
     tau = rng.uniform(-1, 1, size=(num_scenes, sim.num_vehicles, 3)) * np.array(cfg.sim.actuator_limits) * 0.1
     seconds, steps = _time(lambda: sim.step(tau), min_time)
-    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles, "integrator": cfg.sim.integrator}
+    return {
+        "seconds_per_step": seconds,
+        "steps_timed": steps,
+        "vehicles": sim.num_vehicles,
+        "integrator": cfg.sim.integrator,
+    }
 
 
-def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
-    from baselines import (
-        RGSAPFExpert,  # a benchmark of the expert baseline: loaded by name, as the CLI does
-    )
+def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, seed: int = 0) -> dict:
+    """The expert's closed loop on the ``spiral``; ``make_expert(spec, num_scenes)`` builds the
+    expert (``baselines.make_expert``: the CLI passes it, the package never imports baselines)."""
+    from .episode import step_policy
+    from .spec import EscortSpec
+    from .world import World
 
-    from .core.sim import Sim
-    from .rollout import Rollout
-    from .scenarios import make_scenario
-
-    sc = make_scenario("spiral")
-    cfg = sc.with_config()
-    formation = cfg.build_formation()
-    sim = Sim(num_scenes, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
-    policy = RGSAPFExpert(formation, num_scenes, cfg.sim.control_dt, "default", actuator_limits=cfg.sim.actuator_limits)
-    rollout = Rollout(sim, formation, sc.route, policy, sc.planner, sc.reconfig)
-    rollout.reset(seed=seed)
+    spec = EscortSpec.make("spiral")
+    world = World(spec.scenario, num_scenes)
+    policy = make_expert(spec, num_scenes)
+    world.reset(seed=seed)
+    policy.reset()
+    sim = world.sim
     physics = [0.0]
     step = sim.step
 
@@ -105,12 +111,16 @@ def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
         return out
 
     sim.step = timed_step
-    rollout.step()  # warm-up
+    step_policy(world, policy)  # warm-up
     physics[0] = 0.0
-    seconds, steps = _time(rollout.step, min_time)
+    seconds, steps = _time(lambda: step_policy(world, policy), min_time)
     physics_share = physics[0] / (steps + 1)  # _time makes one more (warm-up) call
-    return {"seconds_per_step": seconds, "steps_timed": steps, "vehicles": sim.num_vehicles,
-            "physics_seconds_per_step": physics_share}
+    return {
+        "seconds_per_step": seconds,
+        "steps_timed": steps,
+        "vehicles": sim.num_vehicles,
+        "physics_seconds_per_step": physics_share,
+    }
 
 
 def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
@@ -158,16 +168,21 @@ def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int 
     actions = env.get_random_actions()
     with torch.no_grad():
         seconds, steps = _time(lambda: env.step(actions), min_time)
-    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": env.n_agents, "torch_threads": torch.get_num_threads()}
+    return {
+        "seconds_per_step": seconds,
+        "steps_timed": steps,
+        "agents": env.n_agents,
+        "torch_threads": torch.get_num_threads(),
+    }
 
 
-def peak_memory_mb(num_scenes: int, what: str = "expert") -> float | None:
-    """Peak RSS [MiB] of a fresh process that builds B scenes and steps them (``expert``:
-    the closed loop; ``vec_env``: the SB3 VecEnv)."""
+def peak_memory_mb(num_scenes: int) -> float | None:
+    """Peak RSS [MiB] of a fresh process that builds B scenes and steps the expert's closed loop
+    (the expert loaded by name through the CLI, as ``escort-env bench`` does)."""
     code = (
         "import resource, sys\n"
-        "from escort_env import bench\n"
-        f"r = bench.bench_{what}({num_scenes}, min_time=0.0)\n"
+        "from escort_env import bench, cli\n"
+        f"r = bench.bench_expert({num_scenes}, cli.expert, min_time=0.0)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )
     try:
@@ -177,9 +192,16 @@ def peak_memory_mb(num_scenes: int, what: str = "expert") -> float | None:
         return None
 
 
-def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0, peers: bool = True,
-              memory: bool = True, progress: bool = False) -> dict:
-    """Benchmark every batch size; returns a JSON-ready report (see the module docstring)."""
+def run_bench(
+    make_expert: Callable,
+    batch_sizes: Sequence[int] = DEFAULT_SCENES,
+    min_time: float = 1.0,
+    peers: bool = True,
+    memory: bool = True,
+    progress: bool = False,
+) -> dict:
+    """Benchmark every batch size; returns a JSON-ready report (see the module docstring).
+    ``make_expert(spec, num_scenes)`` builds the expert of the closed loop."""
     sizes = list(batch_sizes)
     bar = None
     if progress:
@@ -193,15 +215,22 @@ def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0
     for B in sizes:
         row: dict = {"num_scenes": B}
         phys = bench_physics(B, min_time)
-        expert = bench_expert(B, min_time)
+        expert = bench_expert(B, make_expert, min_time)
         vec = bench_vec_env(B, min_time)
         n = phys["vehicles"]
-        row["physics"] = {**phys, "scene_steps_per_s": B / phys["seconds_per_step"], "vehicle_steps_per_s": B * n / phys["seconds_per_step"]}
+        row["physics"] = {
+            **phys,
+            "scene_steps_per_s": B / phys["seconds_per_step"],
+            "vehicle_steps_per_s": B * n / phys["seconds_per_step"],
+        }
         ps = expert["physics_seconds_per_step"]
-        row["expert"] = {**expert, "scene_steps_per_s": B / expert["seconds_per_step"],
-                         "vehicle_steps_per_s": B * n / expert["seconds_per_step"],
-                         "physics_vehicle_steps_per_s": B * n / ps,
-                         "cost_over_physics": expert["seconds_per_step"] / ps - 1.0}
+        row["expert"] = {
+            **expert,
+            "scene_steps_per_s": B / expert["seconds_per_step"],
+            "vehicle_steps_per_s": B * n / expert["seconds_per_step"],
+            "physics_vehicle_steps_per_s": B * n / ps,
+            "cost_over_physics": expert["seconds_per_step"] / ps - 1.0,
+        }
         row["vec_env"] = {**vec, "agent_steps_per_s": B * vec["agents"] / vec["seconds_per_step"]}
         if peers:
             for name in ("navigation", "simple_spread"):
@@ -217,7 +246,9 @@ def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0
         if bar is not None:
             bar.update(1)
     single = {"parallel_env": bench_parallel_env(min_time)}
-    single["parallel_env"]["agent_steps_per_s"] = single["parallel_env"]["agents"] / single["parallel_env"]["seconds_per_step"]
+    single["parallel_env"]["agent_steps_per_s"] = (
+        single["parallel_env"]["agents"] / single["parallel_env"]["seconds_per_step"]
+    )
     mpe = bench_mpe2(min_time) if peers else None
     if mpe is not None:
         mpe["agent_steps_per_s"] = mpe["agents"] / mpe["seconds_per_step"]
@@ -232,8 +263,14 @@ def run_bench(batch_sizes: Sequence[int] = DEFAULT_SCENES, min_time: float = 1.0
     except ImportError:
         torch_info = None
     return {
-        "machine": {"platform": platform.platform(), "python": platform.python_version(), "numpy": np.__version__,
-                    "cpus": os.cpu_count(), "blas": _blas_info(), "torch": torch_info},
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "cpus": os.cpu_count(),
+            "blas": _blas_info(),
+            "torch": torch_info,
+        },
         "results": rows,
         "single_env": single,
     }
@@ -258,7 +295,8 @@ def format_report(report: dict) -> str:
         spread_rate = spread["agent_steps_per_s"] if spread else None
         nan = float("nan")
         lines.append(
-            f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} {ours:>12,.0f} {p['vehicle_steps_per_s']:>11,.0f} "
+            f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} {ours:>12,.0f} "
+            f"{p['vehicle_steps_per_s']:>11,.0f} "
             f"{1e3 * e['seconds_per_step']:>9.3f} {e['cost_over_physics']:>16.2f} {1e3 * v['seconds_per_step']:>10.3f} "
             f"{nav_rate if nav_rate else nan:>10,.0f} {spread_rate if spread_rate else nan:>11,.0f} "
             f"{ours / nav_rate if nav_rate else nan:>5.1f} {ours / spread_rate if spread_rate else nan:>7.1f} "
@@ -266,19 +304,31 @@ def format_report(report: dict) -> str:
         )
     s = report["single_env"]
     pe = s["parallel_env"]
-    lines.append(f"EscortParallelEnv.step (B = 1, {pe['agents']} agents): {1e6 * pe['seconds_per_step']:.0f} µs, "
-                 f"{pe['agent_steps_per_s']:,.0f} agent-steps/s")
+    lines.append(
+        f"EscortParallelEnv.step (B = 1, {pe['agents']} agents): {1e6 * pe['seconds_per_step']:.0f} µs, "
+        f"{pe['agent_steps_per_s']:,.0f} agent-steps/s"
+    )
     mpe = s.get("mpe2_simple_spread")
     if mpe:
         best = max(r["expert"]["physics_vehicle_steps_per_s"] for r in report["results"])
-        lines.append(f"MPE2 simple_spread_v3.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
-                     f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours (best B) per vehicle-step: "
-                     f"{best / mpe['agent_steps_per_s']:.0f}× faster")
+        lines.append(
+            f"MPE2 simple_spread_v3.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
+            f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours (best B) per vehicle-step: "
+            f"{best / mpe['agent_steps_per_s']:.0f}× faster"
+        )
     return "\n".join(lines)
 
 
-def main(batch_sizes: Sequence[int], min_time: float, json_path: str | None, peers: bool = True, memory: bool = True) -> dict:
-    report = run_bench(batch_sizes, min_time, peers=peers, memory=memory, progress=True)
+def main(
+    batch_sizes: Sequence[int],
+    min_time: float,
+    json_path: str | None,
+    peers: bool = True,
+    memory: bool = True,
+    *,
+    make_expert: Callable,
+) -> dict:
+    report = run_bench(make_expert, batch_sizes, min_time, peers=peers, memory=memory, progress=True)
     print(format_report(report))
     if json_path:
         path = Path(json_path)

@@ -9,21 +9,33 @@
     escort-env train [--algo ppo|sac] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
     escort-env evaluate [--residual DIR] [--scratch DIR] [--episodes N] ...   learned policies against the expert
 
-Policies are loaded by name when asked (``escort_env`` itself never imports ``baselines``).
+Policies are loaded by name when asked: the CLI is the one module of ``escort_env`` that loads
+``baselines`` (and ``training``), so the package itself never depends on them.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 
 def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
-    keys = ("formation_rmse_m", "convergence_time_s", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m",
-            "collisions", "goal_reached", "time_to_goal_s")
+    keys = (
+        "formation_rmse_m",
+        "convergence_time_s",
+        "tracking_rmse_m",
+        "escort_ratio",
+        "min_obstacle_clearance_m",
+        "collisions",
+        "goal_reached",
+        "time_to_goal_s",
+    )
     short = ("form. RMSE m", "converged s", "track RMSE m", "escort", "clearance m", "collisions", "goal", "to goal s")
     print(title)
     print(f"{'seed':>6} " + " ".join(f"{k:>12}" for k in short))
@@ -36,18 +48,15 @@ def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> Non
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from baselines import RGSAPFExpert  # the CLI loads the expert by name; the package never does
-
-    from .rollout import run_scenario
+    from .episode import run_scenario
     from .scenarios import make_scenario
 
     scenario = make_scenario("spiral").replace(duration=args.duration)
-
-    def make(formation, num_scenes, control_dt, limits):
-        return RGSAPFExpert(formation, num_scenes, control_dt, "default", control_target=True, actuator_limits=limits)
-
+    make, _ = policy_factory("rg-sapf", control_target=True)
     metrics, arrays = run_scenario(scenario, make, [args.seed], progress=True)
-    _print_metrics(f"escort-env demo: spiral, RG-SAPF full law (default gains, 10 ms), seed {args.seed}", [args.seed], metrics)
+    _print_metrics(
+        f"escort-env demo: spiral, RG-SAPF full law (default gains, 10 ms), seed {args.seed}", [args.seed], metrics
+    )
     out = Path(args.out)
     try:
         from . import render
@@ -57,7 +66,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     formation = scenario.with_config().build_formation()
     written = [
         render.plot_trajectories(arrays, out / "trajectories.png", title="spiral: RG-SAPF escort"),
-        render.plot_performance(arrays, formation.edges, out / "performance.png", title="spiral: RG-SAPF (paper Fig. 6)"),
+        render.plot_performance(
+            arrays, formation.edges, out / "performance.png", title="spiral: RG-SAPF (paper Fig. 6)"
+        ),
     ]
     if not args.no_gif:
         written.append(render.animate(arrays, formation.edges, out / "escort.gif"))
@@ -66,24 +77,41 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class PolicyEntry:
+    """A policy the CLI can run by name: a class of ``baselines`` and the scenario overrides that
+    name implies (the planner is the world's: RG-APF is the RG-SAPF law under the APF planner)."""
+
+    module: str
+    attr: str
+    overrides: tuple[str, ...] = ()
+
+
 POLICIES = {
-    "rg-sapf": ("baselines.rg_sapf", "RGSAPFExpert"),
-    "rg-apf": ("baselines.apf", "RGAPFExpert"),
-    "random": ("baselines.random_policy", "RandomPolicy"),
+    "rg-sapf": PolicyEntry("baselines.rg_sapf", "RGSAPFExpert"),
+    "rg-apf": PolicyEntry("baselines.rg_sapf", "RGSAPFExpert", ("planner.method=apf",)),
+    "random": PolicyEntry("baselines.random_policy", "RandomPolicy"),
 }
 
 
 def load_policy_class(name: str) -> type:
     """The policy class registered under ``name``."""
-    import importlib
-
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {', '.join(POLICIES)}")
-    module, attr = POLICIES[name]
-    return getattr(importlib.import_module(module), attr)
+    entry = POLICIES[name]
+    return getattr(importlib.import_module(entry.module), entry.attr)
 
 
-def _scenario_from_args(args: argparse.Namespace):
+def policy_factory(name: str, gains: str = "default", control_target: bool = False) -> tuple[Callable, tuple[str, ...]]:
+    """(``(spec, num_scenes) -> policy``, the scenario overrides the name implies) for a registered
+    policy. The CLI is the one place of ``escort_env`` that loads ``baselines``, by name."""
+    cls = load_policy_class(name)
+    make_expert = importlib.import_module("baselines").make_expert
+    factory = functools.partial(make_expert, gains=gains, control_target=control_target, policy_class=cls)
+    return factory, POLICIES[name].overrides
+
+
+def _scenario_from_args(args: argparse.Namespace, implied: tuple[str, ...] = ()):
     from .scenarios import Scenario, make_scenario
 
     if args.scenario_file:
@@ -91,8 +119,8 @@ def _scenario_from_args(args: argparse.Namespace):
     if bool(args.scenario) == bool(args.scenario_file):
         raise ValueError("give exactly one of --scenario NAME or --scenario-file FILE")
     scenario = Scenario.from_file(args.scenario_file) if args.scenario_file else make_scenario(args.scenario)
-    if args.set:
-        scenario = scenario.with_overrides(args.set)
+    if args.set or implied:
+        scenario = scenario.with_overrides([*args.set, *implied])
     return scenario
 
 
@@ -105,24 +133,29 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .rollout import run_scenario
+    from .episode import run_scenario
 
-    scenario = _scenario_from_args(args)
-    policy_cls = load_policy_class(args.policy)
+    make, implied = policy_factory(args.policy, args.gains, control_target=args.full_law)
+    scenario = _scenario_from_args(args, implied)
     seeds = [args.seed + k for k in range(args.episodes)]
-
-    def make(formation, num_scenes, control_dt, limits):
-        return policy_cls(formation, num_scenes, control_dt, args.gains, control_target=args.full_law, actuator_limits=limits)
-
     metrics, arrays = run_scenario(scenario, make, seeds, progress=not args.quiet)
-    _print_metrics(f"{scenario.name} with {args.policy} ({args.gains} gains{', full law' if args.full_law else ''}), "
-                   f"seeds {seeds[0]}..{seeds[-1]}", seeds, metrics)
+    _print_metrics(
+        f"{scenario.name} with {args.policy} ({args.gains} gains{', full law' if args.full_law else ''}), "
+        f"seeds {seeds[0]}..{seeds[-1]}",
+        seeds,
+        metrics,
+    )
     if len(seeds) > 1:
         ok = [m["collisions"] == 0 and m["goal_reached"] is not False for m in metrics]
-        print(f"success (no collision{', goal reached' if scenario.route.has_goal else ''}): {sum(ok)}/{len(ok)} = {100 * sum(ok) / len(ok):.1f} %")
+        what = "no collision, goal reached" if scenario.route.has_goal else "no collision"
+        print(f"success ({what}): {sum(ok)}/{len(ok)} = {100 * sum(ok) / len(ok):.1f} %")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"scenario": scenario.name, "policy": args.policy, "seeds": seeds, "episodes": metrics}, indent=2))
+        Path(args.json).write_text(
+            json.dumps(
+                {"scenario": scenario.name, "policy": args.policy, "seeds": seeds, "episodes": metrics}, indent=2
+            )
+        )
         print(f"wrote {args.json}")
     if args.out:
         from . import render
@@ -131,7 +164,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         formation = scenario.with_config().build_formation()
         field = ObstacleField.build(scenario.obstacles_for(seeds[:1]), 1)
         out = Path(args.out)
-        render.plot_trajectories(arrays, out / f"{scenario.name}_trajectories.png", obstacles=field, title=scenario.name)
+        render.plot_trajectories(
+            arrays, out / f"{scenario.name}_trajectories.png", obstacles=field, title=scenario.name
+        )
         render.plot_performance(arrays, formation.edges, out / f"{scenario.name}_performance.png", title=scenario.name)
         print(f"wrote figures of seed {seeds[0]} to {out}")
     return 0
@@ -146,18 +181,18 @@ PAPER_APF_VS_SAPF = {
 }
 
 
+def _cell(value: object) -> str:
+    return "-" if value is None else (f"{value:.2f}" if isinstance(value, float) else str(value))
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     """RG-APF against RG-SAPF on one scenario, beside the paper's §5.6 table."""
-    from .rollout import run_scenario
+    from .episode import run_scenario
 
-    scenario = _scenario_from_args(args)
     rows = {}
     for name in ("rg-apf", "rg-sapf"):
-        cls = load_policy_class(name)
-
-        def make(formation, num_scenes, control_dt, limits, cls=cls):
-            return cls(formation, num_scenes, control_dt, args.gains, actuator_limits=limits)
-
+        make, implied = policy_factory(name, args.gains)
+        scenario = _scenario_from_args(args, implied)
         metrics, _ = run_scenario(scenario, make, [args.seed], progress=not args.quiet, stop_at_goal=True)
         rows[name] = metrics[0]
     print(f"{scenario.name}, seed {args.seed}: RG-APF against RG-SAPF (paper §5.6 beside)")
@@ -166,19 +201,31 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(f"{key:<24} {rows['rg-apf'][key]:>10.2f} {rows['rg-sapf'][key]:>10.2f} {p_apf:>10.2f} {p_sapf:>10.2f}")
     for key in ("goal_reached", "time_to_goal_s", "collisions", "min_obstacle_clearance_m", "formation_rmse_m"):
         a, b = rows["rg-apf"][key], rows["rg-sapf"][key]
-        fmt = lambda v: "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
-        print(f"{key:<24} {fmt(a):>10} {fmt(b):>10} {'':>10} {'':>10}")
-    print("episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
-          "1 ms RK4 physics, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values")
+        print(f"{key:<24} {_cell(a):>10} {_cell(b):>10} {'':>10} {'':>10}")
+    print(
+        "episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
+        "1 ms RK4 physics, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values"
+    )
     if args.json:
-        Path(args.json).write_text(json.dumps({"scenario": scenario.name, "seed": args.seed, "results": rows, "paper": PAPER_APF_VS_SAPF}, indent=2))
+        Path(args.json).write_text(
+            json.dumps(
+                {"scenario": scenario.name, "seed": args.seed, "results": rows, "paper": PAPER_APF_VS_SAPF}, indent=2
+            )
+        )
     return 0
+
+
+def expert(spec, num_scenes: int):
+    """The RG-SAPF expert for a task (``baselines.make_expert``), as the benchmarks need it."""
+    return policy_factory("rg-sapf")[0](spec, num_scenes)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
-    bench_main(args.scenes, args.min_time, args.json, peers=not args.no_peers, memory=not args.no_memory)
+    bench_main(
+        args.scenes, args.min_time, args.json, peers=not args.no_peers, memory=not args.no_memory, make_expert=expert
+    )
     return 0
 
 
@@ -200,14 +247,21 @@ def _training_arguments(module: str):
 
         return importlib.import_module(module).add_arguments
     except ImportError as err:  # the train extra is missing
+
         def missing(parser: argparse.ArgumentParser, err=err) -> None:
-            parser.set_defaults(func=lambda args: (_ for _ in ()).throw(
-                ValueError(f"{err}; install the training extra: pip install 'escort-env[train]'")))
+            parser.set_defaults(
+                func=lambda args: (_ for _ in ()).throw(
+                    ValueError(f"{err}; install the training extra: pip install 'escort-env[train]'")
+                )
+            )
+
         return missing
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="escort-env", description="Cooperative underwater escort environment (RG-SAPF).")
+    parser = argparse.ArgumentParser(
+        prog="escort-env", description="Cooperative underwater escort environment (RG-SAPF)."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="spiral + RG-SAPF expert: metrics, 3D figure, the paper's plots, a GIF")
     demo.add_argument("--seed", type=int, default=0)
@@ -223,8 +277,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gains", default="default", help="gain preset: default (10 ms) or paper (1-5 ms control)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed..seed+N-1), run as one batch")
-    run.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides, e.g. sim.control_dt=0.002; duration=60")
-    run.add_argument("--full-law", action="store_true", help="the expert drives the HOV too (the paper's law over all n)")
+    run.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides, e.g. sim.control_dt=0.002; duration=60",
+    )
+    run.add_argument(
+        "--full-law", action="store_true", help="the expert drives the HOV too (the paper's law over all n)"
+    )
     run.add_argument("--json", default=None, help="write the metrics as JSON here")
     run.add_argument("--out", default=None, help="write figures of the first seed here")
     run.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -26,7 +26,7 @@ import yaml
 
 from .core.dynamics import VehicleParams
 from .core.formation import Formation, make_formation
-from .core.sim import InitialConditions, SimParams
+from .core.state import InitialConditions, SimParams
 
 __all__ = [
     "VehicleParams",
@@ -191,9 +191,7 @@ def from_dict(cls: type, data: Mapping[str, Any], where: str = "") -> Any:
     unknown = [k for k in data if k not in valid]
     if unknown:
         key = f"{where}.{unknown[0]}" if where else str(unknown[0])
-        raise ValueError(
-            f"unknown config key {key!r}; valid keys{' of ' + where if where else ''}: {', '.join(valid)}"
-        )
+        raise ValueError(f"unknown config key {key!r}; valid keys{' of ' + where if where else ''}: {', '.join(valid)}")
     kwargs = {}
     for key, value in data.items():
         sub = _nested_dataclass(types[key])

@@ -1,8 +1,8 @@
 """The versioned environment module, as PettingZoo's own environments are laid out.
 
-    from escort_env import escort_v0
-    env = escort_v0.parallel_env(scenario="spiral")     # parallel API
-    env = escort_v0.env(scenario="spiral")              # AEC API (parallel_to_aec + order enforcing)
+from escort_env import escort_v0
+env = escort_v0.parallel_env(scenario="spiral")     # parallel API
+env = escort_v0.env(scenario="spiral")              # AEC API (parallel_to_aec + order enforcing)
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``EscortParallelEnv``: the PettingZoo parallel environment, the core with B = 1.
+"""``EscortParallelEnv``: the PettingZoo parallel environment, the task (``task.EscortTask``) with B = 1.
 
 Agents are ``escort_0 … escort_{k-1}`` (vehicles 0 … n − 2); with ``target_is_agent=True``
 the HOV is agent ``hov`` too, otherwise it follows its own autopilot. One ``step`` is one
@@ -22,10 +22,12 @@ Agents that are done leave ``agents``. The last step's infos carry the episode m
 (``infos[agent]["episode_metrics"]``, the keys of DESIGN.md; not ``"episode"``, which
 stable-baselines3 reserves for its Monitor's {r, l, t}).
 
-Arguments: ``scenario`` (a name or a ``Scenario``), ``max_cycles``, ``target_is_agent``,
-``render_mode`` (``"human"``, ``"rgb_array"`` or None), ``reward_weights``, ``num_obstacles``
-(obstacle slots observed), ``sensor_range`` [m], ``max_edge_error`` [m], ``overrides``
-(``key=value`` strings or a mapping, as ``escort-env run --set``).
+Arguments: ``scenario`` (a name or a ``Scenario``), ``max_cycles``, ``render_mode``
+(``"human"``, ``"rgb_array"`` or None), ``overrides`` (``key=value`` strings or a mapping, as
+``escort-env run --set``) and the task's options, keywords of ``spec.EscortSpec`` (each
+documented there): ``target_is_agent``, ``reward_weights`` (a ``RewardWeights`` or a mapping),
+``num_obstacles`` (obstacle slots observed), ``sensor_range`` [m], ``max_edge_error`` [m],
+``terminate_on_contact``; or, in place of all but ``render_mode``, a ready ``spec``.
 """
 
 from __future__ import annotations
@@ -37,9 +39,9 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from .batch import TERMINATION_REASONS, EscortBatch
-from .core.reward import RewardWeights
-from .scenarios import Scenario, make_scenario
+from .scenarios import Scenario
+from .spec import EscortSpec
+from .task import TERMINATION_REASONS, EscortTask
 
 __all__ = ["EscortParallelEnv"]
 
@@ -47,45 +49,38 @@ __all__ = ["EscortParallelEnv"]
 class EscortParallelEnv(ParallelEnv):
     """Cooperative escort, PettingZoo parallel API (see the module docstring)."""
 
-    metadata = {"name": "escort_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10, "is_parallelizable": True}
+    metadata = {
+        "name": "escort_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
         scenario: str | Scenario = "spiral",
         max_cycles: int | None = None,
-        target_is_agent: bool = False,
+        *,
         render_mode: str | None = None,
-        reward_weights: RewardWeights | None = None,
-        num_obstacles: int = 4,
-        sensor_range: float = 30.0,
-        max_edge_error: float = 20.0,
         overrides: Sequence[str] | Mapping[str, Any] = (),
+        spec: EscortSpec | None = None,
+        **task_options: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
-        if not isinstance(sc, Scenario):
-            raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
-        self.scenario = sc.with_overrides(overrides) if overrides else sc
-        dt = self.scenario.with_config().sim.control_dt
-        cycles = int(round(self.scenario.duration / dt)) if max_cycles is None else int(max_cycles)
-        if cycles < 1:
-            raise ValueError(f"max_cycles must be >= 1, got {max_cycles!r}")
-        self._batch = EscortBatch(self.scenario, 1, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
-                                  max_edge_error)
-        b = self._batch
-        self.config = b.config
-        self.formation = b.formation
-        self.max_cycles = b.max_cycles
-        self.target_is_agent = b.target_is_agent
-        self.reward_weights = b.reward_weights
-        self.layout = b.layout
-        self.state_space = b.state_space
+        spec = EscortSpec.resolve(spec, scenario, overrides, max_cycles, **task_options)
+        self.task = EscortTask(spec, 1)
+        self.scenario = spec.scenario
+        self.config = spec.config
+        self.formation = spec.formation
+        self.max_cycles = spec.max_cycles
+        self.target_is_agent = spec.target_is_agent
+        self.reward_weights = spec.reward_weights
+        self.layout = self.task.layout
+        self.state_space = self.task.state_space
         self.render_mode = render_mode
-        n = self.formation.num_vehicles
-        self.possible_agents = [f"escort_{i}" for i in range(n - 1)] + (["hov"] if self.target_is_agent else [])
+        self.possible_agents = list(spec.agents)
         self._index = {a: k for k, a in enumerate(self.possible_agents)}
-        self._table = b.table
         self._renderer = None
         self.agents: list[str] = []
 
@@ -93,48 +88,46 @@ class EscortParallelEnv(ParallelEnv):
     @functools.lru_cache(maxsize=None)  # noqa: B019 - one entry per agent name, the same object each call
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_agent(agent)
-        return self._batch.observation_space
+        return self.task.observation_space
 
     @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_agent(agent)
-        return self._batch.action_space
+        return self.task.action_space
 
     def _check_agent(self, agent: str) -> None:
         if agent not in self._index:
             raise ValueError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
 
-    # ------------------------------------------------------------------ core views
+    # ------------------------------------------------------------------ task views
     @property
-    def _sim(self):
-        return self._batch.sim
+    def task_spec(self) -> EscortSpec:
+        """What this environment is (``spec.EscortSpec``): scenario, episode length, reward, termination."""
+        return self.task.spec
 
     @property
-    def _rollout(self):
-        return self._batch.rollout
-
-    @property
-    def _history(self):
-        return self._batch.history
+    def world(self):
+        """The plant (``world.World``) of the one scene."""
+        return self.task.world
 
     def _as_dict(self, per_agent: np.ndarray) -> dict[str, np.ndarray]:
         return {a: per_agent[0, self._index[a]] for a in self.agents}
 
     def expert_input(self):
-        """What an analytic formation controller sees now: an ``ExpertInput`` (this tick's sensor
-        reading, the same one the observations are made of, and the guidance) or, behind an
-        acoustic link, every controlled vehicle's own delayed view (``rollout.ReceiverViews``;
-        run the expert through ``rollout.PerReceiverPolicy``). The expert acts on the
-        information the environment exposes."""
-        return self._rollout.expert_input()
+        """What an analytic formation controller of the agents sees now: an ``ExpertInput`` (this
+        tick's sensor reading, the one the observations are made of, and the guidance) or, behind
+        an acoustic link, every agent's own delayed view (``core.messages.ReceiverViews``; build
+        the expert with ``baselines.make_expert(env.task_spec, 1)``, which wraps it for that). The
+        expert acts on the information the environment exposes."""
+        return self.task.expert_input()
 
     def state(self) -> np.ndarray:
         """The global state (``state_space``), positions relative to the HOV."""
-        return self._batch.state()[0]
+        return self.task.state()[0]
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        obs = self._batch.reset(seed=seed)
+        obs = self.task.reset(seed=seed)
         self.agents = list(self.possible_agents)
         return self._as_dict(obs), {a: {} for a in self.agents}
 
@@ -150,7 +143,9 @@ class EscortParallelEnv(ParallelEnv):
                 raise ValueError(f"no action for agent {agent!r}; every live agent acts each step: {self.agents}")
             a = np.asarray(actions[agent], dtype=float)
             if a.shape != (3,):
-                raise ValueError(f"action of {agent!r} must have shape (3,) (surge, pitch, yaw in [-1, 1]), got {a.shape}")
+                raise ValueError(
+                    f"action of {agent!r} must have shape (3,) (surge, pitch, yaw in [-1, 1]), got {a.shape}"
+                )
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
             normalised[0, self._index[agent]] = np.clip(a, -1.0, 1.0)
@@ -159,7 +154,7 @@ class EscortParallelEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]):
         if not self.agents:
             raise ValueError("step() called on a finished episode; call reset() first")
-        r = self._batch.step(self._to_actions(actions))
+        r = self.task.step(self._to_actions(actions))
         terminated, truncated = bool(r.terminated[0]), bool(r.truncated[0])
         obs = self._as_dict(r.observation)
         rew = {a: float(r.reward[0, self._index[a]]) for a in self.agents}
@@ -174,7 +169,7 @@ class EscortParallelEnv(ParallelEnv):
             for a in self.agents
         }
         if terminated or truncated:
-            episode = self._batch.episode_metrics([0])[0]
+            episode = self.task.episode_metrics([0])[0]
             for a in self.agents:
                 infos[a]["episode_metrics"] = episode
                 infos[a]["termination_reason"] = TERMINATION_REASONS[int(r.reason[0])]
@@ -195,8 +190,8 @@ class EscortParallelEnv(ParallelEnv):
             from .render import SceneRenderer
 
             self._renderer = SceneRenderer(self.formation.edges, human=self.render_mode == "human")
-        s = self._sim.state
-        return self._renderer.draw(self._sim.hand_position[0], self._rollout.guide.waypoint[0], self._sim.obstacles, s.time[0])
+        w = self.world
+        return self._renderer.draw(w.sim.hand_position[0], w.guide.waypoint[0], w.sim.obstacles, w.sim.state.time[0])
 
     def close(self) -> None:
         if self._renderer is not None:

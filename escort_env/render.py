@@ -4,7 +4,7 @@
 with the obstacles; ``plot_performance`` the four panels of the paper's Fig. 6 (edge errors
 e_ij(t), control inputs τ̄, the HOV's tracking error e_t, the HOV's parameter estimates ϕ̂);
 ``animate`` writes a GIF. Every function takes the (T, B, ...) arrays of
-``Rollout.run(...).arrays()`` / ``run_scenario`` and one scene index, and closes its figures.
+``History.arrays()`` (what ``run_scenario`` returns) and one scene index, and closes its figures.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from .core.obstacles import CYLINDER, ObstacleField
+from .core.predicates import edge_deviation, tracking_error
 
 Array = np.ndarray
 
@@ -38,15 +39,24 @@ def _draw_obstacles(ax, obstacles: ObstacleField | None, scene: int, t: float = 
         c, r = centers[k], obstacles.radius[scene, k]
         if obstacles.kind[scene, k] == CYLINDER:
             h = min(obstacles.half_height[scene, k], 30.0)
-            th, z = np.mgrid[0 : 2 * np.pi : 24j, -1 : 1 : 2j]
-            ax.plot_surface(c[0] + r * np.cos(th), c[1] + r * np.sin(th), c[2] + h * z, color="0.5", alpha=0.35, linewidth=0)
+            th, z = np.mgrid[0 : 2 * np.pi : 24j, -1:1:2j]
+            ax.plot_surface(
+                c[0] + r * np.cos(th), c[1] + r * np.sin(th), c[2] + h * z, color="0.5", alpha=0.35, linewidth=0
+            )
         else:
-            ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v),
-                            color="0.5", alpha=0.35, linewidth=0)
+            ax.plot_surface(
+                c[0] + r * np.cos(u) * np.sin(v),
+                c[1] + r * np.sin(u) * np.sin(v),
+                c[2] + r * np.cos(v),
+                color="0.5",
+                alpha=0.35,
+                linewidth=0,
+            )
 
 
-def plot_trajectories(arrays: dict[str, Array], path: str | Path, scene: int = 0, obstacles: ObstacleField | None = None,
-                      title: str = "") -> Path:
+def plot_trajectories(
+    arrays: dict[str, Array], path: str | Path, scene: int = 0, obstacles: ObstacleField | None = None, title: str = ""
+) -> Path:
     """3D paths of every vehicle and the waypoint; formation snapshots every quarter."""
     plt = _pyplot()
     p = arrays["hand_position"][:, scene]  # (T, n, 3)
@@ -80,8 +90,7 @@ def plot_performance(arrays: dict[str, Array], edges: Array, path: str | Path, s
     plt = _pyplot()
     t = arrays["time"][:, scene]
     p = arrays["hand_position"][:, scene]
-    e = np.asarray(edges)
-    err = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) - arrays["distance"][:, scene]
+    err = edge_deviation(p, arrays["distance"][:, scene], edges)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     try:
         ax = axes[0, 0]
@@ -92,11 +101,11 @@ def plot_performance(arrays: dict[str, Array], edges: Array, path: str | Path, s
         ax.set_title("(a) edge errors $e_{ij}$ [m]")
         ax = axes[0, 1]
         tau = arrays["applied_input"][:, scene]
-        for c, (name, ls) in enumerate((("surge N", "-"), ("pitch N·m", "--"), ("yaw N·m", ":"))):
+        for c, ls in enumerate(("-", "--", ":")):  # surge, pitch, yaw
             ax.plot(t, tau[:, :, c], ls=ls, lw=0.6)
         ax.set_title(r"(b) control inputs $\bar\tau_i$ (surge —, pitch --, yaw ··)")
         ax = axes[1, 0]
-        ax.plot(t, np.linalg.norm(arrays["waypoint"][:, scene] - p[:, -1], axis=-1), color="tab:red")
+        ax.plot(t, tracking_error(arrays["waypoint"][:, scene], p[:, -1]), color="tab:red")
         ax.set_title(r"(c) HOV tracking error $\|e_t\|$ [m]")
         ax.set_xlabel("t [s]")
         ax = axes[1, 1]
@@ -119,8 +128,15 @@ def plot_performance(arrays: dict[str, Array], edges: Array, path: str | Path, s
     return path
 
 
-def animate(arrays: dict[str, Array], edges: Array, path: str | Path, scene: int = 0,
-            obstacles: ObstacleField | None = None, frames: int = 80, fps: int = 10) -> Path:
+def animate(
+    arrays: dict[str, Array],
+    edges: Array,
+    path: str | Path,
+    scene: int = 0,
+    obstacles: ObstacleField | None = None,
+    frames: int = 80,
+    fps: int = 10,
+) -> Path:
     """A GIF of the formation (edges drawn) moving along its path."""
     plt = _pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
@@ -166,7 +182,9 @@ class SceneRenderer:
     Static obstacles are drawn once; moving ones are redrawn.
     """
 
-    def __init__(self, edges: Array, human: bool = False, size: tuple[float, float] = (5.0, 5.0), dpi: int = 80) -> None:
+    def __init__(
+        self, edges: Array, human: bool = False, size: tuple[float, float] = (5.0, 5.0), dpi: int = 80
+    ) -> None:
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
         self._plt = _pyplot()

@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
+from .core.adaptive import GAIN_PRESETS, Gains
 from .core.disturbances import (
     AcousticLink,
     CurrentField,
@@ -88,6 +89,8 @@ class Scenario:
         random_field: if set, extra obstacles drawn per seed.
         duration: episode length [s].
         planner, reconfig: waypoint planner and formation scaling.
+        autopilot: the HOV's own autopilot gains (``Gains``, or a preset name: ``default``,
+            ``paper``); part of the world, so the HOV moves the same whatever drives the escorts.
         disturbances: currents, sensor noise, model mismatch, actuator lag (``DisturbanceConfig``;
             a preset name is accepted: ``none``, ``pool``, ``realistic``).
     """
@@ -102,6 +105,7 @@ class Scenario:
     duration: float = 100.0
     planner: PlannerParams = field(default_factory=PlannerParams)
     reconfig: ReconfigParams = field(default_factory=ReconfigParams)
+    autopilot: Gains = field(default_factory=Gains)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
 
     def __post_init__(self) -> None:
@@ -109,6 +113,7 @@ class Scenario:
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "disturbances", make_disturbances(self.disturbances))
+        object.__setattr__(self, "autopilot", _gains(self.autopilot))
 
     def with_config(self) -> EscortConfig:
         """The configuration with the HOV's start filled in."""
@@ -120,7 +125,10 @@ class Scenario:
             return [list(self.obstacles)] * len(seeds)
         goal = np.array(self.route.goal)
         start = np.array(self.start)
-        return [list(self.obstacles) + list(self.random_field.draw(np.random.default_rng([s, 7]), start, goal)) for s in seeds]
+        return [
+            list(self.obstacles) + list(self.random_field.draw(np.random.default_rng([s, 7]), start, goal))
+            for s in seeds
+        ]
 
     def replace(self, **changes: Any) -> "Scenario":
         return dataclasses.replace(self, **changes)
@@ -131,11 +139,13 @@ class Scenario:
         ``sim.control_dt=0.005``. Values are parsed as YAML; unknown keys are errors."""
         pairs = dict(items) if isinstance(items, Mapping) else dict(parse_override(i) for i in items)
         scenario, config_items = self, {}
-        sections = ("route", "planner", "reconfig", "random_field")
+        sections = ("route", "planner", "reconfig", "random_field", "autopilot")
         for key, value in pairs.items():
             head, _, rest = key.partition(".")
             if head == "disturbances":
                 scenario = scenario.replace(disturbances=_override_disturbances(scenario.disturbances, rest, value))
+            elif head == "autopilot" and not rest:
+                scenario = scenario.replace(autopilot=value)
             elif head in ("duration", "start", "description") and not rest:
                 scenario = scenario.replace(**{head: tuple(value) if head == "start" else value})
             elif head in sections and rest:
@@ -168,14 +178,24 @@ class Scenario:
         if "name" not in data:
             raise ValueError("a scenario needs a 'name'")
         kwargs: dict[str, Any] = {"name": str(data["name"])}
-        for key, kind in (("config", EscortConfig), ("route", Route), ("planner", PlannerParams),
-                          ("reconfig", ReconfigParams), ("random_field", RandomField)):
+        for key, kind in (
+            ("config", EscortConfig),
+            ("route", Route),
+            ("planner", PlannerParams),
+            ("reconfig", ReconfigParams),
+            ("random_field", RandomField),
+        ):
             if data.get(key) is not None:
                 kwargs[key] = from_dict(kind, data[key], key)
         kwargs["obstacles"] = tuple(from_dict(Obstacle, o, "obstacles[]") for o in data.get("obstacles", ()))
         if data.get("disturbances") is not None:
             d = data["disturbances"]
-            kwargs["disturbances"] = make_disturbances(d) if isinstance(d, str) else from_dict(DisturbanceConfig, d, "disturbances")
+            kwargs["disturbances"] = (
+                make_disturbances(d) if isinstance(d, str) else from_dict(DisturbanceConfig, d, "disturbances")
+            )
+        if data.get("autopilot") is not None:
+            a = data["autopilot"]
+            kwargs["autopilot"] = a if isinstance(a, str) else from_dict(Gains, a, "autopilot")
         for key in ("description", "duration", "start"):
             if key in data:
                 kwargs[key] = tuple(data[key]) if key == "start" else data[key]
@@ -193,6 +213,15 @@ class Scenario:
         return cls.from_dict(data)
 
 
+def _gains(value: Gains | str) -> Gains:
+    """A ``Gains`` or a preset name (``GAIN_PRESETS``) as ``Gains``."""
+    if isinstance(value, Gains):
+        return value
+    if isinstance(value, str) and value in GAIN_PRESETS:
+        return GAIN_PRESETS[value]
+    raise ValueError(f"autopilot must be Gains or a preset name, one of {sorted(GAIN_PRESETS)}; got {value!r}")
+
+
 def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> DisturbanceConfig:
     """``disturbances=realistic`` (a preset) or ``disturbances.noise.position_std=0.2``."""
     if not path:
@@ -206,9 +235,13 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
         names = [f.name for f in dataclasses.fields(part)]
         if rest not in names:
             raise ValueError(f"unknown scenario key 'disturbances.{path}'; valid keys of {head}: {', '.join(names)}")
-        return dataclasses.replace(d, **{head: dataclasses.replace(part, **{rest: tuple(value) if isinstance(value, list) else value})})
-    raise ValueError(f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
-                     "current.*, noise.*, mismatch.* or acoustic.*")
+        return dataclasses.replace(
+            d, **{head: dataclasses.replace(part, **{rest: tuple(value) if isinstance(value, list) else value})}
+        )
+    raise ValueError(
+        f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
+        "current.*, noise.*, mismatch.* or acoustic.*"
+    )
 
 
 def spiral() -> Scenario:
@@ -218,9 +251,17 @@ def spiral() -> Scenario:
     65 × 65 m space), radius 15 m, one turn per 100 s, from z = 45 m down at 0.165 m/s (to
     12 m), speed ≈ 0.96 m/s, ramped up over the first 4 s. No obstacles.
     """
-    route = Route(kind="spiral", center=(32.5, 32.5, 45.0), radius=15.0, angular_rate=2 * np.pi / 100, climb_rate=-0.165)
+    route = Route(
+        kind="spiral", center=(32.5, 32.5, 45.0), radius=15.0, angular_rate=2 * np.pi / 100, climb_rate=-0.165
+    )
     start = tuple(route.reference(np.zeros(1))[0][0])
-    return Scenario("spiral", "paper §5.2: cube escort on a descending helix, no obstacles", route=route, start=start, duration=200.0)
+    return Scenario(
+        "spiral",
+        "paper §5.2: cube escort on a descending helix, no obstacles",
+        route=route,
+        start=start,
+        duration=200.0,
+    )
 
 
 def seamount() -> Scenario:
@@ -228,9 +269,12 @@ def seamount() -> Scenario:
     floor at (32.5, 32.5, 0), top at 18 m) across the straight path from (5, 5, 25) to
     (60, 60, 15). Our numbers."""
     return Scenario(
-        "seamount", "paper §5.3: one large obstacle (seamount) across the path",
-        route=Route(kind="goal", goal=(60.0, 60.0, 15.0)), start=(5.0, 5.0, 25.0),
-        obstacles=(Obstacle(center=(32.5, 32.5, 0.0), radius=18.0),), duration=150.0,
+        "seamount",
+        "paper §5.3: one large obstacle (seamount) across the path",
+        route=Route(kind="goal", goal=(60.0, 60.0, 15.0)),
+        start=(5.0, 5.0, 25.0),
+        obstacles=(Obstacle(center=(32.5, 32.5, 0.0), radius=18.0),),
+        duration=150.0,
     )
 
 
@@ -248,8 +292,12 @@ def static_obstacles() -> Scenario:
     """The paper's §5.4: several static obstacles (4 spheres and a pillar) between (5, 5, 30)
     and (62, 62, 30), with formation scaling. Our numbers."""
     return Scenario(
-        "static_obstacles", "paper §5.4: several static obstacles, formation scaling",
-        route=Route(kind="goal", goal=(62.0, 62.0, 30.0)), start=(5.0, 5.0, 30.0), obstacles=_static_field(), duration=160.0,
+        "static_obstacles",
+        "paper §5.4: several static obstacles, formation scaling",
+        route=Route(kind="goal", goal=(62.0, 62.0, 30.0)),
+        start=(5.0, 5.0, 30.0),
+        obstacles=_static_field(),
+        duration=160.0,
     )
 
 
@@ -264,8 +312,12 @@ def dynamic_obstacles() -> Scenario:
         Obstacle.circling(center=(55.0, 40.0, 40.0), radius=7.0),
     )
     base = static_obstacles()
-    return base.replace(name="dynamic_obstacles", description="paper §5.5: static obstacles plus two moving ones",
-                        obstacles=base.obstacles + moving, route=Route(kind="goal", goal=(62.0, 26.0, 36.0)))
+    return base.replace(
+        name="dynamic_obstacles",
+        description="paper §5.5: static obstacles plus two moving ones",
+        obstacles=base.obstacles + moving,
+        route=Route(kind="goal", goal=(62.0, 26.0, 36.0)),
+    )
 
 
 def apf_vs_sapf() -> Scenario:
@@ -278,8 +330,14 @@ def apf_vs_sapf() -> Scenario:
         Obstacle(center=(50.0, 45.0, 30.0), radius=5.0),
         Obstacle(center=(60.0, 62.0, 34.0), radius=3.0),
     )
-    return Scenario("apf_vs_sapf", "paper §5.6: five static obstacles, APF against SAPF",
-                    route=Route(kind="goal", goal=(70.0, 70.0, 35.0)), start=(5.0, 5.0, 20.0), obstacles=obstacles, duration=160.0)
+    return Scenario(
+        "apf_vs_sapf",
+        "paper §5.6: five static obstacles, APF against SAPF",
+        route=Route(kind="goal", goal=(70.0, 70.0, 35.0)),
+        start=(5.0, 5.0, 20.0),
+        obstacles=obstacles,
+        duration=160.0,
+    )
 
 
 def pool_triangle() -> Scenario:
@@ -287,18 +345,29 @@ def pool_triangle() -> Scenario:
     d12 = d13 = 6 m, d23 = 10 m, from (0, 0, 2) to (25, 0, 2); near-level starts (±0.3 rad), and
     sensor noise at the pool's visual level (the ``pool`` disturbance preset: 0.15 m, 0.1 m/s)."""
     cfg = make_config(formation={"name": "triangle"}, initial={"attitude": "aligned", "attitude_noise": 0.3})
-    return Scenario("pool_triangle", "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0), visual noise",
-                    config=cfg, route=Route(kind="goal", goal=(25.0, 0.0, 2.0)), start=(0.0, 0.0, 2.0), duration=60.0,
-                    disturbances="pool")
+    return Scenario(
+        "pool_triangle",
+        "paper §6: leader + 2 followers, 6/6/10 m triangle, goal (25, 0, 0), visual noise",
+        config=cfg,
+        route=Route(kind="goal", goal=(25.0, 0.0, 2.0)),
+        start=(0.0, 0.0, 2.0),
+        duration=60.0,
+        disturbances="pool",
+    )
 
 
 def random_field() -> Scenario:
     """Seeded random fields: 8 spheres of radius 2-5 m in the box (15..50, 15..50, 15..45)
     between (5, 5, 30) and (60, 60, 30), none within 12 m of start or goal. Change the
     density with ``--set random_field.count=N``."""
-    return Scenario("random", "seeded random obstacle fields (8 spheres by default)",
-                    route=Route(kind="goal", goal=(60.0, 60.0, 30.0)), start=(5.0, 5.0, 30.0),
-                    random_field=RandomField(), duration=150.0)
+    return Scenario(
+        "random",
+        "seeded random obstacle fields (8 spheres by default)",
+        route=Route(kind="goal", goal=(60.0, 60.0, 30.0)),
+        start=(5.0, 5.0, 30.0),
+        random_field=RandomField(),
+        duration=150.0,
+    )
 
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {

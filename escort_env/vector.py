@@ -3,7 +3,7 @@
 For parameter-shared learning: every agent of every scene is a row, ``num_envs = B · A`` (A
 agents per scene: the escorts, plus the HOV when ``target_is_agent``), row ``b · A + a`` being
 agent a of scene b. Observations, actions and rewards are those of ``EscortParallelEnv`` (both
-are fronts over ``batch.EscortBatch``); scene b is the scene a single environment reset with
+are fronts over ``task.EscortTask``); scene b is the scene a single environment reset with
 seed s + b plays, and a test holds the two equal step for step.
 
 SB3's contract: when a scene's episode ends, every row of the scene is ``done``, its
@@ -25,9 +25,9 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .batch import TERMINATION_REASONS, EscortBatch
-from .core.reward import RewardWeights
-from .scenarios import Scenario, make_scenario
+from .scenarios import Scenario
+from .spec import EscortSpec
+from .task import TERMINATION_REASONS, EscortTask
 
 Array = np.ndarray
 
@@ -35,20 +35,25 @@ __all__ = ["EscortVecEnv", "BatchVecEnv"]
 
 
 class BatchVecEnv(VecEnv):
-    """What every ``VecEnv`` over an ``EscortBatch`` shares: rows (scene, agent), per-scene seeds,
+    """What every ``VecEnv`` over an ``EscortTask`` shares: rows (scene, agent), per-scene seeds,
     action checks, SB3's terminal infos, and the plumbing of rows that are not separate envs.
-    Subclasses set ``self.batch`` before calling ``_init_rows`` and implement ``reset`` and
+    Subclasses set ``self.task`` before calling ``_init_rows`` and implement ``reset`` and
     ``step_wait``."""
 
     render_mode = None
 
     def _init_rows(self, observation_space) -> None:
-        self.num_scenes = self.batch.num_scenes
-        self.agents_per_scene = self.batch.num_agents
+        self.num_scenes = self.task.num_scenes
+        self.agents_per_scene = self.task.num_agents
         self._scene_seed: int | None = None
         self._actions: Array | None = None
         self._started = False
-        VecEnv.__init__(self, self.num_scenes * self.agents_per_scene, observation_space, self.batch.action_space)
+        VecEnv.__init__(self, self.num_scenes * self.agents_per_scene, observation_space, self.task.action_space)
+
+    @property
+    def task_spec(self) -> EscortSpec:
+        """What every scene is (``spec.EscortSpec``)."""
+        return self.task.spec
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed the next ``reset``: scene b gets ``seed + b`` (every row of a scene shares it)."""
@@ -65,8 +70,10 @@ class BatchVecEnv(VecEnv):
     def step_async(self, actions: Array) -> None:
         a = np.asarray(actions, dtype=float)
         if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one row per scene × agent: surge, pitch, "
-                             f"yaw in [-1, 1]), got {a.shape}")
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 3) (one row per scene × agent: surge, pitch, "
+                f"yaw in [-1, 1]), got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             bad = np.argwhere(~np.isfinite(a))[0].tolist()
             raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
@@ -83,7 +90,7 @@ class BatchVecEnv(VecEnv):
     def _terminal_infos(self, infos: list[dict], result, scenes: Array, last: Array) -> None:
         """SB3's infos for the rows of the ``scenes`` whose episode just ended; ``last`` (B, A, ...)."""
         A = self.agents_per_scene
-        metrics = self.batch.episode_metrics(scenes) if self.batch.record_metrics else [None] * len(scenes)
+        metrics = self.task.episode_metrics(scenes) if self.task.record_metrics else [None] * len(scenes)
         for b, m in zip(scenes, metrics):
             for a in range(A):
                 info = infos[b * A + a]
@@ -97,16 +104,20 @@ class BatchVecEnv(VecEnv):
         pass
 
     def _indices(self, indices: None | int | Iterable[int]) -> list[int]:
-        return list(range(self.num_envs)) if indices is None else [indices] if isinstance(indices, int) else list(indices)
+        return (
+            list(range(self.num_envs)) if indices is None else [indices] if isinstance(indices, int) else list(indices)
+        )
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         if attr_name == "render_mode":
             return [None for _ in self._indices(indices)]
-        value = getattr(self.batch, attr_name)
+        value = getattr(self.task, attr_name)
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise ValueError(f"{type(self).__name__} rows share one batched simulator; set {attr_name!r} in its configuration")
+        raise ValueError(
+            f"{type(self).__name__} rows share one batched simulator; set {attr_name!r} in its configuration"
+        )
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
         raise ValueError(f"{type(self).__name__} rows are not separate environments; no per-row {method_name!r}")
@@ -119,35 +130,36 @@ class EscortVecEnv(BatchVecEnv):
     """B escort scenes as one SB3 ``VecEnv`` (module docstring).
 
     Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
-    the scenario's duration), ``target_is_agent``, ``reward_weights``, ``num_obstacles``,
-    ``sensor_range``, ``max_edge_error``, ``overrides`` — as ``EscortParallelEnv`` — and
-    ``record_metrics`` (episode metrics in the infos; off saves the per-step recording) and
-    ``terminate_on_contact`` (off: a contact is counted, the episode goes on — fixed-length
-    evaluation episodes; with ``max_edge_error=inf`` an episode ends only at ``max_cycles``).
+    the scenario's duration), ``overrides`` and the task's options (``spec.EscortSpec``'s
+    keywords: ``target_is_agent``, ``reward_weights``, ``num_obstacles``, ``sensor_range``,
+    ``max_edge_error``, ``terminate_on_contact`` — off: a contact is counted and the episode
+    goes on, for fixed-length evaluation episodes), as ``EscortParallelEnv``, or a ready
+    ``spec``; and ``record_metrics`` (episode metrics in the infos; off saves the per-step
+    recording).
     """
 
-    def __init__(self, num_scenes: int = 16, scenario: str | Scenario = "spiral", max_cycles: int | None = None,
-                 target_is_agent: bool = False, reward_weights: RewardWeights | None = None, num_obstacles: int = 4,
-                 sensor_range: float = 30.0, max_edge_error: float = 20.0,
-                 overrides: Sequence[str] | Mapping[str, Any] = (), record_metrics: bool = True,
-                 terminate_on_contact: bool = True) -> None:
-        sc = make_scenario(scenario) if isinstance(scenario, str) else scenario
-        if not isinstance(sc, Scenario):
-            raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
-        sc = sc.with_overrides(overrides) if overrides else sc
-        dt = sc.with_config().sim.control_dt
-        cycles = int(round(sc.duration / dt)) if max_cycles is None else int(max_cycles)
-        self.batch = EscortBatch(sc, num_scenes, cycles, target_is_agent, reward_weights, num_obstacles, sensor_range,
-                                 max_edge_error, record_metrics, terminate_on_contact)
-        self._init_rows(self.batch.observation_space)
+    def __init__(
+        self,
+        num_scenes: int = 16,
+        scenario: str | Scenario = "spiral",
+        max_cycles: int | None = None,
+        *,
+        overrides: Sequence[str] | Mapping[str, Any] = (),
+        record_metrics: bool = True,
+        spec: EscortSpec | None = None,
+        **task_options: Any,
+    ) -> None:
+        spec = EscortSpec.resolve(spec, scenario, overrides, max_cycles, **task_options)
+        self.task = EscortTask(spec, num_scenes, record_metrics)
+        self._init_rows(self.task.observation_space)
 
     def reset(self) -> Array:
-        obs = self.batch.reset(seed=self._take_seed())
+        obs = self.task.reset(seed=self._take_seed())
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
 
     def step_wait(self):
-        result = self.batch.step(self._take_actions())
+        result = self.task.step(self._take_actions())
         done_scenes = result.terminated | result.truncated
         rewards = result.reward.reshape(-1).astype(np.float32)
         infos: list[dict] = [{} for _ in range(self.num_envs)]
@@ -156,5 +168,5 @@ class EscortVecEnv(BatchVecEnv):
             scenes = np.flatnonzero(done_scenes)
             self._terminal_infos(infos, result, scenes, obs)
             obs = obs.copy()
-            obs[scenes] = self.batch.reset(mask=done_scenes)[scenes]
+            obs[scenes] = self.task.reset(mask=done_scenes)[scenes]
         return obs.reshape(self.num_envs, -1), rewards, np.repeat(done_scenes, self.agents_per_scene), infos

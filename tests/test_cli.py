@@ -21,7 +21,9 @@ def test_bench_reports_rates(tmp_path, capsys):
     assert main(["bench", "--scenes", "1", "4", "--min-time", "0.05", "--no-memory", "--json", str(path)]) == 0
     report = json.loads(path.read_text())
     assert [r["num_scenes"] for r in report["results"]] == [1, 4]
-    assert all(r["physics"]["vehicle_steps_per_s"] > 0 and r["expert"]["vehicle_steps_per_s"] > 0 for r in report["results"])
+    assert all(
+        r["physics"]["vehicle_steps_per_s"] > 0 and r["expert"]["vehicle_steps_per_s"] > 0 for r in report["results"]
+    )
     assert report["single_env"]["parallel_env"]["seconds_per_step"] > 0 and report["machine"]["blas"]
     out = capsys.readouterr().out
     assert "veh-steps/s" in out and "EscortParallelEnv.step" in out

@@ -1,5 +1,6 @@
 """Configuration: frozen dataclasses, files, overrides, and errors naming bad keys."""
 
+import dataclasses
 import json
 
 import pytest
@@ -20,7 +21,7 @@ def test_defaults_are_frozen_and_hashable():
     cfg = make_config()
     assert cfg == EscortConfig()
     hash(cfg)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.sim = None  # type: ignore[misc]
 
 

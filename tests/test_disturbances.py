@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import escort_env
-from baselines import RGSAPFExpert
+from baselines import make_expert
 from escort_env.core.disturbances import (
     DISTURBANCE_PRESETS,
     CurrentField,
@@ -14,7 +14,7 @@ from escort_env.core.disturbances import (
     make_disturbances,
 )
 from escort_env.core.sim import InitialConditions, Sim
-from escort_env.rollout import run_scenario
+from escort_env.episode import run_scenario
 from escort_env.scenarios import make_scenario
 
 
@@ -25,8 +25,14 @@ def unpowered(field):
 
 
 def test_gusty_sheared_current_carries_an_unpowered_vehicle():
-    field = CurrentField(uniform=(0.2, -0.1, 0.0), gust=(0.1, 0.0, 0.05), gust_frequency=0.5, shear=0.01,
-                         shear_depth=0.0, shear_direction=(0.0, 1.0, 0.0))
+    field = CurrentField(
+        uniform=(0.2, -0.1, 0.0),
+        gust=(0.1, 0.0, 0.05),
+        gust_frequency=0.5,
+        shear=0.01,
+        shear_depth=0.0,
+        shear_direction=(0.0, 1.0, 0.0),
+    )
     sim = unpowered(field)
     start = sim.state.center[0, 0].copy()
     for _ in range(1000):
@@ -52,7 +58,7 @@ def test_vortex_turns_an_unpowered_vehicle_round_its_axis():
     radius = np.linalg.norm(sim.state.center[0, 0, :2] - [0.0, 10.0])
     assert radius == pytest.approx(radius0, rel=1e-6)  # a pure rotation of the water
     speed = np.linalg.norm(sim.hand_velocity[0, 0])
-    assert speed == pytest.approx(20.0 / (2 * np.pi * radius0) * (1 - np.exp(-radius0**2 / 4.0)), rel=1e-6)
+    assert speed == pytest.approx(20.0 / (2 * np.pi * radius0) * (1 - np.exp(-(radius0**2) / 4.0)), rel=1e-6)
     assert np.all(np.isfinite(field.velocity(np.zeros((1, 1, 3)) + [0.0, 10.0, 0.0], np.zeros(1))))
 
 
@@ -82,19 +88,17 @@ def test_actuator_lag_is_first_order():
 
 def test_model_mismatch_is_drawn_per_episode_and_vehicle_within_its_spread():
     scenario = make_scenario("spiral").replace(disturbances=DisturbanceConfig(mismatch=ModelMismatch(0.2, 0.2, 0.3)))
-    from escort_env.rollout import Rollout
+    from escort_env.world import World
 
-    cfg = scenario.with_config()
-    f = cfg.build_formation()
-    sim = Sim(2, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
-    rollout = Rollout(sim, f, scenario.route, RGSAPFExpert(f, 2, 0.01), disturbances=scenario.disturbances)
-    rollout.reset(seed=[3, 4])
+    world = World(scenario, 2)
+    sim = world.sim
+    world.reset(seed=[3, 4])
     first = sim.inertia_diag.copy()
     assert np.all(np.abs(first[..., 0] / 10.0 - 1) <= 0.2) and len(np.unique(first[..., 0])) == 18
     assert np.all(np.abs(sim.damping[..., 0, 0] / 0.5 - 1) <= 0.3)
-    rollout.reset(seed=[3, 4])
+    world.reset(seed=[3, 4])
     np.testing.assert_array_equal(sim.inertia_diag, first)  # same seed, same draw
-    rollout.reset(seed=[5, 6])
+    world.reset(seed=[5, 6])
     assert not np.array_equal(sim.inertia_diag, first)
     np.testing.assert_array_equal(sim.hand_length, 0.5)  # geometry is known
 
@@ -122,8 +126,10 @@ def test_expert_on_delayed_views_keeps_the_formation_by_dead_reckoning():
     the messages lost as well, the copies' views differ by millimetres, eq. 46's R⁺ (a global
     solve) turns that into growing edge errors and the formation is lost."""
     for delay, seeds in ((10, [0, 1]), (20, [1])):
-        scenario = make_scenario("seamount").replace(duration=30.0).with_overrides([f"disturbances.acoustic.delay={delay}"])
-        metrics, _ = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), seeds)
+        scenario = (
+            make_scenario("seamount").replace(duration=30.0).with_overrides([f"disturbances.acoustic.delay={delay}"])
+        )
+        metrics, _ = run_scenario(scenario, make_expert, seeds)
         for m in metrics:
             assert m["collisions"] == 0
             if delay == 10:
@@ -135,7 +141,7 @@ def test_expert_under_the_realistic_preset_stays_finite():
     the high-gain eq. 46 loses the formation (README, Disturbances): a finding, the room a learned
     residual has to win. The simulation must stay finite all the same."""
     scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
-    _, arrays = run_scenario(scenario, lambda f, B, dt, l: RGSAPFExpert(f, B, dt, "default", actuator_limits=l), [0, 1])
+    _, arrays = run_scenario(scenario, make_expert, [0, 1])
     assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")
     env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=20)
     obs, _ = env.reset(seed=0)
@@ -148,9 +154,10 @@ def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_maske
     channel = AcousticChannel(AcousticLink(delay=3))
     rng = [np.random.default_rng(0)]
     for k in range(10):
-        held, arrived, known = channel.transmit(np.full((1, 2, 1), float(k)), rng)
+        r = channel.transmit(np.full((1, 2, 1), float(k)), rng)
+        held, arrived, known = r.held, r.arrived, r.ever
         if k >= 3:
-            assert channel.age[0, 0, 1] == 3 and channel.age[0, 0, 0] == 0  # messages carry their age
+            assert r.age[0, 0, 1] == 3 and r.age[0, 0, 0] == 0  # messages carry their age
         if k < 3:
             assert not arrived[0, 0, 1] and not known[0, 0, 1] and held[0, 0, 1, 0] == 0.0
         else:
@@ -161,7 +168,8 @@ def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_maske
     lost = 0
     last = np.zeros(1)
     for k in range(400):
-        held, arrived, known = lossy.transmit(np.full((1, 2, 1), float(k)), rng)
+        r = lossy.transmit(np.full((1, 2, 1), float(k)), rng)
+        held, arrived = r.held, r.arrived
         if arrived[0, 1, 0]:
             assert held[0, 1, 0, 0] == k
             last = held[0, 1, 0]
@@ -172,8 +180,11 @@ def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_maske
 
 
 def test_acoustic_dropout_reaches_the_observation_masks():
-    env = escort_env.parallel_env(scenario="spiral", max_cycles=50,
-                                  overrides=["disturbances.acoustic.delay=5", "disturbances.acoustic.dropout=0.5"])
+    env = escort_env.parallel_env(
+        scenario="spiral",
+        max_cycles=50,
+        overrides=["disturbances.acoustic.delay=5", "disturbances.acoustic.dropout=0.5"],
+    )
     obs, _ = env.reset(seed=0)
     sl = env.layout.slices
     first = obs["escort_0"][sl["neighbours"]].reshape(-1, 9)
@@ -184,7 +195,7 @@ def test_acoustic_dropout_reaches_the_observation_masks():
         obs, *_ = env.step({a: np.zeros(3, dtype=np.float32) for a in env.agents})
         masks.append(obs["escort_0"][sl["neighbours"]].reshape(-1, 9)[:, 8])
     masks = np.array(masks)
-    real = env._table[2][0]
+    real = env.task.table[2][0]
     assert np.all(masks[:4, real] == 0.0)  # the first messages land after 5 periods
     later = masks[10:, real]
     assert 0.3 < later.mean() < 0.7

@@ -60,7 +60,9 @@ def test_hand_jacobian_is_the_derivative_of_the_hand_position(rng):
     center = rng.normal(size=(N, 3))
 
     def p_at(h):
-        c = center + h * eta[:, 0, None] * heading(theta, phi)  # ċ = v u, first order is enough for a central difference of p
+        c = center + h * eta[:, 0, None] * heading(
+            theta, phi
+        )  # ċ = v u, first order is enough for a central difference of p
         return hand_position(c, theta + h * eta[:, 1], phi + h * eta[:, 2], L)
 
     h = 1e-6
@@ -138,12 +140,30 @@ def test_regressor_does_not_depend_on_the_parameters(rng):
 
 
 def test_parameter_vector_order():
-    p = VehicleParams(mass=10, inertia_pitch=0.8, inertia_yaw=0.03, damping=[[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]], hand_length=0.5)
+    p = VehicleParams(
+        mass=10,
+        inertia_pitch=0.8,
+        inertia_yaw=0.03,
+        damping=[[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]],
+        hand_length=0.5,
+    )
     phi = parameter_vector(p)
     L = 0.5
     D = p.damping_matrix
-    expected = [10, 0.8 / L**2, 0.03 / L**2, D[0, 0], D[0, 1] / L, D[0, 2] / L, D[1, 0] / L, D[1, 1] / L**2,
-                D[1, 2] / L**2, D[2, 0] / L, D[2, 1] / L**2, D[2, 2] / L**2]
+    expected = [
+        10,
+        0.8 / L**2,
+        0.03 / L**2,
+        D[0, 0],
+        D[0, 1] / L,
+        D[0, 2] / L,
+        D[1, 0] / L,
+        D[1, 1] / L**2,
+        D[1, 2] / L**2,
+        D[2, 0] / L,
+        D[2, 1] / L**2,
+        D[2, 2] / L**2,
+    ]
     np.testing.assert_allclose(phi, expected)
 
 
@@ -174,8 +194,13 @@ def test_body_acceleration_is_eq_3b(rng):
 
 @pytest.mark.parametrize(
     "kwargs",
-    [dict(mass=0.0), dict(inertia_yaw=-1.0), dict(hand_length=float("nan")), dict(damping=((1, 0), (0, 1))),
-     dict(damping=((-1, 0, 0), (0, 1, 0), (0, 0, 1)))],
+    [
+        dict(mass=0.0),
+        dict(inertia_yaw=-1.0),
+        dict(hand_length=float("nan")),
+        dict(damping=((1, 0), (0, 1))),
+        dict(damping=((-1, 0, 0), (0, 1, 0), (0, 0, 1))),
+    ],
 )
 def test_bad_vehicle_params_raise(kwargs):
     with pytest.raises(ValueError, match="VehicleParams"):

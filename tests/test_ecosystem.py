@@ -30,6 +30,40 @@ def test_single_escort_view_is_seeded():
         SingleEscortEnv(agent="escort_42")
 
 
+def test_single_escort_view_works_under_realistic_disturbances():
+    """Behind the acoustic link the other escorts' expert runs on each one's own delayed view
+    (``make_expert`` wraps it): the learner given the expert's own action plays exactly the
+    all-expert episode of the PettingZoo environment."""
+    from baselines import make_expert
+    from escort_env import escort_v0
+
+    kwargs = {"scenario": "seamount", "max_cycles": 600, "overrides": ["disturbances=realistic"]}
+    single = SingleEscortEnv(agent="escort_3", **kwargs)
+    obs, _ = single.reset(seed=2)
+    assert single.observation_space.contains(obs)
+    shadow = make_expert(single.env.task_spec, 1)  # computes what the learner's expert row would be
+    shadow.reset()
+    limits = np.array(single.env.task_spec.actuator_limits)
+    done = False
+    while not done:
+        action = (shadow.act(single.env.expert_input())[0, 3] / limits).astype(np.float32)
+        obs, reward, terminated, truncated, info = single.step(action)
+        assert np.isfinite(reward) and np.all(np.isfinite(obs))
+        done = terminated or truncated
+    got = info["episode_metrics"]
+    env = escort_v0.parallel_env(**kwargs)
+    env.reset(seed=2)
+    expert = make_expert(env.task_spec, 1)
+    expert.reset()
+    while env.agents:
+        tau = expert.act(env.expert_input())[0] / limits
+        _, _, _, _, infos = env.step({a: tau[i].astype(np.float32) for i, a in enumerate(env.agents)})
+    want = infos["escort_3"]["episode_metrics"]
+    for key in ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_path_length_m", "steps"):
+        assert got[key] == pytest.approx(want[key], rel=1e-9), key
+    assert got["steps"] == 600 and got["collisions"] == 0
+
+
 def test_supersuit_vector_env_trains_sb3_ppo_and_copies_differ():
     """SuperSuit's concat_vec_envs_v1 clones one env, RNG state included: seed the copies apart.
 

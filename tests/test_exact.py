@@ -51,7 +51,9 @@ def test_coefficients_broadcast_over_scenes_vehicles_and_channels():
 def _pair(rng, lag=0.0, current=(0.0, 0.0, 0.0), B=6, field=None):
     sims = []
     for integrator, substeps in (("exact", 10), ("rk4", 200)):
-        sim = escort_env.make_sim(num_scenes=B, sim={"integrator": integrator, "substeps": substeps, "current": current})
+        sim = escort_env.make_sim(
+            num_scenes=B, sim={"integrator": integrator, "substeps": substeps, "current": current}
+        )
         sim.set_actuator_lag(lag)
         sim.set_current_field(field)
         sims.append(sim)
@@ -80,8 +82,16 @@ def test_exact_steps_under_the_realistic_current_field_match_fine_rk4(rng):
     """Gust, shear and a vortex: the Gauss rule on the Hermite path stays within 1e-8 m of fine RK4."""
     from escort_env.core.disturbances import CurrentField
 
-    field = CurrentField(uniform=(0.15, 0.1, 0.0), gust=(0.1, 0.05, 0.0), gust_frequency=0.5, shear=0.005,
-                         shear_depth=30.0, vortex_strength=20.0, vortex_center=(0.0, 0.0, 0.0), vortex_core=5.0)
+    field = CurrentField(
+        uniform=(0.15, 0.1, 0.0),
+        gust=(0.1, 0.05, 0.0),
+        gust_frequency=0.5,
+        shear=0.005,
+        shear_depth=30.0,
+        vortex_strength=20.0,
+        vortex_center=(0.0, 0.0, 0.0),
+        vortex_core=5.0,
+    )
     exact, fine = _pair(rng, lag=0.1, field=field)
     for _ in range(100):
         tau = rng.uniform(-1, 1, (6, 9, 3)) * np.array([100.0, 2.0, 1.0])
@@ -115,9 +125,13 @@ def test_scenes_near_the_pitch_envelope_take_exact_substeps_alone(rng):
 
 def test_exact_contacts_are_checked_at_the_substep_instants():
     """A 250 m/s vehicle crosses a 0.2 m obstacle between two control instants: still seen."""
-    sim = escort_env.Sim(1, escort_env.core.sim.InitialConditions(hand_positions=((0.0, 0.0, 0.0),), position_noise=0.0,
-                                                                  attitude="aligned"),
-                         obstacles=[Obstacle(center=(1.6, 0.0, 0.0), radius=0.1)])
+    sim = escort_env.Sim(
+        1,
+        escort_env.core.state.InitialConditions(
+            hand_positions=((0.0, 0.0, 0.0),), position_noise=0.0, attitude="aligned"
+        ),
+        obstacles=[Obstacle(center=(1.6, 0.0, 0.0), radius=0.1)],
+    )
     assert sim.params.integrator == "exact"
     sim.set_state(np.zeros((1, 1, 3)), np.zeros((1, 1)), np.zeros((1, 1)), np.array([[[250.0, 0, 0]]]))
     state = sim.step(np.zeros((1, 1, 3)))
@@ -126,8 +140,10 @@ def test_exact_contacts_are_checked_at_the_substep_instants():
 
 def test_fallbacks_where_the_model_is_nonlinear():
     sim = escort_env.make_sim(num_scenes=1, sim={"pitch_restoring": 1.0})
-    assert not sim._exact_applicable()
+    assert not sim.integrator.exact_applicable()
     D = np.diag([4.0, 1.0, 0.8])
     D[0, 1] = 0.1
-    assert not escort_env.make_sim(num_scenes=1, vehicle=escort_env.VehicleParams(damping=D))._exact_applicable()
-    assert escort_env.make_sim(num_scenes=1)._exact_applicable()
+    assert not escort_env.make_sim(
+        num_scenes=1, vehicle=escort_env.VehicleParams(damping=D)
+    ).integrator.exact_applicable()
+    assert escort_env.make_sim(num_scenes=1).integrator.exact_applicable()

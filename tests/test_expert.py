@@ -4,12 +4,15 @@ import numpy as np
 import pytest
 
 import escort_env
-from baselines import RGAPFExpert, RGSAPFExpert, formation_reference
+from baselines import RGSAPFExpert, formation_reference
 from escort_env.core.adaptive import pitch_guard
 from escort_env.core.formation import cube_formation
 from escort_env.core.guidance import Route
+from escort_env.core.predicates import edge_errors
 from escort_env.core.rigidity import rigidity_matrix
-from escort_env.rollout import Rollout, edge_errors
+from escort_env.episode import run_policy, step_policy
+from escort_env.scenarios import Scenario
+from escort_env.world import World
 
 
 def _trajectory(rng):
@@ -48,12 +51,16 @@ def test_formation_velocity_solves_the_rigidity_equation(rng):
     p, pd, d, dd, dvd = at(0.3)
     R = rigidity_matrix(p, f.edges)[0]
     # full law: any translation w leaves R v_f unchanged
-    v_f, _, rt_beta, beta = formation_reference(p, pd, f.edges, np.arange(9), d, dd, dvd, np.ones((1, 3)), np.zeros((1, 3)), 2.0, 1e-4)
+    v_f, _, rt_beta, beta = formation_reference(
+        p, pd, f.edges, np.arange(9), d, dd, dvd, np.ones((1, 3)), np.zeros((1, 3)), 2.0, 1e-4
+    )
     g = -2.0 * beta[0] + d[0] * dd[0]
     np.testing.assert_allclose(R @ v_f[0].ravel(), g, atol=1e-6 * np.abs(g).max())
     np.testing.assert_allclose(rt_beta[0].ravel(), R.T @ beta[0], atol=1e-9)
     # escorts only: with the HOV moving at its measured velocity the constraint still holds
-    v_e, _, _, beta = formation_reference(p, pd, f.edges, np.arange(8), d, dd, dvd, pd[:, 8], np.zeros((1, 3)), 2.0, 1e-4)
+    v_e, _, _, beta = formation_reference(
+        p, pd, f.edges, np.arange(8), d, dd, dvd, pd[:, 8], np.zeros((1, 3)), 2.0, 1e-4
+    )
     full = np.concatenate((v_e[0], pd[0, 8:9]))
     np.testing.assert_allclose(R @ full.ravel(), g, atol=1e-6 * np.abs(g).max())
 
@@ -67,18 +74,43 @@ def test_pitch_guard_only_acts_beyond_its_angle():
     np.testing.assert_array_equal(out[:, [0, 2]], tau[:, [0, 2]])
 
 
-def spiral_rollout(preset, control_dt, substeps, seeds, attitude="random", control_target=False, sim_params=None, **initial):
+def spiral_rollout(
+    preset, control_dt, substeps, seeds, attitude="random", control_target=False, sim_params=None, **initial
+):
     route = Route(kind="spiral")
     start = route.reference(np.zeros(1))[0][0]
-    cfg = escort_env.make_config(sim={"control_dt": control_dt, "substeps": substeps, **(sim_params or {})},
-                                 initial={"start": tuple(start), "attitude": attitude, **initial})
-    sim = escort_env.make_sim(cfg, num_scenes=len(seeds))
-    formation = cfg.build_formation()
-    expert = RGSAPFExpert(formation, len(seeds), control_dt, preset, control_target=control_target,
-                          actuator_limits=cfg.sim.actuator_limits)
-    rollout = Rollout(sim, formation, route, expert)
-    rollout.reset(seed=list(seeds))
-    return rollout, formation
+    cfg = escort_env.make_config(
+        sim={"control_dt": control_dt, "substeps": substeps, **(sim_params or {})},
+        initial={"start": tuple(start), "attitude": attitude, **initial},
+    )
+    world = World(Scenario("spiral_test", config=cfg, route=route, start=tuple(start)), len(seeds))
+    formation = world.formation
+    expert = RGSAPFExpert(
+        formation,
+        len(seeds),
+        control_dt,
+        preset,
+        control_target=control_target,
+        actuator_limits=cfg.sim.actuator_limits,
+    )
+    world.reset(seed=list(seeds))
+    return Loop(world, expert), formation
+
+
+class Loop:
+    """The expert driving a world (what ``run_scenario`` does, step by step)."""
+
+    def __init__(self, world, policy):
+        self.world, self.policy, self.sim = world, policy, world.sim
+
+    def run(self, steps):
+        return run_policy(self.world, self.policy, steps)
+
+    def step(self):
+        step_policy(self.world, self.policy)
+
+    def expert_input(self):
+        return self.world.expert_input(self.policy.control_target)
 
 
 def settle_time(errors, dt, tol=0.1):
@@ -130,8 +162,10 @@ def test_escorts_around_the_autopiloted_hov_converge():
     assert not np.any(h["contact"])
 
 
-@pytest.mark.parametrize("preset, control_dt, converges", [("paper", 0.005, True), ("paper", 0.05, False),
-                                                           ("default", 0.02, True), ("default", 0.05, False)])
+@pytest.mark.parametrize(
+    "preset, control_dt, converges",
+    [("paper", 0.005, True), ("paper", 0.05, False), ("default", 0.02, True), ("default", 0.05, False)],
+)
 def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
     """The table in ``GAIN_PRESETS``' docs: where each preset settles (level starts, 5 s)."""
     substeps = int(round(control_dt / 0.001))
@@ -142,9 +176,12 @@ def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
     assert bool(np.all(settle_time(err, control_dt) < 5.0)) is converges
 
 
-def test_rg_apf_differs_by_configuration_only():
-    assert RGAPFExpert.planner_method == "apf" and RGSAPFExpert.planner_method == "sapf"
-    assert RGAPFExpert.act is RGSAPFExpert.act
+def test_rg_apf_is_the_same_law_in_a_world_with_the_apf_planner():
+    from escort_env.cli import POLICIES, load_policy_class
+
+    assert load_policy_class("rg-apf") is load_policy_class("rg-sapf") is RGSAPFExpert
+    assert POLICIES["rg-apf"].overrides == ("planner.method=apf",) and POLICIES["rg-sapf"].overrides == ()
+    assert not hasattr(RGSAPFExpert, "planner_method")  # a policy configures nothing of the world
     with pytest.raises(ValueError, match="unknown gain preset"):
         RGSAPFExpert(cube_formation(), 1, 0.01, gains="fast")
 
@@ -158,8 +195,17 @@ def test_lyapunov_function_does_not_increase_along_a_spiral():
     """
     from escort_env.core.dynamics import VehicleParams, euler_lagrange, parameter_vector
 
-    rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1], attitude="aligned", control_target=True,
-                                sim_params={"actuator_limits": (1e4, 1e4, 1e4)}, position_noise=0.05, initial_surge=0.0)
+    rollout, f = spiral_rollout(
+        "paper",
+        0.001,
+        1,
+        seeds=[0, 1],
+        attitude="aligned",
+        control_target=True,
+        sim_params={"actuator_limits": (1e4, 1e4, 1e4)},
+        position_noise=0.05,
+        initial_surge=0.0,
+    )
     expert = rollout.policy
     g = expert.gains
     phi_true = parameter_vector(VehicleParams())
@@ -170,15 +216,37 @@ def test_lyapunov_function_does_not_increase_along_a_spiral():
         hov = 8
         from escort_env.core.target import desired_velocity
 
-        v_d, v_d_dot = desired_velocity(obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel,
-                                        obs.hand_position[:, hov], obs.hand_velocity[:, hov], g.k_t)
-        v_f, _, _, beta = formation_reference(obs.hand_position, obs.hand_velocity, f.edges, np.arange(9), obs.distance,
-                                              obs.distance_rate, obs.dv_rate, v_d, v_d_dot, g.k_v, g.pinv_damping)
+        v_d, v_d_dot = desired_velocity(
+            obs.waypoint,
+            obs.waypoint_velocity,
+            obs.waypoint_accel,
+            obs.hand_position[:, hov],
+            obs.hand_velocity[:, hov],
+            g.k_t,
+        )
+        v_f, _, _, beta = formation_reference(
+            obs.hand_position,
+            obs.hand_velocity,
+            f.edges,
+            np.arange(9),
+            obs.distance,
+            obs.distance_rate,
+            obs.dv_rate,
+            v_d,
+            v_d_dot,
+            g.k_v,
+            g.pinv_damping,
+        )
         v_err = obs.hand_velocity - v_f
-        M, _, _ = euler_lagrange(obs.pitch, obs.yaw, obs.body_velocity[..., 1], obs.body_velocity[..., 2], VehicleParams())
+        M, _, _ = euler_lagrange(
+            obs.pitch, obs.yaw, obs.body_velocity[..., 1], obs.body_velocity[..., 2], VehicleParams()
+        )
         phi_err = expert.phi_hat - phi_true
-        W.append(0.25 * np.sum(beta**2, axis=-1) + 0.5 * np.einsum("bni,bnij,bnj->b", v_err, M, v_err)
-                 + 0.5 * np.sum(phi_err**2, axis=(-1, -2)) / g.gamma)
+        W.append(
+            0.25 * np.sum(beta**2, axis=-1)
+            + 0.5 * np.einsum("bni,bnij,bnj->b", v_err, M, v_err)
+            + 0.5 * np.sum(phi_err**2, axis=(-1, -2)) / g.gamma
+        )
         rollout.step()
         assert np.all(np.abs(rollout.sim.state.applied_input) < limits)  # no saturation
         assert np.all(np.abs(rollout.sim.state.pitch) < g.guard_angle)  # no guard

@@ -10,7 +10,8 @@ from hypothesis.extra.numpy import arrays
 import escort_env
 from escort_env.core.dynamics import euler_lagrange, inverse_hand_jacobian, regressor
 from escort_env.core.obstacles import Obstacle
-from escort_env.core.sim import InitialConditions, Sim, SimParams
+from escort_env.core.sim import Sim
+from escort_env.core.state import InitialConditions, SimParams
 
 OBSTACLES = [
     Obstacle(center=(0.0, 0.0, 0.0), radius=3.0),
@@ -22,16 +23,35 @@ floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
 def _finite(state, sim):
-    arrays_ = (state.center, state.pitch, state.yaw, state.body_velocity, state.applied_input, state.obstacle_clearance,
-               sim.hand_position, sim.hand_velocity, sim.kinetic_energy)
+    arrays_ = (
+        state.center,
+        state.pitch,
+        state.yaw,
+        state.body_velocity,
+        state.applied_input,
+        state.obstacle_clearance,
+        sim.hand_position,
+        sim.hand_velocity,
+        sim.kinetic_energy,
+    )
     return all(np.all(np.isfinite(a)) for a in arrays_)
 
 
 def _controller_view_finite(sim):
     s = sim.state
     J = inverse_hand_jacobian(s.pitch, s.yaw, sim.hand_length)
-    M, C, D = euler_lagrange(s.pitch, s.yaw, s.body_velocity[..., 1], s.body_velocity[..., 2], escort_env.VehicleParams())
-    Y = regressor(s.pitch, s.yaw, s.body_velocity[..., 1], s.body_velocity[..., 2], sim.hand_velocity, sim.hand_velocity, sim.hand_velocity)
+    M, C, D = euler_lagrange(
+        s.pitch, s.yaw, s.body_velocity[..., 1], s.body_velocity[..., 2], escort_env.VehicleParams()
+    )
+    Y = regressor(
+        s.pitch,
+        s.yaw,
+        s.body_velocity[..., 1],
+        s.body_velocity[..., 2],
+        sim.hand_velocity,
+        sim.hand_velocity,
+        sim.hand_velocity,
+    )
     return all(np.all(np.isfinite(a)) for a in (J, M, C, D, Y))
 
 
@@ -45,7 +65,11 @@ def _controller_view_finite(sim):
     integrator=st.sampled_from(["exact", "rk4", "semi_implicit"]),
 )
 def test_random_states_and_inputs_stay_finite(center, pitch, yaw, eta, tau, integrator):
-    sim = escort_env.make_sim(num_scenes=2, obstacles=OBSTACLES, sim={"integrator": integrator, "pitch_restoring": 1.0 if integrator != "exact" else 0.0})
+    sim = escort_env.make_sim(
+        num_scenes=2,
+        obstacles=OBSTACLES,
+        sim={"integrator": integrator, "pitch_restoring": 1.0 if integrator != "exact" else 0.0},
+    )
     sim.set_state(center, pitch, yaw, eta)
     for _ in range(3):
         state = sim.step(tau)
@@ -64,7 +88,7 @@ def test_pitch_at_and_beyond_vertical(pitch, integrator, rng):
     s = sim.reset(seed=0)
     sim.set_state(s.center, np.full((3, 9), pitch), s.yaw, rng.normal(size=(3, 9, 3)))
     limits = np.array(sim.params.actuator_limits)
-    for k in range(200):
+    for _ in range(200):
         tau = rng.choice([-1.0, 1.0], size=(3, 9, 3)) * limits * 10  # saturating bang-bang
         state = sim.step(tau)
         assert _finite(state, sim)
@@ -136,7 +160,9 @@ def test_nan_in_one_entry_names_the_index():
 )
 def test_bad_states_raise_clear_errors(kwargs, match):
     sim = escort_env.make_sim(num_scenes=2)
-    args = dict(center=np.zeros((2, 9, 3)), pitch=np.zeros((2, 9)), yaw=np.zeros((2, 9)), body_velocity=np.zeros((2, 9, 3)))
+    args = dict(
+        center=np.zeros((2, 9, 3)), pitch=np.zeros((2, 9)), yaw=np.zeros((2, 9)), body_velocity=np.zeros((2, 9, 3))
+    )
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         sim.set_state(**args)

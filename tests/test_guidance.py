@@ -25,7 +25,8 @@ def test_formation_shrinks_through_a_gap_smoothly_and_never_below_the_safe_scale
     9.2 m) cannot pass at full size and there is no way round."""
     f = cube_formation()
     obstacles = ObstacleField.build(
-        [Obstacle("cylinder", center=(40.0, y, 20.0), radius=3.0, height=80.0) for y in (-60, -36, -12, 12, 36, 60)], 1)
+        [Obstacle("cylinder", center=(40.0, y, 20.0), radius=3.0, height=80.0) for y in (-60, -36, -12, 12, 36, 60)], 1
+    )
     g = Guidance(f, Route(kind="goal", goal=(80.0, 0.0, 20.0)), PlannerParams(), ReconfigParams(), 1, 0.05, 0.5)
     g.reset(np.array([[0.0, 0.0, 20.0]]), np.zeros(1))
     scale, rate, clearance = [], [], []
@@ -57,9 +58,20 @@ def test_metrics_on_a_known_episode():
     pos = np.stack((hov + [0, 5.2, 0], hov + [0, -5, 0], hov), axis=1)[:, None]  # (T, 1, 3, 3)
     edges = np.array([[0, 2], [1, 2], [0, 1]])
     d = np.broadcast_to([5.0, 5.0, 10.2], (T, 1, 3))
-    m = episode_metrics(t[:, None], pos, pos, hov[:, None] + [0.3, 0, 0], d, edges, np.ones((T, 1, 3, 3)),
-                        np.full((T, 1), 4.0), np.zeros((T, 1), dtype=bool), dt, has_obstacles=True,
-                        goal=np.array([[10.0, 0.0, 0.0]]))[0]
+    m = episode_metrics(
+        t[:, None],
+        pos,
+        pos,
+        hov[:, None] + [0.3, 0, 0],
+        d,
+        edges,
+        np.ones((T, 1, 3, 3)),
+        np.full((T, 1), 4.0),
+        np.zeros((T, 1), dtype=bool),
+        dt,
+        has_obstacles=True,
+        goal=np.array([[10.0, 0.0, 0.0]]),
+    )[0]
     assert m["formation_max_error_m"] == pytest.approx(0.2)
     assert m["formation_rmse_m"] == pytest.approx(0.2 / np.sqrt(3))
     assert m["convergence_time_s"] is None and m["escort_ratio"] is None

@@ -32,7 +32,9 @@ def test_signed_distance_known_values():
 def test_normals_are_the_gradient_of_the_distance(rng):
     f = _field()
     t = np.array([0.0, 3.7])
-    pts = np.concatenate([c[:, None, :] + rng.normal(scale=4.0, size=(2, 60, 3)) for c in f.centers(t).transpose(1, 0, 2)], axis=1)
+    pts = np.concatenate(
+        [c[:, None, :] + rng.normal(scale=4.0, size=(2, 60, 3)) for c in f.centers(t).transpose(1, 0, 2)], axis=1
+    )
     d, normal = f.signed_distance(pts, t)
     h = 1e-6
     for axis in range(3):
@@ -74,7 +76,8 @@ def test_points_at_an_obstacle_centre_stay_finite():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [dict(kind="cube"), dict(radius=0.0), dict(center=(0, 0)), dict(velocity=(np.nan, 0, 0)), dict(height=-1.0)]
+    "kwargs",
+    [dict(kind="cube"), dict(radius=0.0), dict(center=(0, 0)), dict(velocity=(np.nan, 0, 0)), dict(height=-1.0)],
 )
 def test_bad_obstacles_raise(kwargs):
     with pytest.raises(ValueError, match="Obstacle|obstacle"):

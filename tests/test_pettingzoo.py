@@ -12,7 +12,9 @@ from escort_env.scenarios import SCENARIOS
 
 
 def make(scenario, target, **kwargs):
-    return escort_v0.parallel_env(scenario=scenario, target_is_agent=target, max_cycles=kwargs.pop("max_cycles", 60), **kwargs)
+    return escort_v0.parallel_env(
+        scenario=scenario, target_is_agent=target, max_cycles=kwargs.pop("max_cycles", 60), **kwargs
+    )
 
 
 # DESIGN.md names the HOV agent "hov"; PettingZoo would prefer "<descriptor>_<number>".
@@ -28,8 +30,11 @@ def test_parallel_and_aec_api(scenario, target):
 @pytest.mark.parametrize("target", [False, True], ids=["escorts", "with_hov"])
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_state(scenario, target):
-    state_test(escort_v0.env(scenario=scenario, target_is_agent=target, max_cycles=20),
-               make(scenario, target, max_cycles=20), num_cycles=10)
+    state_test(
+        escort_v0.env(scenario=scenario, target_is_agent=target, max_cycles=20),
+        make(scenario, target, max_cycles=20),
+        num_cycles=10,
+    )
 
 
 def test_max_cycles():
@@ -80,12 +85,14 @@ def test_observation_blocks_hold_what_the_table_says():
     env = make("seamount", False)
     obs, _ = env.reset(seed=0)
     sl = env.layout.slices
-    sim = env._sim
+    sim = env.world.sim
     o = obs["escort_0"]
-    np.testing.assert_allclose(o[sl["attitude"]][:2], [np.sin(sim.state.pitch[0, 0]), np.cos(sim.state.pitch[0, 0])], rtol=1e-6)
+    np.testing.assert_allclose(
+        o[sl["attitude"]][:2], [np.sin(sim.state.pitch[0, 0]), np.cos(sim.state.pitch[0, 0])], rtol=1e-6
+    )
     np.testing.assert_allclose(o[sl["hand_velocity"]], sim.hand_velocity[0, 0], rtol=1e-5, atol=1e-6)
     first = o[sl["neighbours"]][:9]
-    j = env._table[0][0, 0]
+    j = env.task.table[0][0, 0]
     np.testing.assert_allclose(first[:3], sim.hand_position[0, j] - sim.hand_position[0, 0], rtol=1e-5, atol=1e-5)
     assert first[8] == 1.0
     obstacle = o[sl["obstacles"]][:8]
@@ -94,7 +101,7 @@ def test_observation_blocks_hold_what_the_table_says():
     obs, _ = far.reset(seed=0)
     obstacle = obs["escort_0"][sl["obstacles"]][:8]
     assert obstacle[7] == 1.0 and obstacle[6] == pytest.approx(18.0)
-    np.testing.assert_allclose(obstacle[:3], np.array([32.5, 32.5, 0.0]) - far._sim.hand_position[0, 0], rtol=1e-5)
+    np.testing.assert_allclose(obstacle[:3], np.array([32.5, 32.5, 0.0]) - far.world.sim.hand_position[0, 0], rtol=1e-5)
 
 
 def test_bad_input_gets_clear_errors():
@@ -121,8 +128,8 @@ def test_bad_input_gets_clear_errors():
 def test_expert_metrics_agree_with_the_core(disturbances):
     """The expert acting through the environment (on its observations' measurements and, behind
     an acoustic link, on every vehicle's delayed view) gives the metrics of the expert on the core."""
-    from baselines import RGSAPFExpert
-    from escort_env.rollout import PerReceiverPolicy, run_scenario
+    from baselines import RGSAPFExpert, make_expert
+    from escort_env.episode import run_scenario
     from escort_env.scenarios import make_scenario
 
     steps = 700
@@ -134,23 +141,29 @@ def test_expert_metrics_agree_with_the_core(disturbances):
         def act(self, obs):
             return super().act(obs) / self.limits * self.limits
 
-    core, _ = run_scenario(scenario, lambda f, B, dt, l: Normalised(f, B, dt, "default", actuator_limits=l), [4])
+    core, _ = run_scenario(scenario, functools.partial(make_expert, policy_class=Normalised), [4])
     env = escort_v0.parallel_env(scenario=scenario, max_cycles=steps)
     env.reset(seed=4)
-    m = len(env.possible_agents)
-    if disturbances:
-        expert = PerReceiverPolicy(RGSAPFExpert(env.formation, m, 0.01, "default", actuator_limits=env.config.sim.actuator_limits), m)
-    else:
-        expert = RGSAPFExpert(env.formation, 1, 0.01, "default", actuator_limits=env.config.sim.actuator_limits)
+    expert = make_expert(env.task_spec, 1)  # behind the acoustic link: one copy per escort, on its own view
     limits = np.array(env.config.sim.actuator_limits)
     while env.agents:
         tau = expert.act(env.expert_input())[0] / limits
         _, _, _, _, infos = env.step({a: tau[i] for i, a in enumerate(env.agents)})
     episode = infos["escort_0"]["episode_metrics"]
-    for key in ("formation_rmse_m", "tracking_rmse_m", "escort_ratio", "min_obstacle_clearance_m", "collisions",
-                "target_path_length_m", "escort_path_length_m", "steps"):
+    for key in (
+        "formation_rmse_m",
+        "tracking_rmse_m",
+        "escort_ratio",
+        "min_obstacle_clearance_m",
+        "collisions",
+        "target_path_length_m",
+        "escort_path_length_m",
+        "steps",
+    ):
         expected = core[0][key]
-        assert (episode[key] is None) if expected is None else episode[key] == pytest.approx(expected, rel=1e-9, abs=1e-12), key
+        assert (
+            (episode[key] is None) if expected is None else episode[key] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        ), key
     if disturbances:  # the delayed view costs accuracy but the expert still holds the formation
         assert episode["formation_rmse_m"] < 1.0 and episode["collisions"] == 0
 
@@ -164,7 +177,14 @@ def test_long_rollouts_are_deterministic_and_survive_pickling():
                 env.reset()
             acts = {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.agents}
             obs, rew, te, tr, _ = env.step(acts)
-            out.append((np.concatenate([obs[a] for a in sorted(obs)]), sorted(rew.items()), sorted(te.items()), sorted(tr.items())))
+            out.append(
+                (
+                    np.concatenate([obs[a] for a in sorted(obs)]),
+                    sorted(rew.items()),
+                    sorted(te.items()),
+                    sorted(tr.items()),
+                )
+            )
         return out
 
     a, b, c = (make("dynamic_obstacles", False, max_cycles=400) for _ in range(3))
@@ -174,4 +194,6 @@ def test_long_rollouts_are_deterministic_and_survive_pickling():
         assert np.array_equal(x[0], y[0]) and x[1:] == y[1:]
     assert not np.array_equal(ra[0][0], rc[0][0])
     clone = pickle.loads(pickle.dumps(a))
-    assert all(np.array_equal(x[0], y[0]) and x[1:] == y[1:] for x, y in zip(rollout(a, 100, 1), rollout(clone, 100, 1)))
+    assert all(
+        np.array_equal(x[0], y[0]) and x[1:] == y[1:] for x, y in zip(rollout(a, 100, 1), rollout(clone, 100, 1))
+    )

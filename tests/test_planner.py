@@ -13,7 +13,9 @@ def run(method, goal, obstacles, steps, dt=0.05, envelope=1.0, **kwargs):
     field = ObstacleField.build(obstacles, 1)
     track = []
     for k in range(steps):
-        st = planner.step(np.array([goal], dtype=float), np.zeros((1, 3)), field, np.array([k * dt]), np.array([envelope]), dt)
+        st = planner.step(
+            np.array([goal], dtype=float), np.zeros((1, 3)), field, np.array([k * dt]), np.array([envelope]), dt
+        )
         track.append((st.position[0].copy(), st.velocity[0].copy(), st.acceleration[0].copy()))
     return planner, track
 

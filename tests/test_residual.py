@@ -5,8 +5,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import RGSAPFExpert
-from escort_env.rollout import run_scenario
+import functools
+
+from baselines import RGSAPFExpert, make_expert
+from escort_env.episode import run_scenario
 from escort_env.scenarios import make_scenario
 from training.residual import ResidualConfig, ResidualVecEnv
 
@@ -26,7 +28,7 @@ def test_zero_residual_reproduces_the_expert_on_the_core():
         def act(self, obs):  # τ̄ rounded through the [-1, 1] scale, as in the environment
             return super().act(obs) / self.limits * self.limits
 
-    core, _ = run_scenario(scenario, lambda f, B, dt, l: Normalised(f, B, dt, "default", actuator_limits=l), [3, 4])
+    core, _ = run_scenario(scenario, functools.partial(make_expert, policy_class=Normalised), [3, 4])
     for b in range(2):
         got = infos[b * venv.agents_per_scene]["episode_metrics"]
         for key in ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_path_length_m"):
@@ -37,12 +39,12 @@ def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
     venv = ResidualVecEnv(num_scenes=1, scenario="spiral", decision_period=4, residual_scale=0.1)
     venv.seed(0)
     obs = venv.reset()
-    size = venv.batch.layout.size
+    size = venv.task.layout.size
     assert obs.shape == (8, size + 3)
     assert np.all(np.abs(obs[:, size:]) <= 1.0)  # the expert's τ̄ as a fraction of the limits
     sent, experts = [], [obs[:, size:].reshape(1, 8, 3).astype(float)]
-    step, expert_tau = venv.batch.step, venv._expert_tau
-    venv.batch.step = lambda tau: (sent.append(tau.copy()), step(tau))[1]
+    step, expert_tau = venv.task.step, venv._expert_tau
+    venv.task.step = lambda tau: (sent.append(tau.copy()), step(tau))[1]
     venv._expert_tau = lambda: (experts.append(expert_tau()), experts[-1])[1]
     action = np.zeros((8, 3))
     action[0] = [1.0, -1.0, 0.5]
@@ -61,11 +63,23 @@ def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
         ResidualConfig(residual_scale=2.0)
 
 
-def test_ppo_learns_a_residual_for_a_few_decisions():
+def test_ppo_collects_rollouts_and_updates_its_policy_on_the_residual_env():
+    """What this checks is plumbing, not learning (that takes minutes: README, training): PPO's
+    rollouts hold the residual env's observations, expert action included, and an update moves
+    every layer of the policy to finite values."""
+    import torch
     from stable_baselines3 import PPO
 
     venv = ResidualVecEnv(num_scenes=2, scenario="spiral", decision_period=5, record_metrics=False)
     venv.seed(0)
     model = PPO("MlpPolicy", venv, n_steps=8, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=2 * 8 * 16)
-    assert model.num_timesteps >= 256
+    assert model.num_timesteps == 256
+    obs = model.rollout_buffer.observations  # (n_steps · rows, size): flattened by the update
+    size = venv.task.layout.size
+    assert obs.shape == (8 * 16, size + 3)
+    assert np.all(np.abs(obs[..., size:]) <= 1.0) and np.any(obs[..., size:] != 0.0)  # the expert's τ̄
+    after = list(model.policy.parameters())
+    assert all(torch.isfinite(p).all() for p in after)
+    assert any(not torch.equal(a, b) for a, b in zip(before, after))

@@ -30,7 +30,9 @@ def test_rigidity_matrix_is_half_the_jacobian_of_the_edge_function(rng):
     for c in range(3 * n):
         dp = np.zeros(3 * n)
         dp[c] = h
-        fd[:, c] = (edge_function(p + dp.reshape(n, 3), cube.edges) - edge_function(p - dp.reshape(n, 3), cube.edges)) / (2 * h)
+        fd[:, c] = (
+            edge_function(p + dp.reshape(n, 3), cube.edges) - edge_function(p - dp.reshape(n, 3), cube.edges)
+        ) / (2 * h)
     np.testing.assert_allclose(R, 0.5 * fd, atol=1e-6)
 
 
@@ -81,7 +83,9 @@ def test_matrix_free_products_match_the_dense_matrix(rng):
     R = rigidity_matrix(p, cube.edges)
     v = rng.normal(size=(3, 9, 3))
     lam = rng.normal(size=(3, 21))
-    np.testing.assert_allclose(apply_rigidity(p, cube.edges, v), np.einsum("blc,bc->bl", R, v.reshape(3, -1)), atol=1e-10)
+    np.testing.assert_allclose(
+        apply_rigidity(p, cube.edges, v), np.einsum("blc,bc->bl", R, v.reshape(3, -1)), atol=1e-10
+    )
     np.testing.assert_allclose(
         apply_rigidity_transpose(p, cube.edges, lam).reshape(3, -1), np.einsum("blc,bl->bc", R, lam), atol=1e-10
     )
@@ -110,7 +114,13 @@ def _degenerate_frameworks(rng):
     coincident[3] = coincident[7]
     all_same = np.zeros((9, 3))
     nearly = coplanar + rng.normal(scale=1e-9, size=coplanar.shape)
-    return {"collinear": collinear, "coplanar": coplanar, "coincident": coincident, "all_same": all_same, "nearly_coplanar": nearly}
+    return {
+        "collinear": collinear,
+        "coplanar": coplanar,
+        "coincident": coincident,
+        "all_same": all_same,
+        "nearly_coplanar": nearly,
+    }
 
 
 @pytest.mark.parametrize("case", ["collinear", "coplanar", "coincident", "all_same", "nearly_coplanar"])

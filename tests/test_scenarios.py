@@ -6,15 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from baselines import RGSAPFExpert
+from baselines import make_expert
 from escort_env.cli import main
 from escort_env.core.metrics import METRIC_KEYS
-from escort_env.rollout import run_scenario
+from escort_env.episode import run_scenario
 from escort_env.scenarios import SCENARIOS, Scenario, make_scenario
 
-
-def expert(formation, num_scenes, control_dt, limits):
-    return RGSAPFExpert(formation, num_scenes, control_dt, "default", actuator_limits=limits)
+expert = make_expert
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -45,7 +43,9 @@ def test_obstacle_scenarios_are_passed_without_collision(name):
 
 def test_scenario_files_have_the_same_schema(tmp_path):
     data = {
-        "name": "mine", "duration": 5.0, "start": [0, 0, 10],
+        "name": "mine",
+        "duration": 5.0,
+        "start": [0, 0, 10],
         "config": {"formation": {"name": "tetrahedron"}},
         "route": {"kind": "goal", "goal": [30, 0, 10]},
         "obstacles": [{"kind": "sphere", "center": [15, 0, 10], "radius": 2.0}],
@@ -77,7 +77,23 @@ def test_random_fields_differ_by_seed_and_keep_start_and_goal_clear():
 
 def test_run_command(tmp_path, capsys):
     out = tmp_path / "m.json"
-    assert main(["run", "--scenario", "pool_triangle", "--episodes", "2", "--set", "duration=2", "--json", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--scenario",
+                "pool_triangle",
+                "--episodes",
+                "2",
+                "--set",
+                "duration=2",
+                "--json",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     report = json.loads(out.read_text())
     assert report["seeds"] == [0, 1] and len(report["episodes"]) == 2
     assert "pool_triangle with rg-sapf" in capsys.readouterr().out
@@ -102,8 +118,11 @@ def test_expert_passes_an_obstacle_straight_between_start_and_goal():
     from escort_env.core.obstacles import Obstacle
 
     scenario = Scenario(
-        "blocked", route=Route(kind="goal", goal=(70.0, 5.0, 30.0)), start=(5.0, 5.0, 30.0),
-        obstacles=(Obstacle(center=(37.5, 5.0, 30.0), radius=6.0),), duration=120.0,
+        "blocked",
+        route=Route(kind="goal", goal=(70.0, 5.0, 30.0)),
+        start=(5.0, 5.0, 30.0),
+        obstacles=(Obstacle(center=(37.5, 5.0, 30.0), radius=6.0),),
+        duration=120.0,
     )
     metrics, _ = run_scenario(scenario, expert, seeds=[0])
     assert metrics[0]["collisions"] == 0 and metrics[0]["min_obstacle_clearance_m"] > 0
@@ -122,8 +141,9 @@ def test_random_fields_success_rate_over_50_seeds():
 
 
 def test_scenario_overrides():
-    sc = make_scenario("random").with_overrides(["random_field.count=3", "duration=7", "planner.max_speed=0.5",
-                                                 "sim.control_dt=0.005", "start=[1, 2, 3]"])
+    sc = make_scenario("random").with_overrides(
+        ["random_field.count=3", "duration=7", "planner.max_speed=0.5", "sim.control_dt=0.005", "start=[1, 2, 3]"]
+    )
     assert sc.random_field.count == 3 and sc.duration == 7 and sc.planner.max_speed == 0.5
     assert sc.config.sim.control_dt == 0.005 and sc.start == (1, 2, 3)
     assert len(sc.obstacles_for([0])[0]) == 3

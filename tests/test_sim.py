@@ -7,8 +7,20 @@ import pytest
 
 import escort_env
 from escort_env.core.dynamics import VehicleParams
+from escort_env.core.integrate import (
+    ATTITUDE,
+    BODY_VELOCITY,
+    CENTER,
+    PITCH,
+    PITCH_RATE,
+    STATE_SIZE,
+    YAW,
+    pack,
+    unpack,
+)
 from escort_env.core.obstacles import Obstacle
-from escort_env.core.sim import InitialConditions, Sim, SimParams, normalize_attitude
+from escort_env.core.sim import Sim
+from escort_env.core.state import InitialConditions, SimParams, normalize_attitude
 
 
 def one_vehicle(params=None, vehicle=None, obstacles=(), num_scenes=1, **initial):
@@ -70,7 +82,9 @@ def test_a_batch_steps_exactly_like_single_scenes(rng):
     B, steps = 8, 60
     batch = escort_env.make_sim(num_scenes=B, obstacles=[Obstacle(center=(3.0, 2.0, 1.0), radius=2.0)])
     batch.reset(seed=100)
-    singles = [escort_env.make_sim(num_scenes=1, obstacles=[Obstacle(center=(3.0, 2.0, 1.0), radius=2.0)]) for _ in range(B)]
+    singles = [
+        escort_env.make_sim(num_scenes=1, obstacles=[Obstacle(center=(3.0, 2.0, 1.0), radius=2.0)]) for _ in range(B)
+    ]
     for b, sim in enumerate(singles):
         sim.reset(seed=100 + b)
     limits = np.array(batch.params.actuator_limits)
@@ -79,7 +93,16 @@ def test_a_batch_steps_exactly_like_single_scenes(rng):
         state = batch.step(tau)
         for b, sim in enumerate(singles):
             single = sim.step(tau[b : b + 1])
-            for name in ("center", "pitch", "yaw", "body_velocity", "obstacle_contact", "vehicle_contact", "obstacle_clearance", "collision_count"):
+            for name in (
+                "center",
+                "pitch",
+                "yaw",
+                "body_velocity",
+                "obstacle_contact",
+                "vehicle_contact",
+                "obstacle_clearance",
+                "collision_count",
+            ):
                 assert np.array_equal(getattr(state, name)[b : b + 1], getattr(single, name)), name
 
 
@@ -228,15 +251,50 @@ def test_packed_derivative_is_the_vehicle_model(rng):
     from escort_env.core.dynamics import body_acceleration, heading
 
     D = np.array([[0.5, 0.05, 0.0], [0.02, 0.05, 0.01], [0.0, 0.01, 0.8]])
-    sim = escort_env.make_sim(num_scenes=3, vehicle=VehicleParams(damping=0.5 * (D + D.T)),
-                              sim={"pitch_restoring": 1.5, "current": (0.1, -0.2, 0.05)})
-    x = np.concatenate((rng.normal(size=(3, 9, 3)), rng.uniform(-1.3, 1.3, (3, 9, 1)), rng.uniform(-3, 3, (3, 9, 1)),
-                        rng.normal(size=(3, 9, 3))), axis=-1)
+    sim = escort_env.make_sim(
+        num_scenes=3,
+        vehicle=VehicleParams(damping=0.5 * (D + D.T)),
+        sim={"pitch_restoring": 1.5, "current": (0.1, -0.2, 0.05)},
+    )
+    x = pack(
+        rng.normal(size=(3, 9, 3)),
+        rng.uniform(-1.3, 1.3, (3, 9)),
+        rng.uniform(-3, 3, (3, 9)),
+        rng.normal(size=(3, 9, 3)),
+    )
     tau = rng.normal(size=(3, 9, 3))
-    dx = sim._derivative(x, tau / sim.inertia_diag, np.zeros(3))
-    eta = x[..., 5:8]
+    dx = sim.integrator.derivative(x, tau / sim.inertia_diag, np.zeros(3))
+    eta = x[..., BODY_VELOCITY]
     external = np.zeros_like(eta)
-    external[..., 1] = -1.5 * np.sin(x[..., 3])
-    np.testing.assert_allclose(dx[..., 5:8], body_acceleration(eta, tau, sim.inertia_diag, sim.damping, external), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(dx[..., 0:3], eta[..., :1] * heading(x[..., 3], x[..., 4]) + [0.1, -0.2, 0.05], atol=1e-12)
-    np.testing.assert_array_equal(dx[..., 3:5], eta[..., 1:3])
+    external[..., 1] = -1.5 * np.sin(x[..., PITCH])
+    np.testing.assert_allclose(
+        dx[..., BODY_VELOCITY],
+        body_acceleration(eta, tau, sim.inertia_diag, sim.damping, external),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        dx[..., CENTER], eta[..., :1] * heading(x[..., PITCH], x[..., YAW]) + [0.1, -0.2, 0.05], atol=1e-12
+    )
+    np.testing.assert_array_equal(dx[..., ATTITUDE], eta[..., 1:3])
+
+
+def test_packed_state_layout_round_trips(rng):
+    """pack then unpack returns the same arrays, and the named slices tile the packed state."""
+    center, pitch, yaw, eta = (
+        rng.normal(size=(2, 5, 3)),
+        rng.normal(size=(2, 5)),
+        rng.normal(size=(2, 5)),
+        rng.normal(size=(2, 5, 3)),
+    )
+    x = pack(center, pitch, yaw, eta)
+    assert x.shape == (2, 5, STATE_SIZE)
+    for original, unpacked in zip((center, pitch, yaw, eta), unpack(x)):
+        np.testing.assert_array_equal(unpacked, original)
+    covered = np.zeros(STATE_SIZE, dtype=int)
+    for index in (CENTER, PITCH, YAW, BODY_VELOCITY):
+        covered[index] += 1
+    assert covered.tolist() == [1] * STATE_SIZE
+    np.testing.assert_array_equal(x[..., ATTITUDE], np.stack((pitch, yaw), axis=-1))
+    np.testing.assert_array_equal(x[..., PITCH_RATE], eta[..., 1])
+    np.testing.assert_array_equal(pack(*unpack(x)), x)

@@ -15,20 +15,27 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from training import evaluate as ev
-from training.train import (
-    TrainConfig,
-    _read_evaluations,
-    checkpoint_step,
-    latest_checkpoint,
-    load_policy,
-    train,
-)
+from training.runs import checkpoint_step, latest_checkpoint, load_policy, read_evaluations, save_policy
+from training.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TINY = ["--num-scenes", "2", "--episode-seconds", "2", "--n-steps", "16", "--batch-size", "128", "--n-epochs", "1",
-        "--eval-every", "512", "--eval-seeds", "50", "51", "--eval-seconds", "0.5", "--checkpoint-every", "256",
-        "--no-progress-bar", "--torch-threads", "1"]
+TINY = (
+    "--num-scenes 2 --episode-seconds 2 --n-steps 16 --batch-size 128 --n-epochs 1 --eval-every 512 "
+    "--eval-seeds 50 51 --eval-seconds 0.5 --checkpoint-every 256 --no-progress-bar --torch-threads 1"
+).split()
+
+
+def tiny(tmp_path: Path, name: str, **changes) -> TrainConfig:
+    """A run of a few hundred timesteps, no evaluation, into ``tmp_path / name``."""
+    base = {"num_scenes": 1, "episode_seconds": 1.0, "eval_every": 0, "progress_bar": False}
+    return TrainConfig(**{**base, **changes, "out": str(tmp_path / name)})
+
+
+def _cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
+    """``escort-env ARGS`` in a fresh process, its output captured."""
+    cmd = [sys.executable, "-m", "escort_env.cli", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def _train_cli(out: Path, *extra: str) -> subprocess.Popen:
@@ -41,8 +48,11 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     out = tmp_path / "run"
     proc = _train_cli(out, "--total-steps", "1000000")
     deadline = time.monotonic() + 120
-    while (latest_checkpoint(out) is None or checkpoint_step(latest_checkpoint(out)) < 512) \
-            and proc.poll() is None and time.monotonic() < deadline:
+    while (
+        (latest_checkpoint(out) is None or checkpoint_step(latest_checkpoint(out)) < 512)
+        and proc.poll() is None
+        and time.monotonic() < deadline
+    ):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)  # no chance to clean up: only complete checkpoints may remain
     proc.wait()
@@ -53,9 +63,16 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     saved, _ = load_policy(ckpt)
 
     rollout = 2 * 8 * 16  # rows × n_steps
-    done = subprocess.run([sys.executable, "-m", "escort_env.cli", "train", "--out", str(out), "--resume",
-                           "--total-steps", str(step + 2 * rollout), "--no-progress-bar"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    done = _cli(
+        "train",
+        "--out",
+        str(out),
+        "--resume",
+        "--total-steps",
+        str(step + 2 * rollout),
+        "--no-progress-bar",
+        timeout=120,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     resumed = sorted((out / "logs").glob("progress_resume*.csv"))
     assert resumed, "the resumed run logs beside the first"
@@ -64,7 +81,7 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     assert int(first[1].split(",")[col]) == step + rollout  # it went on from the checkpoint's count
     final = json.loads((out / "final" / "state.json").read_text())
     assert final["num_timesteps"] == step + 2 * rollout
-    rows = _read_evaluations(out)
+    rows = read_evaluations(out)
     assert [r["timesteps"] for r in rows] == sorted({r["timesteps"] for r in rows})  # redone ones replaced
     # the resumed weights started from the checkpoint's (not a fresh network)
     model, _ = load_policy(out / "final")
@@ -73,10 +90,27 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     assert float((after - before).abs().max()) < 0.5
 
     report = tmp_path / "eval"
-    code = subprocess.run([sys.executable, "-m", "escort_env.cli", "evaluate", "--residual", str(out / "final"),
-                           "--scratch", "none", "--scenarios", "spiral", "--presets", "none", "--episodes", "2",
-                           "--seconds", "6", "--seed", "900", "--out", str(report), "--quiet"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    code = _cli(
+        "evaluate",
+        "--residual",
+        str(out / "final"),
+        "--scratch",
+        "none",
+        "--scenarios",
+        "spiral",
+        "--presets",
+        "none",
+        "--episodes",
+        "2",
+        "--seconds",
+        "6",
+        "--seed",
+        "900",
+        "--out",
+        str(report),
+        "--quiet",
+        timeout=300,
+    )
     assert code.returncode == 0, code.stdout + code.stderr
     table = (report / "results.md").read_text()
     assert "| spiral | none | expert |" in table and "| spiral | none | residual |" in table
@@ -87,9 +121,17 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
 
 
 def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
-    cfg = TrainConfig(algo="sac", num_scenes=1, episode_seconds=1.0, decision_period=5, total_steps=160,
-                      learning_starts=32, batch_size=32, buffer_size=2000, eval_every=0, checkpoint_every=80,
-                      progress_bar=False, net_arch=(16,), out=str(tmp_path / "sac"))
+    cfg = tiny(
+        tmp_path,
+        "sac",
+        algo="sac",
+        total_steps=160,
+        learning_starts=32,
+        batch_size=32,
+        buffer_size=2000,
+        checkpoint_every=80,
+        net_arch=(16,),
+    )
     state = train(cfg)
     assert state["num_timesteps"] == 160
     ckpt = latest_checkpoint(cfg.out)
@@ -114,10 +156,9 @@ def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
 def test_a_checkpoint_that_fails_midway_leaves_no_partial_folder(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
 
-    import training.train as tr
-
-    cfg = TrainConfig(num_scenes=1, episode_seconds=1.0, total_steps=128, n_steps=16, batch_size=64, n_epochs=1,
-                      eval_every=0, checkpoint_every=64, progress_bar=False, net_arch=(8,), out=str(tmp_path / "r"))
+    cfg = tiny(
+        tmp_path, "r", total_steps=128, n_steps=16, batch_size=64, n_epochs=1, checkpoint_every=64, net_arch=(8,)
+    )
     train(cfg)
     good = latest_checkpoint(cfg.out)
 
@@ -128,7 +169,7 @@ def test_a_checkpoint_that_fails_midway_leaves_no_partial_folder(tmp_path, monke
     monkeypatch.setattr(PPO, "save", broken)
     model, _ = load_policy(good)
     with pytest.raises(OSError):
-        tr.save_policy(model, Path(cfg.out) / "checkpoints" / "step_999", {"algo": "ppo", "num_timesteps": 999})
+        save_policy(model, Path(cfg.out) / "checkpoints" / "step_999", {"algo": "ppo", "num_timesteps": 999})
     assert latest_checkpoint(cfg.out) == good
 
 
@@ -157,8 +198,14 @@ def test_confidence_interval_and_table():
     assert mean == 2.5 and 1.0 <= low < mean < high <= 4.0
     assert ev.confidence_interval([0, 0, 0]) == (0.0, 0.0, 0.0)
     episode = {k: 1.0 for k in ev.METRICS} | {"collisions": 0}
-    results = {"spiral": {"none": {"expert": {"episodes": [episode, episode]},
-                                   "residual": {"episodes": [dict(episode, formation_rmse_m=0.5)] * 2}}}}
+    results = {
+        "spiral": {
+            "none": {
+                "expert": {"episodes": [episode, episode]},
+                "residual": {"episodes": [dict(episode, formation_rmse_m=0.5)] * 2},
+            }
+        }
+    }
     table = ev.markdown_table(results, 1000, 2, 30.0)
     assert "| spiral | none | residual | -50.0 % | +0.0 % | +0 | +0.0 s |" in table
 
@@ -169,8 +216,9 @@ def test_the_shipped_policies_load_offline():
         config = ev._policy_config(folder)
         from training.train import make_venv
 
-        venv = make_venv(config["mode"], "spiral", (), 1, 0.1, config["decision_period"], config["residual_scale"],
-                         evaluation=True)
+        venv = make_venv(
+            config["mode"], "spiral", (), 1, 0.1, config["decision_period"], config["residual_scale"], evaluation=True
+        )
         model, norm = load_policy(folder, venv)
         assert norm is not None
         venv.seed(0)

@@ -1,5 +1,5 @@
 """EscortVecEnv: step-for-step equal to B separate PettingZoo environments, SB3's VecEnv contract,
-and PPO trains on it."""
+and PPO collects and updates on it."""
 
 import numpy as np
 import pytest
@@ -21,7 +21,7 @@ def test_vec_env_equals_separate_parallel_envs_step_for_step(scenario, overrides
     singles = [env.reset(seed=11 + b)[0] for b, env in enumerate(envs)]
     agents = envs[0].possible_agents
     for b in range(B):
-        np.testing.assert_array_equal(obs[b * A:(b + 1) * A], np.stack([singles[b][a] for a in agents]))
+        np.testing.assert_array_equal(obs[b * A : (b + 1) * A], np.stack([singles[b][a] for a in agents]))
     rng = np.random.default_rng(0)
     ended = 0
     for _ in range(steps):
@@ -36,7 +36,9 @@ def test_vec_env_equals_separate_parallel_envs_step_for_step(scenario, overrides
             if done:
                 ended += 1
                 last = np.stack([o[a] for a in agents])
-                np.testing.assert_array_equal(np.stack([infos[i]["terminal_observation"] for i in range(b * A, (b + 1) * A)]), last)
+                np.testing.assert_array_equal(
+                    np.stack([infos[i]["terminal_observation"] for i in range(b * A, (b + 1) * A)]), last
+                )
                 assert infos[b * A]["TimeLimit.truncated"] == (tr[agents[0]] and not te[agents[0]])
                 assert infos[b * A]["episode_metrics"] == inf[agents[0]]["episode_metrics"]
                 o = env.reset()[0]  # autoreset: the next episode from the scene's own generator
@@ -53,7 +55,7 @@ def test_vec_env_contract_and_clear_errors():
     obs = venv.reset()
     assert obs.shape == (32,) + venv.observation_space.shape and obs.dtype == np.float32
     assert not np.array_equal(obs[0], obs[8])  # scenes differ
-    for k in range(5):
+    for _ in range(5):
         obs, rewards, dones, infos = venv.step(np.zeros((32, 3), dtype=np.float32))
     assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
     with pytest.raises(ValueError, match=r"shape \(32, 3\)"):
@@ -67,11 +69,30 @@ def test_vec_env_contract_and_clear_errors():
     norm.step(np.zeros((32, 3)))
 
 
-def test_ppo_trains_on_the_vec_env_with_16_scenes():
+def test_ppo_collects_rollouts_and_updates_its_policy_on_the_vec_env_with_16_scenes():
+    """Plumbing, not learning: four PPO rollouts over 16 × 8 rows go through autoresets (the
+    monitor counts the finished episodes) and every update leaves the policy finite and moved."""
+    import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = escort_env.vector_env(num_scenes=16, scenario="spiral", max_cycles=100, record_metrics=False)
+    venv = escort_env.vector_env(num_scenes=16, scenario="spiral", max_cycles=30, record_metrics=False)
     venv.seed(0)
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=256, n_epochs=1, seed=0, device="cpu")
+    model = PPO(
+        "MlpPolicy",
+        VecMonitor(venv),
+        n_steps=16,
+        batch_size=256,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        stats_window_size=1000,
+    )
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=4 * 16 * 8 * 16)  # 4 rollouts of 16 steps × 128 rows
-    assert model.num_timesteps >= 8192
+    assert model.num_timesteps == 8192
+    assert len(model.ep_info_buffer) >= 16 * 8  # every scene finished at least one 30-step episode
+    assert all(np.isfinite(e["r"]) and e["l"] <= 30 for e in model.ep_info_buffer)
+    after = list(model.policy.parameters())
+    assert all(torch.isfinite(p).all() for p in after)
+    assert any(not torch.equal(a, b) for a, b in zip(before, after))

@@ -27,6 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from escort_env.core.predicates import edge_errors
+
+from .envs import make_venv
+from .runs import load_policy, read_evaluations
+
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
 
 Array = np.ndarray
@@ -36,8 +41,14 @@ POLICY_ROOT = Path(__file__).resolve().parent / "policies"
 SHIPPED = {"residual": POLICY_ROOT / "residual_ppo", "scratch": POLICY_ROOT / "scratch_ppo"}
 
 METRICS = ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_ratio", "control_energy", "formation_held_s")
-HEADERS = ("formation RMSE [m]", "tracking RMSE [m]", "collisions", "escort ratio", "control energy",
-           "formation held [s]")
+HEADERS = (
+    "formation RMSE [m]",
+    "tracking RMSE [m]",
+    "collisions",
+    "escort ratio",
+    "control energy",
+    "formation held [s]",
+)
 #: an edge error above this counts as the formation lost (``formation_held_s``; training's default cut) [m]
 LOST_M = 5.0
 
@@ -50,10 +61,8 @@ def run_episodes(venv, act: Callable[[Array], Array] | None) -> dict:
     ``returns`` of its rows, and the formation's RMS edge error against ``time`` (T,) as
     ``error`` (T, B) [m].
     """
-    from escort_env.rollout import edge_errors
-
-    batch = venv.unwrapped.batch if hasattr(venv, "unwrapped") else venv.batch
-    B, A = batch.num_scenes, batch.num_agents
+    task = venv.unwrapped.task if hasattr(venv, "unwrapped") else venv.task
+    B, A = task.num_scenes, task.num_agents
     obs = venv.reset()
     returns = np.zeros(venv.num_envs)
     finished = np.zeros(venv.num_envs, dtype=bool)
@@ -67,17 +76,21 @@ def run_episodes(venv, act: Callable[[Array], Array] | None) -> dict:
                 metrics[i // A] = infos[i]["episode_metrics"]
         finished |= dones
     steps = int(metrics[0]["steps"])
-    h = batch.history
+    h = task.history
     hand = np.stack(h.hand_position[:steps])
-    error = edge_errors(hand, np.stack(h.distance[:steps]), batch.formation.edges)
+    error = edge_errors(hand, np.stack(h.distance[:steps]), task.world.formation.edges)
     time = np.stack(h.time[:steps])[:, 0]  # simulated time at the end of each tick (episodes start at 0)
     # how long the formation held: until an edge error first exceeds LOST_M (the whole episode if never)
     lost = error.max(axis=-1) > LOST_M
     held = np.where(lost.any(axis=0), time[np.argmax(lost, axis=0)], time[-1])
     for m, t in zip(metrics, held):
         m["formation_held_s"] = float(t)
-    return {"metrics": metrics, "returns": returns.reshape(B, A).mean(axis=1), "time": time,
-            "error": np.sqrt(np.mean(error**2, axis=-1))}
+    return {
+        "metrics": metrics,
+        "returns": returns.reshape(B, A).mean(axis=1),
+        "time": time,
+        "error": np.sqrt(np.mean(error**2, axis=-1)),
+    }
 
 
 def _policy_act(model, norm) -> Callable[[Array], Array]:
@@ -101,14 +114,20 @@ def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
 
 
 def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
-    from .train import make_venv
-
     seeds = list(seeds)
     if model is None:  # the expert: a zero residual
         venv, act = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True), None
     else:
-        venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, len(seeds), seconds, cfg.decision_period,
-                         cfg.residual_scale, evaluation=True)
+        venv = make_venv(
+            cfg.mode,
+            cfg.scenario,
+            cfg.overrides,
+            len(seeds),
+            seconds,
+            cfg.decision_period,
+            cfg.residual_scale,
+            evaluation=True,
+        )
         act = _policy_act(model, model.get_vec_normalize_env())
     venv.seed(seeds[0])
     return _summary(run_episodes(venv, act))
@@ -146,13 +165,19 @@ def _policy_config(folder: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def evaluate(residual: str | Path | None, scratch: str | Path | None, scenarios: Sequence[str],
-             presets: Sequence[str], seed: int, episodes: int, seconds: float, progress: bool = True) -> dict:
+def evaluate(
+    residual: str | Path | None,
+    scratch: str | Path | None,
+    scenarios: Sequence[str],
+    presets: Sequence[str],
+    seed: int,
+    episodes: int,
+    seconds: float,
+    progress: bool = True,
+) -> dict:
     """Every (scenario, preset, policy) on seeds ``seed .. seed + episodes − 1``; a nested dict
     results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}."""
     from tqdm.auto import tqdm
-
-    from .train import load_policy, make_venv
 
     policies: list[tuple[str, Path | None, dict]] = [("expert", None, {})]
     for name, folder in (("residual", residual), ("scratch", scratch)):
@@ -169,8 +194,16 @@ def evaluate(residual: str | Path | None, scratch: str | Path | None, scenarios:
             venv = make_venv("residual", scenario, overrides, episodes, seconds, evaluation=True)
             act = None
         else:
-            venv = make_venv(cfg["mode"], scenario, overrides, episodes, seconds, cfg["decision_period"],
-                             cfg["residual_scale"], evaluation=True)
+            venv = make_venv(
+                cfg["mode"],
+                scenario,
+                overrides,
+                episodes,
+                seconds,
+                cfg["decision_period"],
+                cfg["residual_scale"],
+                evaluation=True,
+            )
             model, norm = load_policy(folder, venv)
             if norm is not None:
                 venv = norm
@@ -178,7 +211,11 @@ def evaluate(residual: str | Path | None, scratch: str | Path | None, scenarios:
         venv.seed(seed)
         out = run_episodes(venv, act)
         results.setdefault(scenario, {}).setdefault(preset, {})[name] = {
-            "episodes": out["metrics"], "returns": out["returns"].tolist(), "time": out["time"], "error": out["error"]}
+            "episodes": out["metrics"],
+            "returns": out["returns"].tolist(),
+            "time": out["time"],
+            "error": out["error"],
+        }
     return results
 
 
@@ -191,18 +228,27 @@ def _fmt(mean: float, low: float, high: float) -> str:
 
 def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> str:
     """The comparison as a markdown table: mean [95 % CI] over the seeds."""
-    lines = [f"Held-out seeds {seed}..{seed + episodes - 1}, {seconds:g} s episodes; mean [95 % bootstrap CI].", "",
-             "| scenario | disturbances | policy | " + " | ".join(HEADERS) + " |",
-             "|---|---|---|" + "---:|" * len(HEADERS)]
+    lines = [
+        f"Held-out seeds {seed}..{seed + episodes - 1}, {seconds:g} s episodes; mean [95 % bootstrap CI].",
+        "",
+        "| scenario | disturbances | policy | " + " | ".join(HEADERS) + " |",
+        "|---|---|---|" + "---:|" * len(HEADERS),
+    ]
     for scenario, by_preset in results.items():
         for preset, by_policy in by_preset.items():
             for name, r in by_policy.items():
                 cells = [_fmt(*confidence_interval([e[k] for e in r["episodes"]])) for k in METRICS]
                 lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Relative to the expert (means over the seeds; negative: lower than the expert's):", "",
-              ("| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) "
-               "| formation held (policy − expert) |"),
-              "|---|---|---|---:|---:|---:|---:|"]
+    lines += [
+        "",
+        "Relative to the expert (means over the seeds; negative: lower than the expert's):",
+        "",
+        (
+            "| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) "
+            "| formation held (policy − expert) |"
+        ),
+        "|---|---|---|---:|---:|---:|---:|",
+    ]
     for scenario, by_preset in results.items():
         for preset, by_policy in by_preset.items():
             ref = by_policy["expert"]["episodes"]
@@ -254,15 +300,13 @@ def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .train import _read_evaluations
-
     curves, baseline = {}, None
     for name, folder in folders.items():
         if folder is None:
             continue
         for root in (Path(folder), Path(folder).parent):
             if (root / "evaluations.csv").is_file():
-                curves[name] = _read_evaluations(root)
+                curves[name] = read_evaluations(root)
                 if baseline is None and (root / "expert_baseline.json").is_file():
                     baseline = json.loads((root / "expert_baseline.json").read_text())
                 break
@@ -295,13 +339,17 @@ def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | 
 
 
 def _jsonable(results: dict) -> dict:
-    return {s: {p: {n: {"episodes": r["episodes"], "returns": r["returns"]} for n, r in bp.items()}
-                for p, bp in bs.items()} for s, bs in results.items()}
+    return {
+        s: {p: {n: {"episodes": r["episodes"], "returns": r["returns"]} for n, r in bp.items()} for p, bp in bs.items()}
+        for s, bs in results.items()
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--residual", default=str(SHIPPED["residual"]), help="a residual policy folder ('none': skip)")
-    parser.add_argument("--scratch", default=str(SHIPPED["scratch"]), help="a from-scratch policy folder ('none': skip)")
+    parser.add_argument(
+        "--scratch", default=str(SHIPPED["scratch"]), help="a from-scratch policy folder ('none': skip)"
+    )
     parser.add_argument("--scenarios", nargs="+", default=["spiral", "static_obstacles"])
     parser.add_argument("--presets", nargs="+", default=["none", "realistic"], help="disturbance presets")
     parser.add_argument("--seed", type=int, default=1000, help="first held-out seed")
@@ -317,23 +365,32 @@ def run_from_args(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1 and --seconds > 0, got {args.episodes} and {args.seconds}")
     residual = None if args.residual == "none" else args.residual
     scratch = None if args.scratch == "none" else args.scratch
-    results = evaluate(residual, scratch, args.scenarios, args.presets, args.seed, args.episodes, args.seconds,
-                       progress=not args.quiet)
+    results = evaluate(
+        residual, scratch, args.scenarios, args.presets, args.seed, args.episodes, args.seconds, progress=not args.quiet
+    )
     table = markdown_table(results, args.seed, args.episodes, args.seconds)
     print(table)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(table)
-    (out / "results.json").write_text(json.dumps({"seed": args.seed, "episodes": args.episodes, "seconds": args.seconds,
-                                                  "results": _jsonable(results)}, indent=2))
+    (out / "results.json").write_text(
+        json.dumps(
+            {"seed": args.seed, "episodes": args.episodes, "seconds": args.seconds, "results": _jsonable(results)},
+            indent=2,
+        )
+    )
     written = [out / "results.md", out / "results.json"]
     if not args.no_plots:
         for scenario, by_preset in results.items():
             for preset, by_policy in by_preset.items():
-                written.append(plot_error_vs_time(by_policy, out / f"error_vs_time_{scenario}_{preset}.png",
-                                                  f"{scenario}, disturbances={preset}"))
-        curve = plot_learning_curves({"residual": residual and Path(residual), "scratch": scratch and Path(scratch)},
-                                     out / "learning_curves.png")
+                written.append(
+                    plot_error_vs_time(
+                        by_policy, out / f"error_vs_time_{scenario}_{preset}.png", f"{scenario}, disturbances={preset}"
+                    )
+                )
+        curve = plot_learning_curves(
+            {"residual": residual and Path(residual), "scratch": scratch and Path(scratch)}, out / "learning_curves.png"
+        )
         if curve is not None:
             written.append(curve)
     print("wrote " + ", ".join(str(p) for p in written))

@@ -2,10 +2,10 @@
 
 MATH §6: torque actions held for 20 ms or more cannot stabilise these vehicles, so a policy
 that decides every ``decision_period`` control ticks acts *inside* the expert's loop: at every
-tick the expert recomputes τ̄ from what the environment exposes (``Rollout.expert_input``,
-behind an acoustic link every vehicle's own view), and the learned residual — scaled by
-``residual_scale`` (a fraction of the actuator limits) and held across the ticks of one
-decision — is added; the sum is clipped to the limits.
+tick the expert (``baselines.make_expert``) recomputes τ̄ from what the environment exposes
+(``EscortTask.expert_input``, behind an acoustic link every vehicle's own view), and the learned
+residual — scaled by ``residual_scale`` (a fraction of the actuator limits) and held across the
+ticks of one decision — is added; the sum is clipped to the limits.
 
 Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. A step's
 reward is the sum of the per-tick rewards of the escort (``core.reward``). A scene whose
@@ -28,10 +28,9 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from baselines import RGSAPFExpert
-from escort_env.batch import EscortBatch
-from escort_env.rollout import PerReceiverPolicy
-from escort_env.scenarios import make_scenario
+from baselines import make_expert
+from escort_env.spec import EscortSpec
+from escort_env.task import OBSERVATION_BOUND, EscortTask
 from escort_env.vector import BatchVecEnv
 
 Array = np.ndarray
@@ -53,7 +52,7 @@ class ResidualConfig:
         gains: the expert's gain preset.
         max_cycles: control ticks per episode (default: the scenario's duration).
         record_metrics: episode metrics in the infos of the last step of each episode.
-        extra: further keywords for ``EscortBatch`` (``reward_weights``, ``max_edge_error``,
+        extra: further task options of ``EscortSpec`` (``reward_weights``, ``max_edge_error``,
             ``terminate_on_contact``, ``num_obstacles``, ``sensor_range``).
     """
 
@@ -69,44 +68,45 @@ class ResidualConfig:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if isinstance(self.decision_period, bool) or not isinstance(self.decision_period, int) or self.decision_period < 1:
-            raise ValueError(f"ResidualConfig.decision_period must be an integer >= 1 control ticks, got {self.decision_period!r}")
+        if (
+            isinstance(self.decision_period, bool)
+            or not isinstance(self.decision_period, int)
+            or self.decision_period < 1
+        ):
+            raise ValueError(
+                f"ResidualConfig.decision_period must be an integer >= 1 control ticks, got {self.decision_period!r}"
+            )
         if not (0.0 <= self.residual_scale <= 1.0):
-            raise ValueError(f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
-                             f"got {self.residual_scale!r}")
+            raise ValueError(
+                f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
+                f"got {self.residual_scale!r}"
+            )
         object.__setattr__(self, "overrides", tuple(self.overrides))
 
 
 class ResidualVecEnv(BatchVecEnv):
     """The expert plus a held, scaled residual; one row per (scene, escort) (module docstring)."""
 
-    def __init__(self, config: ResidualConfig | None = None, **kwargs: Any) -> None:
+    def __init__(self, config: ResidualConfig | None = None, spec: EscortSpec | None = None, **kwargs: Any) -> None:
         cfg = config or ResidualConfig()
         if kwargs:
             cfg = dataclasses.replace(cfg, **kwargs)
         self.config = cfg
-        sc = make_scenario(cfg.scenario)
-        sc = sc.with_overrides(list(cfg.overrides)) if cfg.overrides else sc
-        dt = sc.with_config().sim.control_dt
-        cycles = round(sc.duration / dt) if cfg.max_cycles is None else int(cfg.max_cycles)
-        self.batch = EscortBatch(sc, cfg.num_scenes, cycles, record_metrics=cfg.record_metrics, **cfg.extra)
-        b = self.batch
-        B, A = b.num_scenes, b.num_agents
-        limits = tuple(b.config.sim.actuator_limits)
-        if sc.disturbances.acoustic.active:
-            expert = PerReceiverPolicy(RGSAPFExpert(b.formation, B * A, dt, cfg.gains, actuator_limits=limits), A)
-        else:
-            expert = RGSAPFExpert(b.formation, B, dt, cfg.gains, actuator_limits=limits)
-        self.expert = expert
-        b.rollout.policy = expert  # the rollout resets the expert's estimates with its scenes
-        size = b.layout.size + (3 if cfg.include_expert_action else 0)
+        if spec is None:
+            spec = EscortSpec.make(cfg.scenario, cfg.overrides, cfg.max_cycles, **cfg.extra)
+        elif not isinstance(spec, EscortSpec):
+            raise ValueError(f"spec must be an EscortSpec, got {type(spec).__name__}")
+        self.task = EscortTask(spec, cfg.num_scenes, cfg.record_metrics)
+        B, A = self.task.num_scenes, self.task.num_agents
+        self.expert = make_expert(spec, B, cfg.gains)
+        size = self.task.layout.size + (3 if cfg.include_expert_action else 0)
         self._pending = np.zeros((B, A, 3))
-        self._init_rows(gymnasium.spaces.Box(-1.0e7, 1.0e7, (size,), np.float32))
+        self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
 
     # ------------------------------------------------------------------ helpers
     def _expert_tau(self) -> Array:
         """The expert's τ̄ now as a fraction of the limits, (B, A, 3)."""
-        return self.expert.act(self.batch.rollout.expert_input()) / self.batch.limits
+        return self.expert.act(self.task.expert_input()) / self.task.limits
 
     def _observation(self, per_agent: Array, expert_tau: Array) -> Array:
         if self.config.include_expert_action:
@@ -115,7 +115,8 @@ class ResidualVecEnv(BatchVecEnv):
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> Array:
-        obs = self.batch.reset(seed=self._take_seed())
+        obs = self.task.reset(seed=self._take_seed())
+        self.expert.reset()
         # The expert's act integrates its adaptive estimates: it is called exactly once per
         # control tick, and the call for the observation serves the next decision's first tick.
         self._pending = self._expert_tau()
@@ -130,7 +131,7 @@ class ResidualVecEnv(BatchVecEnv):
         result = None
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
-            result = self.batch.step(np.clip(expert_tau + residual, -1.0, 1.0))
+            result = self.task.step(np.clip(expert_tau + residual, -1.0, 1.0))
             live = ~ended
             rewards[live] += result.reward[live]
             done_now = live & (result.terminated | result.truncated)
@@ -141,6 +142,7 @@ class ResidualVecEnv(BatchVecEnv):
         obs = result.observation
         if np.any(ended):
             obs = obs.copy()
-            obs[ended] = self.batch.reset(mask=ended)[ended]
+            obs[ended] = self.task.reset(mask=ended)[ended]
+            self.expert.reset(ended)
         self._pending = self._expert_tau()
         return self._observation(obs, self._pending), rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos

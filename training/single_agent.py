@@ -3,7 +3,8 @@
 ``SingleEscortEnv(agent="escort_0", scenario="spiral")`` is a ``gymnasium.Env`` whose action is
 that escort's normalised τ̄ (``Box(-1, 1, (3,))``) and whose observation, reward, termination
 and truncation are the PettingZoo environment's for that agent. Every other escort follows the
-expert, which sees the same (noisy) information as the agents. It lives in ``training/``
+expert (``baselines.make_expert``), which sees the same (noisy) information as the agents —
+behind an acoustic link, every escort's own delayed view. It lives in ``training/``
 because it needs the expert (``escort_env`` never imports ``baselines``).
 """
 
@@ -14,7 +15,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from baselines import RGSAPFExpert
+from baselines import make_expert
 from escort_env.parallel import EscortParallelEnv
 
 __all__ = ["SingleEscortEnv"]
@@ -25,8 +26,9 @@ class SingleEscortEnv(gymnasium.Env):
 
     metadata = EscortParallelEnv.metadata
 
-    def __init__(self, agent: str = "escort_0", gains: str = "default", render_mode: str | None = None,
-                 **env_kwargs: Any) -> None:
+    def __init__(
+        self, agent: str = "escort_0", gains: str = "default", render_mode: str | None = None, **env_kwargs: Any
+    ) -> None:
         self.env = EscortParallelEnv(render_mode=render_mode, **env_kwargs)
         if agent not in self.env.possible_agents:
             raise ValueError(f"unknown agent {agent!r}; the agents are {self.env.possible_agents}")
@@ -34,10 +36,8 @@ class SingleEscortEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.observation_space = self.env.observation_space(agent)
         self.action_space = self.env.action_space(agent)
-        cfg = self.env.config
-        self.expert = RGSAPFExpert(self.env.formation, 1, cfg.sim.control_dt, gains,
-                                   control_target=self.env.target_is_agent, actuator_limits=cfg.sim.actuator_limits)
-        self._limits = np.array(cfg.sim.actuator_limits)
+        self.expert = make_expert(self.env.task_spec, 1, gains)
+        self._limits = np.array(self.env.task_spec.actuator_limits)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -22,10 +22,8 @@ newest one with its step count, its VecNormalize statistics and (SAC) its replay
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
-import os
 import shutil
 import time
 from collections.abc import Sequence
@@ -35,10 +33,22 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TrainConfig", "latest_checkpoint", "load_policy", "main", "make_venv", "train"]
+from .envs import MODES, make_venv
+from .evaluate import evaluate_model, expert_baseline
+from .runs import (
+    ALGOS,
+    EVAL_FIELDS,
+    algo_class,
+    append_evaluation,
+    checkpoints,
+    latest_checkpoint,
+    read_evaluations,
+    save_policy,
+    truncate_evaluations,
+    write_json_atomic,
+)
 
-ALGOS = ("ppo", "sac")
-MODES = ("residual", "scratch")
+__all__ = ["TrainConfig", "config_from_args", "main", "train"]
 
 
 @dataclass(frozen=True)
@@ -138,8 +148,9 @@ class TrainConfig:
 
         known = {f.name for f in dataclasses.fields(RewardWeights)}
         if not isinstance(self.reward, dict) or set(self.reward) - known:
-            raise ValueError(f"TrainConfig.reward must map RewardWeights fields {sorted(known)} to weights, "
-                             f"got {self.reward!r}")
+            raise ValueError(
+                f"TrainConfig.reward must map RewardWeights fields {sorted(known)} to weights, got {self.reward!r}"
+            )
         RewardWeights(**self.reward)  # validates the values
         if not self.max_edge_error > 0:
             raise ValueError(f"TrainConfig.max_edge_error must be > 0 m, got {self.max_edge_error!r}")
@@ -156,144 +167,57 @@ class TrainConfig:
         return cls(**data)
 
 
-# ---------------------------------------------------------------------------- environments
-def make_venv(mode: str, scenario: str, overrides: Sequence[str], num_scenes: int, seconds: float,
-              decision_period: int = 5, residual_scale: float = 0.2, evaluation: bool = False,
-              record_metrics: bool | None = None, reward: dict | None = None, max_edge_error: float = 20.0,
-              terminate_on_contact: bool = True):
-    """The training (or evaluation) ``VecEnv``. Evaluation episodes are fixed-length: a contact is
-    counted and the episode goes on, the formation is never declared lost, and the rewards are
-    the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's)."""
-    from escort_env.core.reward import RewardWeights
-    from escort_env.scenarios import make_scenario
-    from escort_env.vector import EscortVecEnv
-
-    from .residual import ResidualConfig, ResidualVecEnv
-
-    sc = make_scenario(scenario)
-    sc = sc.with_overrides(list(overrides)) if overrides else sc
-    cycles = max(1, round(seconds / sc.with_config().sim.control_dt))
-    if evaluation:
-        extra: dict[str, Any] = {"max_edge_error": float("inf"), "terminate_on_contact": False}
-    else:
-        extra = {"max_edge_error": float(max_edge_error), "reward_weights": RewardWeights(**(reward or {})),
-                 "terminate_on_contact": bool(terminate_on_contact)}
-    metrics = evaluation if record_metrics is None else record_metrics
-    if mode == "residual":
-        return ResidualVecEnv(ResidualConfig(num_scenes=num_scenes, scenario=scenario, overrides=tuple(overrides),
-                                             decision_period=decision_period, residual_scale=residual_scale,
-                                             max_cycles=cycles, record_metrics=metrics, extra=extra))
-    if mode == "scratch":
-        return EscortVecEnv(num_scenes, sc, max_cycles=cycles, record_metrics=metrics, **extra)
-    raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-
-
 def _train_venv(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = make_venv(cfg.mode, cfg.scenario, cfg.overrides, cfg.num_scenes, cfg.episode_seconds, cfg.decision_period,
-                     cfg.residual_scale, evaluation=False, record_metrics=False, reward=cfg.reward,
-                     max_edge_error=cfg.max_edge_error, terminate_on_contact=cfg.terminate_on_contact)
+    venv = make_venv(
+        cfg.mode,
+        cfg.scenario,
+        cfg.overrides,
+        cfg.num_scenes,
+        cfg.episode_seconds,
+        cfg.decision_period,
+        cfg.residual_scale,
+        evaluation=False,
+        record_metrics=False,
+        reward=cfg.reward,
+        max_edge_error=cfg.max_edge_error,
+        terminate_on_contact=cfg.terminate_on_contact,
+    )
     return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
-
-
-def _algo_class(algo: str):
-    from stable_baselines3 import PPO, SAC
-
-    return {"ppo": PPO, "sac": SAC}[algo]
 
 
 def _new_model(cfg: TrainConfig, venv):
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
-    common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "batch_size": cfg.batch_size, "seed": cfg.seed,
-              "device": "cpu", "verbose": 0}
-    cls = _algo_class(cfg.algo)
+    common = {
+        "learning_rate": cfg.learning_rate,
+        "gamma": cfg.gamma,
+        "batch_size": cfg.batch_size,
+        "seed": cfg.seed,
+        "device": "cpu",
+        "verbose": 0,
+    }
     if cfg.algo == "ppo":
         policy_kwargs["log_std_init"] = cfg.log_std_init
-        return cls("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
-                   clip_range=cfg.clip_range, policy_kwargs=policy_kwargs, **common)
-    return cls("MlpPolicy", venv, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-               train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps, policy_kwargs=policy_kwargs, **common)
-
-
-# ---------------------------------------------------------------------------- checkpoints
-def _write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
-
-
-def save_policy(model, folder: Path, state: dict) -> Path:
-    """Model, VecNormalize statistics, (SAC) replay buffer and ``state.json`` into ``folder``,
-    atomically: written beside it under a temporary name, then renamed over it."""
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = folder.with_name(f".{folder.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    model.save(tmp / "model.zip")
-    norm = model.get_vec_normalize_env()
-    if norm is not None:
-        norm.save(str(tmp / "vecnormalize.pkl"))
-    if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-        model.save_replay_buffer(tmp / "replay_buffer.pkl")
-    (tmp / "state.json").write_text(json.dumps(state, indent=2))
-    if folder.exists():  # best/ and final/ are replaced; a rename cannot replace a non-empty folder
-        old = folder.with_name(f".{folder.name}.old{os.getpid()}")
-        os.replace(folder, old)
-        os.replace(tmp, folder)
-        shutil.rmtree(old, ignore_errors=True)
+        specific = {
+            "n_steps": cfg.n_steps,
+            "n_epochs": cfg.n_epochs,
+            "gae_lambda": cfg.gae_lambda,
+            "clip_range": cfg.clip_range,
+        }
     else:
-        os.replace(tmp, folder)
-    return folder
-
-
-def checkpoints(out: str | Path) -> list[Path]:
-    """A run's complete checkpoints, oldest first (temporary folders are never complete)."""
-    done = [p for p in (Path(out) / "checkpoints").glob("step_*")
-            if (p / "state.json").is_file() and (p / "model.zip").is_file()]
-    return sorted(done, key=checkpoint_step)
-
-
-def checkpoint_step(folder: Path) -> int:
-    """The timestep count a ``step_N`` checkpoint folder was taken at."""
-    return int(Path(folder).name.split("_")[1])
-
-
-def latest_checkpoint(out: str | Path) -> Path | None:
-    """The newest complete checkpoint of a run."""
-    done = checkpoints(out)
-    return done[-1] if done else None
-
-
-def load_policy(folder: str | Path, venv=None):
-    """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
-    frozen (evaluation: no updates, raw rewards)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    folder = Path(folder)
-    if not (folder / "model.zip").is_file():
-        raise ValueError(f"no policy in {folder}: expected {folder / 'model.zip'}")
-    state = json.loads((folder / "state.json").read_text())
-    cls = _algo_class(state["algo"])
-    model = cls.load(folder / "model.zip", device="cpu")
-    norm = None
-    if venv is not None and (folder / "vecnormalize.pkl").is_file():
-        norm = VecNormalize.load(str(folder / "vecnormalize.pkl"), venv)
-        norm.training = False
-        norm.norm_reward = False
-    return model, norm
+        specific = {
+            "buffer_size": cfg.buffer_size,
+            "learning_starts": cfg.learning_starts,
+            "train_freq": cfg.train_freq,
+            "gradient_steps": cfg.gradient_steps,
+        }
+    return algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=policy_kwargs, **specific, **common)
 
 
 # ---------------------------------------------------------------------------- callbacks
-EVAL_FIELDS = ("timesteps", "wall_s", "mean_return", "formation_rmse_m", "tracking_rmse_m", "collisions",
-               "escort_ratio", "control_energy", "formation_held_s")
-
-
 def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
     from stable_baselines3.common.callbacks import BaseCallback
-
-    from .evaluate import evaluate_model
 
     class Periodic(BaseCallback):
         """Evaluation on fixed seeds and atomic checkpoints, every so many timesteps. PPO's
@@ -310,15 +234,19 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
             n = self.model.num_timesteps
             self.next_eval = (n // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else np.inf
             self.next_ckpt = (n // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else np.inf
-            rows = _read_evaluations(out)
+            rows = read_evaluations(out)
             self.best = max((r["mean_return"] for r in rows), default=-np.inf)
 
         def wall(self) -> float:
             return wall_offset + time.perf_counter() - self.start
 
         def state(self) -> dict:
-            return {"algo": cfg.algo, "mode": cfg.mode, "num_timesteps": int(self.model.num_timesteps),
-                    "wall_s": round(self.wall(), 3)}
+            return {
+                "algo": cfg.algo,
+                "mode": cfg.mode,
+                "num_timesteps": int(self.model.num_timesteps),
+                "wall_s": round(self.wall(), 3),
+            }
 
         def _due(self) -> None:
             n = self.model.num_timesteps
@@ -334,14 +262,14 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
             row = {"timesteps": int(self.model.num_timesteps), "wall_s": round(self.wall(), 3), **summary}
             for k in EVAL_FIELDS[2:]:
                 self.logger.record(f"eval/{k}", row[k])
-            _append_evaluation(out, row)
+            append_evaluation(out, row)
             if row["mean_return"] > self.best:
                 self.best = row["mean_return"]
                 save_policy(self.model, out / "best", self.state())
 
         def checkpoint(self) -> None:
             save_policy(self.model, out / "checkpoints" / f"step_{self.model.num_timesteps}", self.state())
-            for old in checkpoints(out)[:-cfg.keep_checkpoints]:
+            for old in checkpoints(out)[: -cfg.keep_checkpoints]:
                 shutil.rmtree(old, ignore_errors=True)
 
         def _on_rollout_start(self) -> None:
@@ -354,34 +282,6 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
             return True
 
     return Periodic()
-
-
-def _read_evaluations(out: Path) -> list[dict]:
-    path = out / "evaluations.csv"
-    if not path.is_file():
-        return []
-    with path.open() as f:
-        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def _append_evaluation(out: Path, row: dict) -> None:
-    path = out / "evaluations.csv"
-    new = not path.is_file()
-    with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow({k: row.get(k, "") for k in EVAL_FIELDS})
-
-
-def _truncate_evaluations(out: Path, upto: int) -> None:
-    """Drop the evaluations a killed run made after its last checkpoint (they are redone)."""
-    rows = [r for r in _read_evaluations(out) if r["timesteps"] <= upto]
-    path = out / "evaluations.csv"
-    if path.is_file():
-        path.unlink()
-    for r in rows:
-        _append_evaluation(out, {k: (int(r[k]) if k == "timesteps" else r.get(k, "")) for k in EVAL_FIELDS})
 
 
 # ---------------------------------------------------------------------------- training
@@ -406,37 +306,40 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         parts = len(list((out / "logs").glob("progress*.csv")))
         if (ckpt / "vecnormalize.pkl").is_file():
             venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
-        model = _algo_class(cfg.algo).load(ckpt / "model.zip", env=venv, device="cpu")
+        model = algo_class(cfg.algo).load(ckpt / "model.zip", env=venv, device="cpu")
         if (ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-        _truncate_evaluations(out, int(state["num_timesteps"]))
+        truncate_evaluations(out, int(state["num_timesteps"]))
         venv.seed(cfg.seed + 7919 * (parts + 1))  # fresh training episodes, still reproducible
     else:
         if out.exists() and any(out.iterdir()):
             raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
         out.mkdir(parents=True, exist_ok=True)
-        _write_json_atomic(out / "config.json", cfg.to_json())
+        write_json_atomic(out / "config.json", cfg.to_json())
         if cfg.normalize:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg.gamma)
         venv.seed(cfg.seed)
         model = _new_model(cfg, venv)
         if cfg.eval_every:
-            from .evaluate import expert_baseline
-
-            _write_json_atomic(out / "expert_baseline.json", expert_baseline(cfg, cfg.eval_seeds, cfg.eval_seconds))
+            write_json_atomic(out / "expert_baseline.json", expert_baseline(cfg, cfg.eval_seeds, cfg.eval_seconds))
     suffix = "" if parts == 0 else f"_resume{parts}"
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    model.set_logger(Logger(str(logs), [make_output_format("csv", str(logs), suffix),
-                                        make_output_format("tensorboard", str(logs), suffix)]))
+    model.set_logger(
+        Logger(
+            str(logs),
+            [make_output_format("csv", str(logs), suffix), make_output_format("tensorboard", str(logs), suffix)],
+        )
+    )
     callback = _callbacks(cfg, out, wall_offset)
     remaining = cfg.total_steps - model.num_timesteps
     if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
-                    progress_bar=cfg.progress_bar)
+        model.learn(
+            total_timesteps=remaining, callback=callback, reset_num_timesteps=False, progress_bar=cfg.progress_bar
+        )
     if getattr(callback, "model", None) is None:  # nothing left to learn: the callback still evaluates and saves
         callback.init_callback(model)
-    if cfg.eval_every and not any(r["timesteps"] >= model.num_timesteps for r in _read_evaluations(out)):
+    if cfg.eval_every and not any(r["timesteps"] >= model.num_timesteps for r in read_evaluations(out)):
         callback.evaluate()
     callback.checkpoint()  # the last one too, so that --resume --total-steps N can go further
     state = callback.state()
@@ -471,22 +374,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         default = getattr(defaults, f.name)
+        shown = default
+        extra: dict[str, Any]
         if f.name == "overrides":
-            parser.add_argument("--set", dest="overrides", nargs="*", default=None, metavar="KEY=VALUE",
-                                help=f"{docs.get(f.name, '')} (default: {' '.join(default)})")
+            flag, shown = "--set", " ".join(default)
+            extra = {"nargs": "*", "metavar": "KEY=VALUE"}
         elif isinstance(default, dict):
-            parser.add_argument(flag, dest=f.name, nargs="*", default=None, metavar="NAME=WEIGHT", type=_weight,
-                                help=f"{docs.get(f.name, '')} (default: {default})")
+            extra = {"nargs": "*", "metavar": "NAME=WEIGHT", "type": _weight}
         elif isinstance(default, bool):
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"{docs.get(f.name, '')} (default: {default})")
+            extra = {"action": argparse.BooleanOptionalAction}
         elif isinstance(default, tuple):
-            parser.add_argument(flag, dest=f.name, type=int, nargs="+", default=None,
-                                help=f"{docs.get(f.name, '')} (default: {default})")
+            extra = {"type": int, "nargs": "+"}
         else:
-            kind = type(default) if default is not None else int
-            parser.add_argument(flag, dest=f.name, type=kind, default=None,
-                                help=f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%"))
+            extra = {"type": type(default) if default is not None else int}
+        text = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
+        parser.add_argument(flag, dest=f.name, default=None, help=text, **extra)
 
 
 def _weight(text: str) -> tuple[str, float]:
@@ -509,12 +411,18 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         base = json.loads(saved.read_text())
     elif args.config:
         base = json.loads(Path(args.config).read_text())
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    given = {
+        f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None
+    }
     if "reward" in given:
         given["reward"] = dict(given["reward"])
     if args.resume:
-        changed = {k for k, v in given.items() if k not in ("out", "total_steps", "progress_bar", "torch_threads")
-                   and TrainConfig.from_json({**base, k: v}).to_json()[k] != TrainConfig.from_json(base).to_json()[k]}
+        changed = {
+            k
+            for k, v in given.items()
+            if k not in ("out", "total_steps", "progress_bar", "torch_threads")
+            and TrainConfig.from_json({**base, k: v}).to_json()[k] != TrainConfig.from_json(base).to_json()[k]
+        }
         if changed:
             raise ValueError(f"--resume continues a run as it was configured; cannot change {sorted(changed)}")
     return TrainConfig.from_json({**base, **given})
@@ -530,7 +438,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run_from_args(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     state = train(cfg, resume=args.resume)
-    print(f"trained {state['num_timesteps']} timesteps in {state['wall_s']:.1f} s wall; policy in {Path(cfg.out) / 'final'}")
+    final = Path(cfg.out) / "final"
+    print(f"trained {state['num_timesteps']} timesteps in {state['wall_s']:.1f} s wall; policy in {final}")
     return 0
 
 

@@ -7,7 +7,8 @@ stand on it.
 from .dynamics import VehicleParams
 from .formation import Formation, make_formation
 from .obstacles import Obstacle, ObstacleField
-from .sim import InitialConditions, Sim, SimParams, SimState
+from .sim import Sim
+from .state import InitialConditions, SimParams, SimState
 
 __all__ = [
     "VehicleParams",

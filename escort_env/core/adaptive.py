@@ -119,7 +119,9 @@ GAIN_PRESETS: dict[str, Gains] = {
 PRESET_CONTROL_DT: dict[str, float] = {"paper": 0.001, "default": 0.01}
 
 
-def pitch_guard(tau_bar: Array, pitch: Array, pitch_rate: Array, guard_angle: float, stiffness: float, damping: float) -> Array:
+def pitch_guard(
+    tau_bar: Array, pitch: Array, pitch_rate: Array, guard_angle: float, stiffness: float, damping: float
+) -> Array:
     """Override the pitch torque beyond ``guard_angle`` to steer back toward level (MATH §6.1).
 
     The hand-point law is blind to pitch: a vehicle that starts facing away from its

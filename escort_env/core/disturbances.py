@@ -27,19 +27,29 @@ from typing import Sequence
 import numpy as np
 
 from .dynamics import VehicleParams
+from .messages import Received
 from .validation import require_nonnegative
 
 Array = np.ndarray
 
-__all__ = ["SensorNoise", "POOL_VISUAL_NOISE", "CurrentField", "ModelMismatch", "DisturbanceConfig",
-           "DISTURBANCE_PRESETS", "make_disturbances", "AcousticLink", "AcousticChannel"]
+__all__ = [
+    "SensorNoise",
+    "POOL_VISUAL_NOISE",
+    "CurrentField",
+    "ModelMismatch",
+    "DisturbanceConfig",
+    "DISTURBANCE_PRESETS",
+    "make_disturbances",
+    "AcousticLink",
+    "AcousticChannel",
+]
 
 
 @dataclass(frozen=True)
 class SensorNoise:
     """Attributes:
-        position_std: σ of the noise on each measured hand position coordinate [m].
-        velocity_std: σ of the noise on each measured hand velocity coordinate [m/s].
+    position_std: σ of the noise on each measured hand position coordinate [m].
+    velocity_std: σ of the noise on each measured hand velocity coordinate [m/s].
     """
 
     position_std: float = 0.0
@@ -147,7 +157,9 @@ class ModelMismatch:
         require_nonnegative(self, ("mass", "inertia", "damping"))
         for name in ("mass", "inertia", "damping"):
             if getattr(self, name) >= 1:
-                raise ValueError(f"ModelMismatch.{name} is a relative spread and must be below 1, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"ModelMismatch.{name} is a relative spread and must be below 1, got {getattr(self, name)!r}"
+                )
 
     @property
     def active(self) -> bool:
@@ -161,8 +173,15 @@ class ModelMismatch:
             f_d = 1 + rng.uniform(-1, 1, (3, 3)) * self.damping
             D = nominal.damping_matrix * f_d
             D = 0.5 * (D + D.T) if np.allclose(nominal.damping_matrix, nominal.damping_matrix.T) else D
-            out.append(VehicleParams(mass=nominal.mass * f_m, inertia_pitch=nominal.inertia_pitch * f_i1,
-                                     inertia_yaw=nominal.inertia_yaw * f_i2, damping=D, hand_length=nominal.hand_length))
+            out.append(
+                VehicleParams(
+                    mass=nominal.mass * f_m,
+                    inertia_pitch=nominal.inertia_pitch * f_i1,
+                    inertia_yaw=nominal.inertia_yaw * f_i2,
+                    damping=D,
+                    hand_length=nominal.hand_length,
+                )
+            )
         return out
 
 
@@ -183,7 +202,9 @@ class AcousticLink:
 
     def __post_init__(self) -> None:
         if isinstance(self.delay, bool) or not isinstance(self.delay, (int, np.integer)) or self.delay < 0:
-            raise ValueError(f"AcousticLink.delay must be an integer number of control periods >= 0, got {self.delay!r}")
+            raise ValueError(
+                f"AcousticLink.delay must be an integer number of control periods >= 0, got {self.delay!r}"
+            )
         if not (0.0 <= self.dropout < 1.0):
             raise ValueError(f"AcousticLink.dropout must be a probability in [0, 1), got {self.dropout!r}")
 
@@ -195,10 +216,10 @@ class AcousticLink:
 class AcousticChannel:
     """The messages every receiver holds, for B scenes of n vehicles (state of an ``AcousticLink``).
 
-    ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m), and
-    returns what every receiver holds of every sender, (B, n, n, m), ``arrived`` (B, n, n): True
-    where that message arrived this period, and ``known`` (B, n, n): True where any message from
-    that sender has ever arrived (elsewhere the held values are zeros and must not be used).
+    ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m) (the layout
+    of ``messages.MessageField``), and returns a ``messages.Received``: what every receiver holds
+    of every sender, whether it arrived this period, whether any message from that sender ever
+    arrived (elsewhere the held values are zeros and must not be used) and its age.
     """
 
     def __init__(self, link: AcousticLink) -> None:
@@ -224,10 +245,10 @@ class AcousticChannel:
     #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
     age: Array | None = None
 
-    def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> tuple[Array, Array, Array]:
+    def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
         B, n, m = message.shape
         self._sent.append(np.array(message, copy=True))
-        self._sent = self._sent[-(self.link.delay + 1):]
+        self._sent = self._sent[-(self.link.delay + 1) :]
         if self._held is None:
             self._held = np.zeros((B, n, n, m))
             self._ever = np.zeros((B, n, n), dtype=bool)
@@ -249,7 +270,7 @@ class AcousticChannel:
         arrived |= eye  # a vehicle always knows its own state
         self._ever |= arrived
         held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
-        return held, arrived, self._ever.copy()
+        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
 
 
 @dataclass(frozen=True)
@@ -283,8 +304,13 @@ DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
     # 0.005 1/s of shear with depth, the pool's sensor noise, ±20 % mass and inertia, ±30 %
     # damping, thrusters that answer in 0.1 s, and acoustic messages 0.2 s late with 10 % lost.
     "realistic": DisturbanceConfig(
-        current=CurrentField(uniform=(0.15, 0.1, 0.0), gust=(0.1, 0.05, 0.0), gust_frequency=2 * np.pi / 120,
-                             shear=0.005, shear_depth=30.0),
+        current=CurrentField(
+            uniform=(0.15, 0.1, 0.0),
+            gust=(0.1, 0.05, 0.0),
+            gust_frequency=2 * np.pi / 120,
+            shear=0.005,
+            shear_depth=30.0,
+        ),
         noise=POOL_VISUAL_NOISE,
         mismatch=ModelMismatch(mass=0.2, inertia=0.2, damping=0.3),
         actuator_lag=0.1,
@@ -300,4 +326,3 @@ def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
     if preset not in DISTURBANCE_PRESETS:
         raise ValueError(f"unknown disturbance preset {preset!r}; expected one of {sorted(DISTURBANCE_PRESETS)}")
     return DISTURBANCE_PRESETS[preset]
-

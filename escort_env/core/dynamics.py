@@ -68,9 +68,7 @@ class VehicleParams:
         require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
         damping = np.asarray(self.damping, dtype=float)
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):
-            raise ValueError(
-                f"VehicleParams.damping must be a finite 3x3 matrix, got shape {damping.shape}"
-            )
+            raise ValueError(f"VehicleParams.damping must be a finite 3x3 matrix, got shape {damping.shape}")
         if np.linalg.eigvalsh(0.5 * (damping + damping.T)).min() < -1e-12:
             raise ValueError(
                 "VehicleParams.damping must have a positive semi-definite symmetric part "
@@ -134,9 +132,7 @@ def _jacobian_rows(theta: Array, phi: Array) -> tuple[Array, Array, Array]:
     return r1, q2, q3
 
 
-def _jacobian_row_rates(
-    theta: Array, phi: Array, theta_dot: Array, phi_dot: Array
-) -> tuple[Array, Array, Array]:
+def _jacobian_row_rates(theta: Array, phi: Array, theta_dot: Array, phi_dot: Array) -> tuple[Array, Array, Array]:
     """Time derivatives (ṙ1, q̇2, q̇3) through θ̇ and φ̇, each (..., 3)."""
     ct, st, cp, sp = _trig(theta, phi)
     td = np.asarray(theta_dot, dtype=float)
@@ -145,9 +141,7 @@ def _jacobian_row_rates(
     zero = np.zeros_like(ct)
     r1_dot = np.stack((-td * st * cp - pd * ct * sp, -td * st * sp + pd * ct * cp, td * ct), axis=-1)
     q2_dot = np.stack((-td * ct * cp + pd * st * sp, -td * ct * sp - pd * st * cp, -td * st), axis=-1)
-    q3_dot = np.stack(
-        (-td * sp * st / ct**2 - pd * cp / ct, td * cp * st / ct**2 - pd * sp / ct, zero), axis=-1
-    )
+    q3_dot = np.stack((-td * sp * st / ct**2 - pd * cp / ct, td * cp * st / ct**2 - pd * sp / ct, zero), axis=-1)
     return r1_dot, q2_dot, q3_dot
 
 
@@ -235,10 +229,7 @@ def regressor(
     mu = np.asarray(mu, dtype=float)
     mu_dot = np.asarray(mu_dot, dtype=float)
     rows = (r1, q2, q3)
-    cols = [
-        row * (_dot(row, mu_dot) + _dot(rate, mu))[..., None]
-        for row, rate in zip(rows, (r1d, q2d, q3d))
-    ]
+    cols = [row * (_dot(row, mu_dot) + _dot(rate, mu))[..., None] for row, rate in zip(rows, (r1d, q2d, q3d))]
     cols += [a * _dot(b, p_dot)[..., None] for a in rows for b in rows]
     cols = np.broadcast_arrays(*cols)
     return np.stack(cols, axis=-1)

@@ -31,7 +31,15 @@ import numpy as np
 
 Array = np.ndarray
 
-__all__ = ["phi1", "phi2", "lag_response", "lag_response_integral", "ResponseCoefficients", "response_coefficients", "gauss_legendre"]
+__all__ = [
+    "phi1",
+    "phi2",
+    "lag_response",
+    "lag_response_integral",
+    "ResponseCoefficients",
+    "response_coefficients",
+    "gauss_legendre",
+]
 
 # Below these |x s| the closed forms lose digits to cancellation and their Taylor series
 # (truncated after five terms: error below 1e-13 relative) take over.

@@ -137,9 +137,7 @@ def triangle_formation(d_leader: float = 6.0, d_followers: float = 10.0) -> Form
     _check_size("d_followers", d_followers)
     half = 0.5 * d_followers
     if d_leader <= half:
-        raise ValueError(
-            f"impossible triangle: d_leader ({d_leader}) must exceed half of d_followers ({half})"
-        )
+        raise ValueError(f"impossible triangle: d_leader ({d_leader}) must exceed half of d_followers ({half})")
     back = np.sqrt(d_leader**2 - half**2)
     offsets = np.array([[-back, half, 0.0], [-back, -half, 0.0], [0.0, 0.0, 0.0]])
     return Formation.from_offsets("triangle", offsets)

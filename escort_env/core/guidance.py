@@ -47,6 +47,8 @@ class Route:
         phase: initial angle [rad].
         ramp_time: the spiral's speed ramps smoothly from 0 over this time [s], so that the
             formation can form before it travels (0: full speed from the start).
+        goal_tolerance: the HOV within this distance of ``goal`` has reached it [m] (``goal``
+            routes; the one tolerance of the task's rule ``core.predicates.goal_reached``).
     """
 
     kind: str = "goal"
@@ -57,8 +59,11 @@ class Route:
     climb_rate: float = -0.165
     phase: float = 0.0
     ramp_time: float = 10.0
+    goal_tolerance: float = 2.0
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance > 0):
+            raise ValueError(f"Route.goal_tolerance must be a positive distance [m], got {self.goal_tolerance!r}")
         if self.kind not in ("goal", "spiral"):
             raise ValueError(f"Route.kind must be 'goal' or 'spiral', got {self.kind!r}")
         for name in ("goal", "center"):
@@ -148,8 +153,16 @@ class GuidanceOutput:
 class Guidance:
     """Route + planner + reconfiguration for B scenes."""
 
-    def __init__(self, formation: Formation, route: Route, planner: PlannerParams, reconfig: ReconfigParams,
-                 num_scenes: int, control_dt: float, hull_radius: float) -> None:
+    def __init__(
+        self,
+        formation: Formation,
+        route: Route,
+        planner: PlannerParams,
+        reconfig: ReconfigParams,
+        num_scenes: int,
+        control_dt: float,
+        hull_radius: float,
+    ) -> None:
         self.formation = formation
         self.route = route
         self.reconfig = reconfig

@@ -1,7 +1,7 @@
 """Per-scene episode metrics with the keys of DESIGN.md, computed from recorded states.
 
 Every value is a finite number, a bool, or ``None`` where the metric does not apply (no
-obstacles, no goal, fewer than 4 escorts for the hull, never converged); NaN never appears.
+obstacles, no goal, too few escorts for the hull, never converged); NaN never appears.
 """
 
 from __future__ import annotations
@@ -10,31 +10,44 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .formation import target_inside_hull
+from .predicates import edge_errors, goal_reached, hov_escorted, tracking_error
 
 Array = np.ndarray
 
 __all__ = ["MetricParams", "METRIC_KEYS", "episode_metrics"]
 
 METRIC_KEYS = (
-    "formation_rmse_m", "formation_max_error_m", "convergence_time_s", "tracking_rmse_m", "escort_ratio",
-    "min_obstacle_clearance_m", "collisions", "min_vehicle_separation_m", "goal_reached", "time_to_goal_s",
-    "planned_path_length_m", "target_path_length_m", "escort_path_length_m", "control_energy", "steps",
-    "sim_time_s", "wall_time_s",
+    "formation_rmse_m",
+    "formation_max_error_m",
+    "convergence_time_s",
+    "tracking_rmse_m",
+    "escort_ratio",
+    "min_obstacle_clearance_m",
+    "collisions",
+    "min_vehicle_separation_m",
+    "goal_reached",
+    "time_to_goal_s",
+    "planned_path_length_m",
+    "target_path_length_m",
+    "escort_path_length_m",
+    "control_energy",
+    "steps",
+    "sim_time_s",
+    "wall_time_s",
 )
 
 
 @dataclass(frozen=True)
 class MetricParams:
-    """Attributes:
+    """How episodes are scored (whether the goal was reached is the route's ``goal_tolerance``).
+
+    Attributes:
         settle_time: formation errors are scored after this time [s] (the settling window).
         tolerance: edge error below which the formation counts as converged [m].
-        goal_tolerance: HOV-to-goal distance that counts as reaching the goal [m].
     """
 
     settle_time: float = 5.0
     tolerance: float = 0.1
-    goal_tolerance: float = 2.0
 
 
 def _path_length(x: Array) -> Array:
@@ -51,9 +64,21 @@ def _onsets(flags: Array) -> Array:
 
 
 def episode_metrics(
-    time: Array, hand_position: Array, center: Array, waypoint: Array, distance: Array, edges: Array,
-    applied_input: Array, obstacle_clearance: Array, contact: Array, control_dt: float, has_obstacles: bool,
-    goal: Array | None = None, wall_time: float = 0.0, params: MetricParams | None = None,
+    time: Array,
+    hand_position: Array,
+    center: Array,
+    waypoint: Array,
+    distance: Array,
+    edges: Array,
+    applied_input: Array,
+    obstacle_clearance: Array,
+    contact: Array,
+    control_dt: float,
+    has_obstacles: bool,
+    goal: Array | None = None,
+    goal_tolerance: float = 2.0,
+    wall_time: float = 0.0,
+    params: MetricParams | None = None,
 ) -> list[dict]:
     """Metrics of each of B scenes from (T, B, ...) records (T control steps).
 
@@ -61,17 +86,16 @@ def episode_metrics(
         time: (T, B) [s]; hand_position, center: (T, B, n, 3) [m] (HOV last);
         waypoint: (T, B, 3); distance: desired d_ij (T, B, l); edges: (l, 2);
         applied_input: τ̄ (T, B, n, 3); obstacle_clearance: least hull clearance (T, B) [m];
-        contact: any contact during the step (T, B); goal: (B, 3) or None for routes without one.
+        contact: any contact during the step (T, B); goal: (B, 3) or None for routes without one;
+        goal_tolerance: the route's (``Route.goal_tolerance``) [m].
     """
     p = params or MetricParams()
     T, B = time.shape
-    e = np.asarray(edges)
     hov = hand_position.shape[2] - 1
-    err = np.abs(np.linalg.norm(hand_position[:, :, e[:, 0]] - hand_position[:, :, e[:, 1]], axis=-1) - distance)
+    err = edge_errors(hand_position, distance, edges)
     scored = time >= p.settle_time
-    track = np.linalg.norm(waypoint - hand_position[:, :, hov], axis=-1)
-    k = hand_position.shape[2] - 1
-    inside = target_inside_hull(hand_position[:, :, :hov], hand_position[:, :, hov]) if k >= 4 else None
+    track = tracking_error(waypoint, hand_position[:, :, hov])
+    inside = hov_escorted(hand_position)
     i, j = np.triu_indices(center.shape[2], k=1)
     separation = np.linalg.norm(center[:, :, i] - center[:, :, j], axis=-1).min(axis=(0, 2))
     energy = np.sum(applied_input**2, axis=(0, 2, 3)) * control_dt
@@ -89,28 +113,30 @@ def episode_metrics(
         else:
             convergence = round(float(time[above[-1] + 1, b] - time[0, b] + control_dt), 9)
         e_b = err[scored[:, b], b]
-        goal_reached = time_to_goal = None
+        reached = time_to_goal = None
         if goal is not None:
-            reach = np.flatnonzero(np.linalg.norm(hand_position[:, b, hov] - goal[b], axis=-1) <= p.goal_tolerance)
-            goal_reached = bool(reach.size)
+            reach = np.flatnonzero(goal_reached(hand_position[:, b, hov], goal[b], goal_tolerance))
+            reached = bool(reach.size)
             time_to_goal = round(float(time[reach[0], b]), 9) if reach.size else None
-        out.append({
-            "formation_rmse_m": float(np.sqrt(np.mean(e_b**2))) if e_b.size else None,
-            "formation_max_error_m": float(e_b.max()) if e_b.size else None,
-            "convergence_time_s": convergence,
-            "tracking_rmse_m": float(np.sqrt(np.mean(track[:, b] ** 2))),
-            "escort_ratio": float(inside[:, b].mean()) if inside is not None else None,
-            "min_obstacle_clearance_m": float(obstacle_clearance[:, b].min()) if has_obstacles else None,
-            "collisions": int(collisions[b]),
-            "min_vehicle_separation_m": float(separation[b]),
-            "goal_reached": goal_reached,
-            "time_to_goal_s": time_to_goal,
-            "planned_path_length_m": float(planned[b]),
-            "target_path_length_m": float(target[b]),
-            "escort_path_length_m": float(escorts[b]),
-            "control_energy": float(energy[b]),
-            "steps": int(T),
-            "sim_time_s": float(T * control_dt),
-            "wall_time_s": float(wall_time),
-        })
+        out.append(
+            {
+                "formation_rmse_m": float(np.sqrt(np.mean(e_b**2))) if e_b.size else None,
+                "formation_max_error_m": float(e_b.max()) if e_b.size else None,
+                "convergence_time_s": convergence,
+                "tracking_rmse_m": float(np.sqrt(np.mean(track[:, b] ** 2))),
+                "escort_ratio": float(inside[:, b].mean()) if inside is not None else None,
+                "min_obstacle_clearance_m": float(obstacle_clearance[:, b].min()) if has_obstacles else None,
+                "collisions": int(collisions[b]),
+                "min_vehicle_separation_m": float(separation[b]),
+                "goal_reached": reached,
+                "time_to_goal_s": time_to_goal,
+                "planned_path_length_m": float(planned[b]),
+                "target_path_length_m": float(target[b]),
+                "escort_path_length_m": float(escorts[b]),
+                "control_energy": float(energy[b]),
+                "steps": int(T),
+                "sim_time_s": float(T * control_dt),
+                "wall_time_s": float(wall_time),
+            }
+        )
     return out

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .messages import MessageField, Received
 from .obstacles import ObstacleField
 
 Array = np.ndarray
@@ -87,18 +88,29 @@ def neighbour_table(edges: Array, n: int) -> tuple[Array, Array, Array]:
 
 
 def observe(
-    agents: Array, pitch: Array, yaw: Array, body_velocity: Array, hand_position: Array, hand_velocity: Array,
-    distance: Array, distance_rate: Array, tracking_error: Array, desired_velocity: Array,
-    table: tuple[Array, Array, Array], obstacles: ObstacleField, time: Array, layout: ObservationLayout,
-    sensor_range: float, received: tuple[Array, Array, Array] | None = None,
+    agents: Array,
+    pitch: Array,
+    yaw: Array,
+    body_velocity: Array,
+    hand_position: Array,
+    hand_velocity: Array,
+    distance: Array,
+    distance_rate: Array,
+    tracking_error: Array,
+    desired_velocity: Array,
+    table: tuple[Array, Array, Array],
+    obstacles: ObstacleField,
+    time: Array,
+    layout: ObservationLayout,
+    sensor_range: float,
+    received: Received | None = None,
 ) -> Array:
     """Observations (B, A, size) float32 for the vehicles ``agents`` (A,) of every scene.
 
     Positions and velocities are what the agents measure (pass them through sensor noise
     first); ``tracking_error`` and ``desired_velocity`` are the HOV's broadcast (B, 3).
-    ``received`` — what each receiver holds of each sender after the acoustic channel,
-    ((B, n, n, 12) messages [p, ṗ, e_t, v_d], (B, n, n) arrived this period, (B, n, n) ever
-    arrived) — replaces the neighbours' positions and velocities and the broadcast; a neighbour
+    ``received`` — what each receiver holds of each sender after the acoustic channel
+    (``messages.Received``) — replaces the neighbours' positions and velocities and the broadcast; a neighbour
     whose message did not arrive keeps its last values and gets mask 0; one never heard from is
     all zeros.
     """
@@ -111,19 +123,25 @@ def observe(
         fresh = known = np.broadcast_to(mask, (B, A, nbr.shape[1]))
         broadcast = np.broadcast_to(np.concatenate((tracking_error, desired_velocity), axis=-1)[:, None, :], (B, A, 6))
     else:
-        held, arrived, ever = received
-        msg = held[:, agents[:, None], nbr]  # (B, A, D, 12)
-        nb_p, nb_v = msg[..., 0:3], msg[..., 3:6]
-        fresh = mask[None] & arrived[:, agents[:, None], nbr]
-        known = mask[None] & ever[:, agents[:, None], nbr]
+        msg = received.held[:, agents[:, None], nbr]  # (B, A, D, MESSAGE_SIZE)
+        nb_p, nb_v = msg[..., MessageField.POSITION], msg[..., MessageField.VELOCITY]
+        fresh = mask[None] & received.arrived[:, agents[:, None], nbr]
+        known = mask[None] & received.ever[:, agents[:, None], nbr]
         hov = hand_position.shape[1] - 1
-        broadcast = held[:, agents, hov, 6:12]  # zeros until the HOV's first message arrives
+        # zeros until the HOV's first message arrives
+        broadcast = received.held[:, agents, hov, MessageField.BROADCAST]
     m = fresh[..., None].astype(float)
     rel_p = nb_p - p_i[:, :, None, :]
     rel_v = nb_v - v_i[:, :, None, :]
     known = known[..., None].astype(float)  # held values stay visible; the mask says they are stale
     neighbours = np.concatenate(
-        (rel_p * known, rel_v * known, distance[:, edge][..., None] * known, distance_rate[:, edge][..., None] * known, m),
+        (
+            rel_p * known,
+            rel_v * known,
+            distance[:, edge][..., None] * known,
+            distance_rate[:, edge][..., None] * known,
+            m,
+        ),
         axis=-1,
     ).reshape(B, A, -1)
     th, ph = pitch[:, agents], yaw[:, agents]
@@ -161,8 +179,17 @@ def state_size(n: int, l: int) -> int:
     return n * 13 + 6 + 2 * l
 
 
-def global_state(pitch: Array, yaw: Array, body_velocity: Array, hand_position: Array, hand_velocity: Array,
-                 waypoint: Array, waypoint_velocity: Array, distance: Array, distance_rate: Array) -> Array:
+def global_state(
+    pitch: Array,
+    yaw: Array,
+    body_velocity: Array,
+    hand_position: Array,
+    hand_velocity: Array,
+    waypoint: Array,
+    waypoint_velocity: Array,
+    distance: Array,
+    distance_rate: Array,
+) -> Array:
     """Centralised state (B, state_size) float32, positions relative to the HOV (the last vehicle)."""
     B = hand_position.shape[0]
     hov = hand_position[:, -1:, :]

@@ -190,7 +190,9 @@ class ObstacleField:
         """Largest speed any obstacle of each scene can have, (B,) [m/s]."""
         if self.num_slots == 0:
             return np.zeros(self.num_scenes)
-        peak = np.linalg.norm(self.velocity, axis=-1) + np.linalg.norm(self.amplitude, axis=-1) * np.abs(self.angular_frequency)
+        peak = np.linalg.norm(self.velocity, axis=-1) + np.linalg.norm(self.amplitude, axis=-1) * np.abs(
+            self.angular_frequency
+        )
         return np.where(self.active, peak, 0.0).max(axis=-1)
 
     def centers(self, t: Array) -> Array:
@@ -228,9 +230,7 @@ class ObstacleField:
         sph_norm = np.sqrt(np.sum(q * q, axis=-1))
         sph_dist = sph_norm - radius
         up = np.array([0.0, 0.0, 1.0])
-        sph_normal = np.where(
-            (sph_norm > 1e-12)[..., None], q / np.maximum(sph_norm, 1e-12)[..., None], up
-        )
+        sph_normal = np.where((sph_norm > 1e-12)[..., None], q / np.maximum(sph_norm, 1e-12)[..., None], up)
         # Vertical capped cylinder: radial and axial excess, combined as for a box in (ρ, z).
         rho = np.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2)
         radial_dir = np.where(
@@ -246,7 +246,9 @@ class ObstacleField:
         out_norm = np.sqrt(out_r**2 + out_z**2)
         cyl_dist = np.minimum(np.maximum(dr, dz), 0.0) + out_norm
         corner = (dr > 0) & (dz > 0)
-        corner_normal = (out_r[..., None] * radial_dir + out_z[..., None] * axial_dir) / np.maximum(out_norm, 1e-12)[..., None]
+        corner_normal = (out_r[..., None] * radial_dir + out_z[..., None] * axial_dir) / np.maximum(out_norm, 1e-12)[
+            ..., None
+        ]
         face_normal = np.where((dr >= dz)[..., None], radial_dir, axial_dir)
         cyl_normal = np.where(corner[..., None], corner_normal, face_normal)
 

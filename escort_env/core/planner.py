@@ -81,7 +81,9 @@ class PlannerParams:
         k_rep_init: initial repulsive gain [m⁴/s in APF units].
         learning_rate: γ [gain per metre] of the Widrow-Hoff rule (eq. 29).
         response_time: time constant of the velocity smoothing [s].
-        goal_tolerance: distance at which the goal counts as reached [m].
+        arrival_radius: within this distance of the goal a slow waypoint is arriving, not stalled,
+            so the stall escape stays off [m] (whether the HOV reached the goal is the task's rule,
+            ``Route.goal_tolerance``).
         escape_gain: tangential push around obstacles between waypoint and goal (SAPF).
         stall_speed: speed below which the waypoint counts as stalled [m/s].
         stall_time: how long a stall lasts before it is counted [s].
@@ -103,7 +105,7 @@ class PlannerParams:
     k_rep_init: float = 1.0
     learning_rate: float = 0.5
     response_time: float = 1.0
-    goal_tolerance: float = 1.0
+    arrival_radius: float = 1.0
     escape_gain: float = 1.0
     stall_speed: float = 0.05
     stall_time: float = 3.0
@@ -113,11 +115,33 @@ class PlannerParams:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"PlannerParams.method must be one of {METHODS}, got {self.method!r}")
-        positive = ("max_speed", "max_accel", "accel_limit", "goal_radius", "influence_radius", "safe_distance", "reverse_speed",
-                    "response_time", "goal_tolerance", "stall_time", "min_distance")
+        positive = (
+            "max_speed",
+            "max_accel",
+            "accel_limit",
+            "goal_radius",
+            "influence_radius",
+            "safe_distance",
+            "reverse_speed",
+            "response_time",
+            "arrival_radius",
+            "stall_time",
+            "min_distance",
+        )
         require_positive(self, positive)
-        require_nonnegative(self, ("goal_exponent", "forward_speed", "band", "k_rep_init", "learning_rate",
-                                   "escape_gain", "stall_speed", "lookahead"))
+        require_nonnegative(
+            self,
+            (
+                "goal_exponent",
+                "forward_speed",
+                "band",
+                "k_rep_init",
+                "learning_rate",
+                "escape_gain",
+                "stall_speed",
+                "lookahead",
+            ),
+        )
         if not self.safe_distance < self.influence_radius - self.band:
             raise ValueError("PlannerParams needs safe_distance < influence_radius - band")
 
@@ -212,8 +236,14 @@ class Planner:
         s.escaping[rows] = False
 
     def field(
-        self, position: Array, goal: Array, reference_velocity: Array, obstacles: ObstacleField, time: Array,
-        envelope: Array, velocity: Array | None = None,
+        self,
+        position: Array,
+        goal: Array,
+        reference_velocity: Array,
+        obstacles: ObstacleField,
+        time: Array,
+        envelope: Array,
+        velocity: Array | None = None,
     ) -> tuple[Array, Array]:
         """Commanded velocity v_cmd (B, 3) before smoothing, and the least envelope clearance (B,)."""
         p = self.params
@@ -269,7 +299,13 @@ class Planner:
         return boost * np.sum(weight[..., None] * tangent, axis=1)
 
     def step(
-        self, goal: Array, reference_velocity: Array, obstacles: ObstacleField, time: Array, envelope: Array, dt: float,
+        self,
+        goal: Array,
+        reference_velocity: Array,
+        obstacles: ObstacleField,
+        time: Array,
+        envelope: Array,
+        dt: float,
         mask: Array | None = None,
     ) -> PlannerState:
         """Advance the waypoint of every scene by dt; ``mask`` (B,) freezes the others.
@@ -296,7 +332,7 @@ class Planner:
         k_next = np.where(near, s.k_rep + p.learning_rate * (p.safe_distance - np.where(near, d_min, 0.0)), s.k_rep)
         k_rep = np.clip(k_next, k_low, k_up)
         speed = np.linalg.norm(velocity, axis=-1)
-        away = d_goal > p.goal_tolerance
+        away = d_goal > p.arrival_radius
         slow = (speed < p.stall_speed) & away & (np.linalg.norm(reference_velocity, axis=-1) < p.stall_speed)
         stall_timer = np.where(slow, s.stall_timer + dt, 0.0)
         new_stall = (stall_timer >= p.stall_time) & ~s.escaping

@@ -25,11 +25,11 @@ __all__ = ["RewardWeights", "agent_rewards"]
 @dataclass(frozen=True)
 class RewardWeights:
     """Attributes (all ≥ 0):
-        formation: weight of the mean squared own edge error [1/m²].
-        tracking: weight of the HOV's squared tracking error [1/m²].
-        control: weight of the squared normalised action.
-        collision: penalty per step in contact.
-        escort: bonus per step with the HOV inside the hull.
+    formation: weight of the mean squared own edge error [1/m²].
+    tracking: weight of the HOV's squared tracking error [1/m²].
+    control: weight of the squared normalised action.
+    collision: penalty per step in contact.
+    escort: bonus per step with the HOV inside the hull.
     """
 
     formation: float = 1.0
@@ -42,8 +42,15 @@ class RewardWeights:
         require_nonnegative(self, ("formation", "tracking", "control", "collision", "escort"))
 
 
-def agent_rewards(weights: RewardWeights, edge_error: Array, incidence: Array, tracking_error: Array,
-                  actions: Array, contact: Array, escorted: Array) -> tuple[Array, dict[str, Array]]:
+def agent_rewards(
+    weights: RewardWeights,
+    edge_error: Array,
+    incidence: Array,
+    tracking_error: Array,
+    actions: Array,
+    contact: Array,
+    escorted: Array,
+) -> tuple[Array, dict[str, Array]]:
     """Rewards (B, A) and their terms.
 
     Args:

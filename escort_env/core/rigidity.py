@@ -50,7 +50,9 @@ def as_edges(edges: Array, n: int | None = None) -> Array:
     if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
         if e.size == 0:
             return np.zeros((0, 2), dtype=np.intp)
-        raise ValueError(f"edges must be an (l, 2) array of integer vehicle indices, got shape {e.shape}, dtype {e.dtype}")
+        raise ValueError(
+            f"edges must be an (l, 2) array of integer vehicle indices, got shape {e.shape}, dtype {e.dtype}"
+        )
     if np.any(e[:, 0] == e[:, 1]):
         raise ValueError(f"edges must join two different vehicles, got self-loops {e[e[:, 0] == e[:, 1]].tolist()}")
     if n is not None and e.size and (e.min() < 0 or e.max() >= n):
@@ -200,9 +202,7 @@ def rigidity_gram(p: Array, edges: Array) -> Array:
     return (H @ H.T) * inner
 
 
-def regularized_pinv_apply(
-    p: Array, edges: Array, x: Array, damping: float = DEFAULT_PINV_DAMPING
-) -> Array:
+def regularized_pinv_apply(p: Array, edges: Array, x: Array, damping: float = DEFAULT_PINV_DAMPING) -> Array:
     """Damped least-squares R⁺x = Rᵀ (R Rᵀ + λ² I)⁻¹ x, shape (..., n, 3).
 
     At a generic (rigid) framework this equals the Moore-Penrose ``Rᵀ(RRᵀ)⁻¹x`` of eq. 46b up

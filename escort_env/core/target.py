@@ -17,8 +17,14 @@ Array = np.ndarray
 __all__ = ["TargetAutopilot", "desired_velocity"]
 
 
-def desired_velocity(waypoint: Array, waypoint_velocity: Array, waypoint_accel: Array, hov_position: Array,
-                     hov_velocity: Array, k_t: float) -> tuple[Array, Array]:
+def desired_velocity(
+    waypoint: Array,
+    waypoint_velocity: Array,
+    waypoint_accel: Array,
+    hov_position: Array,
+    hov_velocity: Array,
+    k_t: float,
+) -> tuple[Array, Array]:
     """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3)."""
     e_t = waypoint - hov_position
     return waypoint_velocity + k_t * e_t, waypoint_accel + k_t * (waypoint_velocity - hov_velocity)
@@ -39,13 +45,34 @@ class TargetAutopilot:
         else:
             self.phi_hat[np.asarray(mask)] = 0.0
 
-    def act(self, pitch: Array, yaw: Array, body_velocity: Array, hand_position: Array, hand_velocity: Array,
-            hand_length: Array, waypoint: Array, waypoint_velocity: Array, waypoint_accel: Array) -> Array:
+    def act(
+        self,
+        pitch: Array,
+        yaw: Array,
+        body_velocity: Array,
+        hand_position: Array,
+        hand_velocity: Array,
+        hand_length: Array,
+        waypoint: Array,
+        waypoint_velocity: Array,
+        waypoint_accel: Array,
+    ) -> Array:
         """Body input τ̄ (B, 3) of the HOV; all arguments are the HOV's own (B, ...) quantities."""
-        v_d, v_d_dot = desired_velocity(waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, self.gains.k_t)
+        v_d, v_d_dot = desired_velocity(
+            waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, self.gains.k_t
+        )
         tau_bar, self.phi_hat = adaptive_tracking(
-            pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.phi_hat,
-            self.gains.k_a, self.gains.gamma, self.control_dt,
+            pitch,
+            yaw,
+            body_velocity,
+            hand_velocity,
+            hand_length,
+            v_d,
+            v_d_dot,
+            self.phi_hat,
+            self.gains.k_a,
+            self.gains.gamma,
+            self.control_dt,
         )
         g = self.gains
         return pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)

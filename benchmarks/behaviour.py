@@ -1,0 +1,217 @@
+"""Behaviour snapshot: episode metrics of the expert on every front, to hold a refactor to "unchanged".
+
+    python benchmarks/behaviour.py --record benchmarks/results/behaviour_before.json
+    python benchmarks/behaviour.py --compare benchmarks/results/behaviour_before.json
+
+It records
+
+* ``escort-env run`` on every named scenario, seeds 0 and 1 (one batch), nominal and with
+  ``--set disturbances=realistic``; the spiral with ``--full-law``, with ``--gains paper`` and
+  ``apf_vs_sapf`` with ``--policy rg-apf``;
+* the expert acting through ``EscortParallelEnv`` (seeds 0, 1), ``EscortVecEnv`` and the
+  residual ``VecEnv`` with a zero residual (2 scenes, seed 0), on ``spiral`` and
+  ``static_obstacles``, nominal and ``realistic``, over 30 s episodes: every episode metric and
+  every agent's summed reward.
+
+``--compare`` re-runs everything and reports each number that moved by more than 1e-9
+(relative to max(1, |value|)); ``wall_time_s`` is never compared. Exit status 1 if anything
+moved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+SCENARIOS = ("spiral", "seamount", "static_obstacles", "dynamic_obstacles", "apf_vs_sapf", "pool_triangle", "random")
+CONDITIONS = {"nominal": (), "realistic": ("disturbances=realistic",)}
+FRONT_SCENARIOS = ("spiral", "static_obstacles")
+FRONT_CYCLES = 3000
+TOLERANCE = 1e-9
+
+
+# ---------------------------------------------------------------------------- the CLI
+def cli_case(name: str, args: list[str]) -> tuple[str, list[dict]]:
+    from escort_env.cli import main
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "out.json"
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = main(["run", *args, "--episodes", "2", "--quiet", "--json", str(path)])
+        if rc != 0:
+            raise RuntimeError(f"escort-env run {' '.join(args)} failed with {rc}")
+        return name, json.loads(path.read_text())["episodes"]
+
+
+def cli_cases() -> dict[str, list[str]]:
+    cases = {}
+    for scenario in SCENARIOS:
+        for cond, overrides in CONDITIONS.items():
+            extra = ["--set", *overrides] if overrides else []
+            cases[f"run/{scenario}/{cond}"] = ["--scenario", scenario, *extra]
+    cases["run/spiral/full_law"] = ["--scenario", "spiral", "--full-law"]
+    cases["run/spiral/paper_gains"] = ["--scenario", "spiral", "--gains", "paper", "--set", "duration=20"]
+    cases["run/apf_vs_sapf/rg_apf"] = ["--scenario", "apf_vs_sapf", "--policy", "rg-apf"]
+    return cases
+
+
+# ---------------------------------------------------------------------------- the fronts
+def _expert_for(env_like, num_scenes: int):
+    """The expert for a front, wrapped for its acoustic link (``baselines.make_expert``)."""
+    from baselines import make_expert
+
+    return make_expert(env_like.task_spec, num_scenes)
+
+
+def parallel_case(scenario: str, overrides: tuple[str, ...], seed: int) -> dict:
+    from escort_env import escort_v0
+
+    env = escort_v0.parallel_env(scenario=scenario, overrides=list(overrides), max_cycles=FRONT_CYCLES)
+    expert = _expert_for(env, 1)
+    limits = np.array(env.config.sim.actuator_limits)
+    env.reset(seed=seed)
+    expert.reset()
+    returns = {a: 0.0 for a in env.possible_agents}
+    infos = {}
+    while env.agents:
+        tau = np.clip(expert.act(env.expert_input())[0] / limits, -1.0, 1.0)
+        _, rewards, _, _, infos = env.step({a: tau[i] for i, a in enumerate(env.agents)})
+        for a, r in rewards.items():
+            returns[a] += r
+    return {"metrics": infos["escort_0"]["episode_metrics"], "returns": list(returns.values())}
+
+
+def _world_of(venv):
+    return venv.task.world
+
+
+def vec_case(scenario: str, overrides: tuple[str, ...]) -> list[dict]:
+    import escort_env
+
+    venv = escort_env.vector_env(num_scenes=2, scenario=scenario, overrides=list(overrides), max_cycles=FRONT_CYCLES)
+    expert = _expert_for(venv, 2)
+    limits = np.array(venv.task.limits)
+    venv.seed(0)
+    venv.reset()
+    expert.reset()
+    A = venv.agents_per_scene
+    returns = np.zeros((2, A))
+    out: list[dict | None] = [None, None]
+    while any(o is None for o in out):
+        tau = np.clip(expert.act(_world_of(venv).expert_input(expert.control_target)) / limits, -1.0, 1.0)
+        _, rewards, dones, infos = venv.step(tau.reshape(-1, 3))
+        live = np.array([o is None for o in out])
+        returns[live] += rewards.reshape(2, A)[live]
+        done = dones.reshape(2, A)[:, 0]
+        for b in np.flatnonzero(done & live):
+            out[b] = {"metrics": infos[b * A]["episode_metrics"], "returns": returns[b].tolist()}
+        if np.any(done):
+            expert.reset(done)
+    return out
+
+
+def residual_case(scenario: str, overrides: tuple[str, ...]) -> list[dict]:
+    from training.residual import ResidualConfig, ResidualVecEnv
+
+    period = 5
+    venv = ResidualVecEnv(
+        ResidualConfig(
+            num_scenes=2, scenario=scenario, overrides=overrides, decision_period=period, max_cycles=FRONT_CYCLES
+        )
+    )
+    venv.seed(0)
+    venv.reset()
+    A = venv.agents_per_scene
+    returns = np.zeros((2, A))
+    out: list[dict | None] = [None, None]
+    while any(o is None for o in out):
+        _, rewards, dones, infos = venv.step(np.zeros((venv.num_envs, 3)))
+        live = np.array([o is None for o in out])
+        returns[live] += rewards.reshape(2, A)[live]
+        done = dones.reshape(2, A)[:, 0]
+        for b in np.flatnonzero(done & live):
+            out[b] = {"metrics": infos[b * A]["episode_metrics"], "returns": returns[b].tolist()}
+    return out
+
+
+def front_case(kind: str, scenario: str, cond: str) -> tuple[str, object]:
+    overrides = CONDITIONS[cond]
+    if kind == "parallel":
+        value: object = [parallel_case(scenario, overrides, seed) for seed in (0, 1)]
+    elif kind == "vec":
+        value = vec_case(scenario, overrides)
+    else:
+        value = residual_case(scenario, overrides)
+    return f"{kind}/{scenario}/{cond}", value
+
+
+# ---------------------------------------------------------------------------- record / compare
+def snapshot(workers: int) -> dict:
+    jobs = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for name, args in cli_cases().items():
+            jobs.append(pool.submit(cli_case, name, args))
+        for kind in ("parallel", "vec", "residual"):
+            for scenario in FRONT_SCENARIOS:
+                for cond in CONDITIONS:
+                    jobs.append(pool.submit(front_case, kind, scenario, cond))
+        return dict(sorted(job.result() for job in jobs))
+
+
+def differences(before: object, after: object, path: str = "") -> list[str]:
+    """Every leaf that moved by more than ``TOLERANCE`` (relative to max(1, |value|))."""
+    if isinstance(before, dict) and isinstance(after, dict):
+        out = [f"{path}/{k}: missing after" for k in before if k not in after]
+        for k in before:
+            if k in after and k != "wall_time_s":
+                out += differences(before[k], after[k], f"{path}/{k}")
+        return out
+    if isinstance(before, list) and isinstance(after, list):
+        if len(before) != len(after):
+            return [f"{path}: {len(before)} items before, {len(after)} after"]
+        return [d for k, (x, y) in enumerate(zip(before, after)) for d in differences(x, y, f"{path}[{k}]")]
+    if isinstance(before, (int, float)) and isinstance(after, (int, float)) and not isinstance(before, bool):
+        if math.isclose(before, after, rel_tol=0.0, abs_tol=TOLERANCE * max(1.0, abs(before))):
+            return []
+        return [f"{path}: {before!r} -> {after!r}"]
+    return [] if before == after else [f"{path}: {before!r} -> {after!r}"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--record", help="write the snapshot here")
+    group.add_argument("--compare", help="compare against this snapshot")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    now = snapshot(args.workers)
+    if args.record:
+        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.record).write_text(json.dumps(now, indent=1))
+        print(f"wrote {len(now)} cases to {args.record}")
+        return 0
+    before = json.loads(Path(args.compare).read_text())
+    moved = differences(before, now)
+    changed_cases = sorted(
+        {m.split("/")[1] + "/" + m.split("/")[2] + "/" + m.split("/")[3].split(":")[0] for m in moved}
+    )
+    for m in moved:
+        print(m)
+    print(
+        f"{len(now)} cases, {len(moved)} numbers moved by more than {TOLERANCE:g}"
+        + (f" in {', '.join(changed_cases)}" if moved else "")
+    )
+    return 1 if moved else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""The task's rules, defined once: edge errors, tracking error, goal reached, HOV escorted.
+
+Every consumer — the environments' rewards and terminations, the episode metrics, the figures,
+the evaluation scripts — calls these, so that a rule changes in one place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .formation import target_inside_hull
+
+Array = np.ndarray
+
+__all__ = [
+    "HULL_MIN_ESCORTS",
+    "edge_deviation",
+    "edge_errors",
+    "tracking_error",
+    "goal_reached",
+    "hull_applies",
+    "hov_escorted",
+]
+
+#: Fewest escorts whose convex hull can enclose the HOV in 3D (a tetrahedron).
+HULL_MIN_ESCORTS = 4
+
+
+def edge_deviation(hand_position: Array, distance: Array, edges: Array) -> Array:
+    """Signed ‖p_i − p_j‖ − d_ij of every edge, (..., l) [m], for (..., n, 3) positions and
+    (..., l) desired distances; positive where the pair is too far apart."""
+    e = np.asarray(edges)
+    gap = hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :]
+    return np.linalg.norm(gap, axis=-1) - distance
+
+
+def edge_errors(hand_position: Array, distance: Array, edges: Array) -> Array:
+    """|‖p_i − p_j‖ − d_ij| of every edge, (..., l) [m]."""
+    return np.abs(edge_deviation(hand_position, distance, edges))
+
+
+def tracking_error(waypoint: Array, hov_position: Array) -> Array:
+    """‖p_t − p_n‖, the HOV's distance from its waypoint, (...) [m] for (..., 3) inputs."""
+    return np.linalg.norm(waypoint - hov_position, axis=-1)
+
+
+def goal_reached(hov_position: Array, goal: Array | None, tolerance: float) -> Array:
+    """Whether the HOV is within ``tolerance`` [m] of the goal, (...) bool; all False without a
+    goal (``goal`` None: a route that has none, such as the spiral)."""
+    if goal is None:
+        return np.zeros(np.shape(hov_position)[:-1], dtype=bool)
+    return np.linalg.norm(hov_position - goal, axis=-1) <= tolerance
+
+
+def hull_applies(num_vehicles: int) -> bool:
+    """Whether n vehicles (the HOV last) have enough escorts for the escort rule to mean anything."""
+    return num_vehicles - 1 >= HULL_MIN_ESCORTS
+
+
+def hov_escorted(hand_position: Array) -> Array | None:
+    """Whether the HOV (the last vehicle) lies strictly inside the escorts' convex hull,
+    (...) bool for (..., n, 3) positions; None where the rule does not apply (too few escorts)."""
+    n = hand_position.shape[-2]
+    if not hull_applies(n):
+        return None
+    return target_inside_hull(hand_position[..., : n - 1, :], hand_position[..., n - 1, :])

@@ -1,0 +1,226 @@
+"""``World``: the plant of B scenes of one scenario, defined by the scenario alone.
+
+A world is the simulator (``core.Sim``), the guidance (route, planner, formation scaling), the
+HOV's own autopilot, the sensors and the acoustic link, all configured from the ``Scenario``.
+It holds no policy: whoever drives the escorts reads ``expert_input`` (or the task's
+observations) and hands τ̄ to ``advance``. One sensor reading and one acoustic exchange happen
+per control tick, shared by every consumer, so that a policy and the observations see the same
+noisy numbers.
+
+Seeding: ``reset(seed=s)`` seeds scene b with s + b (or one seed per scene from a sequence): its
+vehicles, its disturbances and, in a scenario with a random obstacle field, its obstacles;
+``reset()`` without a seed draws every next episode from each scene's own generator.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from .core.disturbances import AcousticChannel
+from .core.dynamics import VehicleParams
+from .core.guidance import ExpertInput, Guidance, GuidanceOutput
+from .core.messages import Received, ReceiverViews, compose_messages, receiver_views
+from .core.obstacles import Obstacle
+from .core.sim import Sim
+from .core.target import TargetAutopilot, desired_velocity
+
+if TYPE_CHECKING:
+    from .scenarios import Scenario
+
+Array = np.ndarray
+
+__all__ = ["World"]
+
+
+class World:
+    """B scenes of ``scenario`` (module docstring). The HOV is the last vehicle of each scene."""
+
+    def __init__(self, scenario: "Scenario", num_scenes: int) -> None:
+        if isinstance(num_scenes, bool) or not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
+            raise ValueError(f"num_scenes must be an integer >= 1, got {num_scenes!r}")
+        self.scenario = scenario
+        self.config = cfg = scenario.with_config()
+        self.formation = cfg.build_formation()
+        self.num_scenes = B = int(num_scenes)
+        self.hov = self.formation.target_index
+        self._obstacles: list[list[Obstacle]] = [list(o) for o in scenario.obstacles_for(list(range(B)))]
+        self.sim = sim = Sim(B, cfg.initial_conditions(), cfg.sim, cfg.vehicle, self._obstacles)
+        dt = cfg.sim.control_dt
+        self.guidance = Guidance(
+            self.formation, scenario.route, scenario.planner, scenario.reconfig, B, dt, cfg.sim.collision_radius
+        )
+        self.autopilot = TargetAutopilot(scenario.autopilot, B, dt)
+        self.disturbances = d = scenario.disturbances
+        self.channel = AcousticChannel(d.acoustic) if d.acoustic.active else None
+        #: whether ``expert_input`` extrapolates held messages to now (p + age · ṗ)
+        self.extrapolate = True
+        sim.set_current_field(d.current)
+        sim.set_actuator_lag(d.actuator_lag)
+        self._nominal_vehicles = [self._vehicle_params(i) for i in range(sim.num_vehicles)]
+        #: the sensors' reading of (hand position, hand velocity) this control tick, each (B, n, 3)
+        self.measured: tuple[Array, Array] | None = None
+        #: what every receiver holds after the acoustic channel this tick (None without a link)
+        self.received: Received | None = None
+        self.guide: GuidanceOutput | None = None
+        self._hov_velocity: Array | None = None
+        self._hov_accel: Array | None = None
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim.params.control_dt
+
+    def _vehicle_params(self, i: int) -> VehicleParams:
+        sim = self.sim
+        return VehicleParams(
+            mass=sim.inertia_diag[0, i, 0],
+            inertia_pitch=sim.inertia_diag[0, i, 1],
+            inertia_yaw=sim.inertia_diag[0, i, 2],
+            damping=sim.damping[0, i],
+            hand_length=sim.hand_length[0, i],
+        )
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | Sequence[int | None] | None = None, mask: Array | None = None) -> None:
+        """Start new episodes in the scenes of the boolean ``mask`` (B,) (all by default), seeded
+        as the module docstring says; draw each scene's model mismatch and random obstacle field."""
+        B = self.num_scenes
+        rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        seeds = self._scene_seeds(seed, np.flatnonzero(rows))
+        if self.scenario.random_field is not None:
+            for b, s in seeds.items():
+                field_seed = s if s is not None else int(self.sim.rng(b).integers(2**31))
+                self._obstacles[b] = list(self.scenario.obstacles_for([field_seed])[0])
+            self.sim.set_obstacles(self._obstacles)
+        if all(s is not None for s in seeds.values()):
+            full = [0] * B
+            for b, s in seeds.items():
+                full[b] = s
+            self.sim.reset(seed=full, mask=None if mask is None else rows)
+        else:
+            self.sim.reset(seed=None, mask=None if mask is None else rows)
+        mismatch = self.disturbances.mismatch
+        if mismatch.active:
+            for b in np.flatnonzero(rows):
+                one = np.zeros(B, dtype=bool)
+                one[b] = True
+                drawn = [mismatch.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
+                self.sim.set_vehicle_params(drawn, one)
+        self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
+        self.autopilot.reset(None if mask is None else rows)
+        # NaN: not measured yet in that scene (the HOV's IMU needs one period)
+        if self._hov_velocity is None or mask is None:
+            self._hov_velocity = np.full((B, 3), np.nan)
+            self._hov_accel = np.full((B, 3), np.nan)
+        self._hov_velocity[rows] = np.nan
+        self._hov_accel[rows] = np.nan
+        if self.channel is not None:
+            self.channel.reset(None if mask is None else rows)
+        self._sense()
+
+    def _scene_seeds(self, seed: int | Sequence[int | None] | None, rows: Array) -> dict[int, int | None]:
+        """Scene → seed for the scenes being reset (None: draw from the scene's generator)."""
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return {int(b): int(seed) + int(b) for b in rows}
+        if seed is None:
+            return {int(b): None for b in rows}
+        every = list(seed)
+        if len(every) != self.num_scenes:
+            raise ValueError(f"seed must be an int or a sequence of {self.num_scenes} ints, got {len(every)}")
+        return {int(b): None if every[b] is None else int(every[b]) for b in rows}
+
+    # ------------------------------------------------------------------ sensing
+    def _sense(self) -> None:
+        sim = self.sim
+        rngs = [sim.rng(b) for b in range(sim.num_scenes)]
+        self.measured = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, rngs)
+        self.received = None
+        if self.channel is not None:
+            position, velocity = self.measured
+            e_t, v_d = self.broadcast()
+            message = compose_messages(position, velocity, self.hov, e_t, v_d)
+            self.received = self.channel.transmit(message, [sim.rng(b) for b in range(sim.num_scenes)])
+
+    def broadcast(self) -> tuple[Array, Array]:
+        """The HOV's broadcast: tracking error e_t = p_t − p_n and desired velocity v_d (eq. 46c), (B, 3) each."""
+        sim, g, hov = self.sim, self.guide, self.hov
+        p, p_dot = sim.hand_position[:, hov], sim.hand_velocity[:, hov]
+        v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, self.autopilot.gains.k_t)
+        return g.waypoint - p, v_d
+
+    def measured_input(self) -> ExpertInput:
+        """This tick's measurements of every vehicle, as if they were all in one place: what a
+        centralised law would see without the acoustic link (a privileged teacher's input)."""
+        s, g = self.sim.state, self.guide
+        position, velocity = self.measured
+        return ExpertInput(
+            pitch=s.pitch,
+            yaw=s.yaw,
+            body_velocity=s.body_velocity,
+            hand_position=position,
+            hand_velocity=velocity,
+            hand_length=self.sim.hand_length,
+            waypoint=g.waypoint,
+            waypoint_velocity=g.waypoint_velocity,
+            waypoint_accel=g.waypoint_accel,
+            distance=g.distance,
+            distance_rate=g.distance_rate,
+            dv_rate=g.dv_rate,
+            target_accel=None if np.all(np.isnan(self._hov_accel)) else self._hov_accel,
+        )
+
+    def receivers(self, control_target: bool) -> int:
+        """How many vehicles run a controller: the escorts, or all n with the HOV."""
+        n = self.sim.num_vehicles
+        return n if control_target else n - 1
+
+    def expert_input(self, control_target: bool = False) -> ExpertInput | ReceiverViews:
+        """What a formation controller sees this tick: ``measured_input``, or behind an acoustic
+        link every controlled vehicle's own delayed view (``core.messages.ReceiverViews``; run the
+        controller through ``policy.PerReceiverPolicy``)."""
+        fresh = self.measured_input()
+        if self.received is None:
+            return fresh
+        return receiver_views(
+            fresh, self.received, self.receivers(control_target), self.hov, self.control_dt, self.extrapolate
+        )
+
+    # ------------------------------------------------------------------ step
+    def advance(self, tau_controlled: Array, control_target: bool = False) -> None:
+        """One control period with τ̄ (B, m, 3) for the escorts (m = n − 1) or, with
+        ``control_target``, all n vehicles; otherwise the HOV follows its autopilot. Then the
+        guidance advances, the HOV's acceleration is measured and the next reading is taken."""
+        sim, hov = self.sim, self.hov
+        tau = np.zeros((sim.num_scenes, sim.num_vehicles, 3))
+        if control_target:
+            tau[:] = tau_controlled
+        else:
+            tau[:, :hov] = tau_controlled
+            s, g = sim.state, self.guide
+            tau[:, hov] = self.autopilot.act(
+                s.pitch[:, hov],
+                s.yaw[:, hov],
+                s.body_velocity[:, hov],
+                sim.hand_position[:, hov],
+                sim.hand_velocity[:, hov],
+                sim.hand_length[:, hov],
+                g.waypoint,
+                g.waypoint_velocity,
+                g.waypoint_accel,
+            )
+        time = sim.state.time
+        sim.step(tau)
+        self.guide = self.guidance.step(time, sim.obstacles)
+        # The HOV's acceleration over the last period, as its IMU would report it.
+        velocity = sim.hand_velocity[:, hov]
+        self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
+        self._hov_velocity = velocity
+        self._sense()
+
+    # ------------------------------------------------------------------ task views
+    @property
+    def goal(self) -> Array | None:
+        """The route's goal (3,) [m], or None for a route without one."""
+        route = self.scenario.route
+        return np.array(route.goal) if route.has_goal else None

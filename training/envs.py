@@ -1,0 +1,67 @@
+"""The training and evaluation ``VecEnv`` of a run: residual on the expert, or from scratch.
+
+Both are built from one ``escort_env.spec.EscortSpec`` (scenario, overrides, episode length,
+reward, termination), so a training run and its evaluation differ only where they say so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from escort_env.core.reward import RewardWeights
+from escort_env.spec import EscortSpec
+from escort_env.vector import EscortVecEnv
+
+from .residual import ResidualConfig, ResidualVecEnv
+
+__all__ = ["MODES", "make_venv"]
+
+MODES = ("residual", "scratch")
+
+
+def make_venv(
+    mode: str,
+    scenario: str,
+    overrides: Sequence[str],
+    num_scenes: int,
+    seconds: float,
+    decision_period: int = 5,
+    residual_scale: float = 0.2,
+    evaluation: bool = False,
+    record_metrics: bool | None = None,
+    reward: dict | None = None,
+    max_edge_error: float = 20.0,
+    terminate_on_contact: bool = True,
+):
+    """The training (or evaluation) ``VecEnv``. Evaluation episodes are fixed-length: a contact is
+    counted and the episode goes on, the formation is never declared lost, and the rewards are
+    the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's)."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    options: dict[str, Any]
+    if evaluation:
+        options = {"max_edge_error": float("inf"), "terminate_on_contact": False}
+    else:
+        options = {
+            "max_edge_error": float(max_edge_error),
+            "reward_weights": RewardWeights(**(reward or {})),
+            "terminate_on_contact": bool(terminate_on_contact),
+        }
+    probe = EscortSpec.make(scenario, list(overrides))
+    cycles = max(1, round(seconds / probe.control_dt))
+    spec = probe.replace(max_cycles=cycles, **options)
+    metrics = evaluation if record_metrics is None else record_metrics
+    if mode == "residual":
+        config = ResidualConfig(
+            num_scenes=num_scenes,
+            scenario=scenario,
+            overrides=tuple(overrides),
+            decision_period=decision_period,
+            residual_scale=residual_scale,
+            max_cycles=cycles,
+            record_metrics=metrics,
+            extra=options,
+        )
+        return ResidualVecEnv(config, spec=spec)
+    return EscortVecEnv(num_scenes, record_metrics=metrics, spec=spec)
