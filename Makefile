@@ -7,7 +7,10 @@ BIN    := $(VENV)/bin
 TORCH  := torch==2.13.0
 PIP    := $(BIN)/python -m pip --disable-pip-version-check -q
 
-.PHONY: demo test lint format bench clean
+# What `make install` puts in .venv: everything the README uses but the benchmark's peers.
+EXTRAS := render,train,test
+
+.PHONY: install demo test lint format bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +23,10 @@ $(VENV)/.installed-%: pyproject.toml $(VENV)/.torch
 	$(PIP) install -e ".[$*]"
 	touch $@
 
-demo: $(VENV)/.installed-render
+install: $(VENV)/.installed-$(EXTRAS)
+	@echo "installed into $(VENV); activate it with:  . $(VENV)/bin/activate  (then: escort-env --help)"
+
+demo: install
 	$(BIN)/escort-env demo
 
 # Style first (ruff, settings in pyproject.toml), then the suite on every core (pytest-xdist),
@@ -28,11 +34,11 @@ demo: $(VENV)/.installed-render
 test: lint
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
 
-lint: $(VENV)/.installed-test,render,train
+lint: install
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
 
-format: $(VENV)/.installed-test,render,train
+format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 

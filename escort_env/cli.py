@@ -204,7 +204,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(f"{key:<24} {_cell(a):>10} {_cell(b):>10} {'':>10} {'':>10}")
     print(
         "episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
-        "1 ms RK4 physics, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values"
+        "exact integrator, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values"
     )
     if args.json:
         Path(args.json).write_text(
@@ -243,8 +243,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _training_arguments(module: str):
     try:
-        import importlib
-
         return importlib.import_module(module).add_arguments
     except ImportError as err:  # the train extra is missing
 
@@ -258,67 +256,84 @@ def _training_arguments(module: str):
         return missing
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _scenario_arguments(parser: argparse.ArgumentParser, default: str | None) -> None:
+    """The options that say which world to run: shared by ``run`` and ``compare``."""
+    parser.add_argument("--scenario", default=default, help="a named scenario (see `escort-env scenarios`)")
+    parser.add_argument("--scenario-file", default=None, help="a scenario as YAML/JSON (instead of --scenario)")
+    parser.add_argument(
+        "--gains", default="default", help="the expert's gain preset: default (10 ms control) or paper (1-5 ms)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the (first) episode's seed")
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario overrides, e.g. duration=60 sim.control_dt=0.005 disturbances=realistic autopilot=paper",
+    )
+    parser.add_argument("--json", default=None, help="write the metrics as JSON here")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; ``train``'s and ``evaluate``'s options (which import torch and SB3, seconds of
+    start-up) are added only when ``command`` is one of them or None (the full parser)."""
     parser = argparse.ArgumentParser(
         prog="escort-env", description="Cooperative underwater escort environment (RG-SAPF)."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="spiral + RG-SAPF expert: metrics, 3D figure, the paper's plots, a GIF")
-    demo.add_argument("--seed", type=int, default=0)
+    explained = {"formatter_class": argparse.ArgumentDefaultsHelpFormatter}  # every option shows its default
+    demo = sub.add_parser(
+        "demo", help="spiral + RG-SAPF expert: metrics, 3D figure, the paper's plots, a GIF", **explained
+    )
+    demo.add_argument("--seed", type=int, default=0, help="the episode's seed")
     demo.add_argument("--duration", type=float, default=200.0, help="simulated seconds")
     demo.add_argument("--out", default="out/demo", help="folder for the figures")
     demo.add_argument("--no-gif", action="store_true", help="skip the animation")
     demo.set_defaults(func=_cmd_demo)
     sub.add_parser("scenarios", help="list the named scenarios").set_defaults(func=_cmd_scenarios)
-    run = sub.add_parser("run", help="run a scenario with a policy and report the episode metrics")
-    run.add_argument("--scenario", default=None, help="a named scenario (see `escort-env scenarios`)")
-    run.add_argument("--scenario-file", default=None, help="a scenario as YAML/JSON")
+    run = sub.add_parser("run", help="run a scenario with a policy and report the episode metrics", **explained)
+    _scenario_arguments(run, None)
     run.add_argument("--policy", default="rg-sapf", help=f"one of {', '.join(POLICIES)}")
-    run.add_argument("--gains", default="default", help="gain preset: default (10 ms) or paper (1-5 ms control)")
-    run.add_argument("--seed", type=int, default=0)
     run.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed..seed+N-1), run as one batch")
-    run.add_argument(
-        "--set",
-        nargs="*",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides, e.g. sim.control_dt=0.002; duration=60",
-    )
     run.add_argument(
         "--full-law", action="store_true", help="the expert drives the HOV too (the paper's law over all n)"
     )
-    run.add_argument("--json", default=None, help="write the metrics as JSON here")
     run.add_argument("--out", default=None, help="write figures of the first seed here")
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
-    compare = sub.add_parser("compare", help="RG-APF against RG-SAPF on one scenario, beside the paper's §5.6 table")
-    compare.add_argument("--scenario", default="apf_vs_sapf")
-    compare.add_argument("--scenario-file", default=None)
-    compare.add_argument("--gains", default="default")
-    compare.add_argument("--seed", type=int, default=0)
-    compare.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
-    compare.add_argument("--json", default=None)
-    compare.add_argument("--quiet", action="store_true")
+    compare = sub.add_parser(
+        "compare", help="RG-APF against RG-SAPF on one scenario, beside the paper's §5.6 table", **explained
+    )
+    _scenario_arguments(compare, "apf_vs_sapf")
     compare.set_defaults(func=_cmd_compare)
-    bench = sub.add_parser("bench", help="measure throughput: core, expert, VecEnv, and MPE2/VMAS when installed")
+    bench = sub.add_parser(
+        "bench", help="measure throughput: core, expert, VecEnv, and MPE2/VMAS when installed", **explained
+    )
     bench.add_argument("--scenes", type=int, nargs="+", default=[1, 16, 256, 1024, 4096], help="batch sizes B")
     bench.add_argument("--min-time", type=float, default=1.0, help="seconds timed per measurement")
     bench.add_argument("--no-peers", action="store_true", help="skip MPE2 and VMAS")
     bench.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
     bench.add_argument("--json", default=None, help="write the report as JSON here")
     bench.set_defaults(func=_cmd_bench)
+    # train's options carry their defaults in their help already (from TrainConfig's docstring)
     train = sub.add_parser("train", help="train a residual (or from-scratch) policy with SB3 PPO/SAC")
     train.set_defaults(func=_cmd_train)
-    _training_arguments("training.train")(train)
-    evaluate = sub.add_parser("evaluate", help="expert vs residual vs from-scratch on held-out seeds: table + plots")
+    if command in (None, "train"):
+        _training_arguments("training.train")(train)
+    evaluate = sub.add_parser(
+        "evaluate", help="expert vs residual vs from-scratch on held-out seeds: table + plots", **explained
+    )
     evaluate.set_defaults(func=_cmd_evaluate)
-    _training_arguments("training.evaluate")(evaluate)
+    if command in (None, "evaluate"):
+        _training_arguments("training.evaluate")(evaluate)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = next((w for w in words if not w.startswith("-")), "")  # "" for a bare --help
+    parser = build_parser(command)
+    args = parser.parse_args(words)
     try:
         return int(args.func(args))
     except ValueError as err:

@@ -6,7 +6,13 @@ unit. An unknown key anywhere is a ``ValueError`` that names the key and the val
 
     >>> cfg = make_config(sim={"control_dt": 0.002, "substeps": 2})
     >>> cfg = with_overrides(cfg, ["formation.scale=0.8", "vehicle.mass=12"])
-    >>> cfg = load_config("my_scene.yaml")   # same schema, nested mappings
+    >>> cfg.sim.control_dt, cfg.vehicle.mass
+    (0.002, 12)
+    >>> import os, tempfile
+    >>> path = os.path.join(tempfile.mkdtemp(), "scene.yaml")
+    >>> save_config(cfg, path)               # YAML or JSON, by the suffix
+    >>> load_config(path) == cfg             # the same schema, nested mappings
+    True
 
 The core parameter classes (``VehicleParams``, ``SimParams``) live in ``escort_env.core`` so
 that the core imports nothing else of the project; this module composes them.

@@ -85,38 +85,69 @@ def plot_trajectories(
     return path
 
 
+def _time_axis(ax, t: Array) -> None:
+    """Seconds on a symmetric-log axis, linear over the first 10 s: the transient (formation
+    convergence) and the whole episode on one axis."""
+    end = float(t[-1]) if t.size else 1.0
+    if end > 20.0:
+        ax.set_xscale("symlog", linthresh=10.0, linscale=1.0)
+        ticks = [x for x in (0, 2, 4, 6, 8, 10, 20, 50, 100, 200, 500, 1000, 2000) if x <= end]
+        ax.set_xticks(ticks, [str(x) for x in ticks])
+    ax.set_xlim(0.0, end)
+    ax.set_xlabel("t [s] (linear to 10 s, logarithmic beyond)" if t.size and t[-1] > 20.0 else "t [s]")
+
+
 def plot_performance(arrays: dict[str, Array], edges: Array, path: str | Path, scene: int = 0, title: str = "") -> Path:
-    """The paper's Fig. 6: (a) e_ij(t), (b) τ̄_i(t), (c) e_t(t), (d) ϕ̂ of the HOV (if recorded)."""
+    """The paper's Fig. 6: (a) e_ij(t), (b) τ̄_i(t), (c) e_t(t), (d) ϕ̂ of the last controlled
+    vehicle (if recorded), each with its units and a legend."""
     plt = _pyplot()
     t = arrays["time"][:, scene]
     p = arrays["hand_position"][:, scene]
     err = edge_deviation(p, arrays["distance"][:, scene], edges)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
     try:
         ax = axes[0, 0]
         ax.plot(t, err, lw=0.7)
-        ax.axhline(0.1, color="k", ls=":", lw=0.8)
+        ax.axhline(0.1, color="k", ls=":", lw=0.8, label="±0.1 m (converged)")
         ax.axhline(-0.1, color="k", ls=":", lw=0.8)
         ax.set_ylim(max(err.min(), -2.0), min(err.max(), 2.0))
-        ax.set_title("(a) edge errors $e_{ij}$ [m]")
+        ax.set_ylabel(r"$\|p_i - p_j\| - d_{ij}$ [m]")
+        ax.set_title(f"(a) edge errors $e_{{ij}}$, {err.shape[1]} edges")
+        ax.legend(loc="upper right", fontsize=8)
         ax = axes[0, 1]
         tau = arrays["applied_input"][:, scene]
-        for c, ls in enumerate(("-", "--", ":")):  # surge, pitch, yaw
-            ax.plot(t, tau[:, :, c], ls=ls, lw=0.6)
-        ax.set_title(r"(b) control inputs $\bar\tau_i$ (surge —, pitch --, yaw ··)")
+        ax.plot(t, tau[:, :, 0], lw=0.6, color="tab:blue")
+        ax.set_ylabel("surge force [N]", color="tab:blue")
+        torque = ax.twinx()
+        torque.plot(t, tau[:, :, 1], lw=0.6, ls="--", color="tab:orange")
+        torque.plot(t, tau[:, :, 2], lw=0.6, ls=":", color="tab:green")
+        torque.set_ylabel("torque [N·m]")
+        handles = [
+            plt.Line2D([], [], color="tab:blue", label="surge [N] (left)"),
+            plt.Line2D([], [], color="tab:orange", ls="--", label="pitch [N·m] (right)"),
+            plt.Line2D([], [], color="tab:green", ls=":", label="yaw [N·m] (right)"),
+        ]
+        ax.legend(handles=handles, loc="upper right", fontsize=8)
+        ax.set_title(r"(b) applied inputs $\bar\tau_i$, every vehicle")
         ax = axes[1, 0]
-        ax.plot(t, tracking_error(arrays["waypoint"][:, scene], p[:, -1]), color="tab:red")
-        ax.set_title(r"(c) HOV tracking error $\|e_t\|$ [m]")
-        ax.set_xlabel("t [s]")
+        ax.plot(t, tracking_error(arrays["waypoint"][:, scene], p[:, -1]), color="tab:red", label=r"$\|e_t\|$")
+        ax.set_ylabel("distance to the waypoint [m]")
+        ax.set_title(r"(c) HOV tracking error $\|e_t\| = \|p_t - p_n\|$")
+        ax.legend(loc="upper right", fontsize=8)
         ax = axes[1, 1]
         if "phi_hat" in arrays:
-            ax.plot(t, arrays["phi_hat"][:, scene, -1], lw=0.8)
+            phi = arrays["phi_hat"][:, scene, -1]
+            for k in range(phi.shape[-1]):
+                ax.plot(t, phi[:, k], lw=0.8, label=rf"$\hat\phi_{{{k + 1}}}$")
+            ax.set_ylabel("estimate [units of each ϕ entry]")
             ax.set_title(r"(d) parameter estimates $\hat\phi$ of the last controlled vehicle")
+            ax.legend(loc="upper left", fontsize=7, ncol=4)
         else:
             ax.set_axis_off()
-        ax.set_xlabel("t [s]")
         for a in axes.ravel():
-            a.grid(alpha=0.3)
+            if a.axison:
+                _time_axis(a, t)
+                a.grid(alpha=0.3)
         if title:
             fig.suptitle(title)
         fig.tight_layout()
@@ -161,7 +192,10 @@ def animate(
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[1], hi[1])
             ax.set_zlim(lo[2], hi[2])
-            ax.set_title(f"t = {times[k]:.1f} s")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.set_zlabel("z [m]")
+            ax.set_title(f"t = {times[k]:.1f} s — HOV (red, its path) and escorts (blue, rigid graph)", fontsize=9)
             return []
 
         anim = FuncAnimation(fig, draw, frames=idx, blit=False)

@@ -15,7 +15,9 @@ scene's own generator). The episode metrics (DESIGN.md keys) are in
 
     >>> import escort_env
     >>> venv = escort_env.vector_env(num_scenes=16, scenario="spiral")
-    >>> venv.seed(0); obs = venv.reset()        # (16 · 8, size)
+    >>> seeds = venv.seed(0)                    # scene b gets 0 + b
+    >>> venv.reset().shape                      # one row per (scene, escort)
+    (128, 120)
 """
 
 from __future__ import annotations

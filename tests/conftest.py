@@ -1,6 +1,10 @@
 import numpy as np
 import pytest
 
+# imported only by test_readme's subprocesses: it shrinks budgets process-wide (--doctest-modules
+# would import it into the test process itself)
+collect_ignore = ["readme_budget.py"]
+
 
 @pytest.fixture
 def rng():

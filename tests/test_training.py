@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 TINY = (
     "--num-scenes 2 --episode-seconds 2 --n-steps 16 --batch-size 128 --n-epochs 1 --eval-every 512 "
-    "--eval-seeds 50 51 --eval-seconds 0.5 --checkpoint-every 256 --no-progress-bar --torch-threads 1"
+    "--eval-seeds 50 51 --eval-seconds 3 --checkpoint-every 256 --no-progress-bar --torch-threads 1"
 ).split()
 
 
@@ -30,6 +30,15 @@ def tiny(tmp_path: Path, name: str, **changes) -> TrainConfig:
     """A run of a few hundred timesteps, no evaluation, into ``tmp_path / name``."""
     base = {"num_scenes": 1, "episode_seconds": 1.0, "eval_every": 0, "progress_bar": False}
     return TrainConfig(**{**base, **changes, "out": str(tmp_path / name)})
+
+
+def strict_json(path: Path):
+    """``path`` parsed by a JSON reader that rejects NaN and infinities (not JSON)."""
+
+    def reject(token: str):
+        raise ValueError(f"{path}: {token} is not valid JSON")
+
+    return json.loads(path.read_text(), parse_constant=reject)
 
 
 def _cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
@@ -74,6 +83,12 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
         timeout=120,
     )
     assert done.returncode == 0, done.stdout + done.stderr
+    assert f"resuming {out} from step {step:,}" in done.stdout and "eval @ " in done.stdout
+    # 3 s evaluation episodes end inside the 5 s settling window: no formation RMSE, and no NaN
+    for name in ("config.json", "expert_baseline.json", "final/state.json"):
+        strict_json(out / name)
+    assert strict_json(out / "expert_baseline.json")["formation_rmse_m"] is None
+    assert "nan" not in (out / "evaluations.csv").read_text().lower()
     resumed = sorted((out / "logs").glob("progress_resume*.csv"))
     assert resumed, "the resumed run logs beside the first"
     first = resumed[0].read_text().splitlines()
@@ -103,7 +118,7 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
         "--episodes",
         "2",
         "--seconds",
-        "6",
+        "3",
         "--seed",
         "900",
         "--out",
@@ -116,8 +131,10 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     assert "| spiral | none | expert |" in table and "| spiral | none | residual |" in table
     for name in ("results.json", "error_vs_time_spiral_none.png", "learning_curves.png"):
         assert (report / name).is_file(), name
-    episodes = json.loads((report / "results.json").read_text())["results"]["spiral"]["none"]["expert"]["episodes"]
-    assert [e["formation_held_s"] for e in episodes] == [pytest.approx(6.0)] * 2  # nominal: never lost
+    episodes = strict_json(report / "results.json")["results"]["spiral"]["none"]["expert"]["episodes"]
+    assert [e["formation_held_s"] for e in episodes] == [pytest.approx(3.0)] * 2  # nominal: never lost
+    assert all(e["formation_rmse_m"] is None for e in episodes)  # inside the settling window
+    assert "| - |" in table or "| - " in table
 
 
 def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
@@ -191,6 +208,14 @@ def test_configuration_errors_are_clear(tmp_path):
     from escort_env.cli import main
 
     assert main(["train", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    run = tmp_path / "a_run"  # a run folder instead of its policy: refused before any episode, with the way out
+    (run / "final").mkdir(parents=True)
+    (run / "final" / "model.zip").write_text("")
+    (run / "final" / "state.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"run folder, pass one of .*a_run/final"):
+        ev.evaluate(run, None, ["spiral"], ["none"], 0, 1, 1.0, progress=False)
+    with pytest.raises(ValueError, match="does not exist"):
+        ev.evaluate(tmp_path / "nowhere", None, ["spiral"], ["none"], 0, 1, 1.0, progress=False)
 
 
 def test_confidence_interval_and_table():
@@ -214,7 +239,7 @@ def test_the_shipped_policies_load_offline():
     for name, folder in ev.SHIPPED.items():
         assert (folder / "model.zip").is_file(), f"shipped {name} policy missing: {folder}"
         config = ev._policy_config(folder)
-        from training.train import make_venv
+        from training.envs import make_venv
 
         venv = make_venv(
             config["mode"], "spiral", (), 1, 0.1, config["decision_period"], config["residual_scale"], evaluation=True

@@ -30,7 +30,7 @@ import numpy as np
 from escort_env.core.predicates import edge_errors
 
 from .envs import make_venv
-from .runs import load_policy, read_evaluations
+from .runs import check_policy_folder, load_policy, read_evaluations
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
 
@@ -133,12 +133,19 @@ def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
     return _summary(run_episodes(venv, act))
 
 
+def _mean(values: Sequence[float | None]) -> float | None:
+    """The mean of the values that apply; None where none does (e.g. a formation RMSE of an
+    episode shorter than the settling window), never NaN."""
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
+
+
 def _summary(out: dict) -> dict:
-    """Mean return and the mean of each metric over the scenes of ``run_episodes``' result."""
-    summary = {"mean_return": float(np.mean(out["returns"]))}
+    """Mean return and the mean of each metric over the scenes of ``run_episodes``' result
+    (None for a metric that applies to none of them)."""
+    summary: dict = {"mean_return": float(np.mean(out["returns"]))}
     for k in METRICS:
-        values = [x[k] for x in out["metrics"] if x[k] is not None]
-        summary[k] = float(np.mean(values)) if values else float("nan")
+        summary[k] = _mean([x[k] for x in out["metrics"]])
     return summary
 
 
@@ -182,7 +189,7 @@ def evaluate(
     policies: list[tuple[str, Path | None, dict]] = [("expert", None, {})]
     for name, folder in (("residual", residual), ("scratch", scratch)):
         if folder is not None:
-            folder = Path(folder)
+            folder = check_policy_folder(folder)  # before any episode runs
             policies.append((name, folder, _policy_config(folder)))
     jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
     results: dict = {}
@@ -229,7 +236,8 @@ def _fmt(mean: float, low: float, high: float) -> str:
 def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> str:
     """The comparison as a markdown table: mean [95 % CI] over the seeds."""
     lines = [
-        f"Held-out seeds {seed}..{seed + episodes - 1}, {seconds:g} s episodes; mean [95 % bootstrap CI].",
+        f"Held-out seeds {seed}..{seed + episodes - 1}, {seconds:g} s episodes; mean [95 % bootstrap CI]; "
+        "-: does not apply (a formation RMSE needs episodes longer than the 5 s settling window).",
         "",
         "| scenario | disturbances | policy | " + " | ".join(HEADERS) + " |",
         "|---|---|---|" + "---:|" * len(HEADERS),
@@ -257,11 +265,11 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
                     continue
                 cells = []
                 for k in ("formation_rmse_m", "tracking_rmse_m"):
-                    a, b = np.mean([e[k] for e in r["episodes"]]), np.mean([e[k] for e in ref])
-                    cells.append(f"{100 * (a - b) / b:+.1f} %" if b > 0 else "-")
+                    a, b = _mean([e[k] for e in r["episodes"]]), _mean([e[k] for e in ref])
+                    cells.append(f"{100 * (a - b) / b:+.1f} %" if a is not None and b is not None and b > 0 else "-")
                 dc = sum(e["collisions"] for e in r["episodes"]) - sum(e["collisions"] for e in ref)
-                held = [e.get("formation_held_s") for e in r["episodes"]], [e.get("formation_held_s") for e in ref]
-                dh = f"{np.mean(held[0]) - np.mean(held[1]):+.1f} s" if None not in held[0] + held[1] else "-"
+                a, b = (_mean([e.get("formation_held_s") for e in x]) for x in (r["episodes"], ref))
+                dh = f"{a - b:+.1f} s" if a is not None and b is not None else "-"
                 lines.append(f"| {scenario} | {preset} | {name} | {cells[0]} | {cells[1]} | {dc:+d} | {dh} |")
     return "\n".join(lines) + "\n"
 
@@ -312,19 +320,22 @@ def plot_learning_curves(folders: dict[str, Path | None], path: Path) -> Path | 
                 break
     if not curves:
         return None
+    # episodes inside the settling window have no formation RMSE: then how long the formation held
+    rmse = [r["formation_rmse_m"] for rows in curves.values() for r in rows]
+    second = "formation_rmse_m" if any(np.isfinite(v) for v in rmse) else "formation_held_s"
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for name, rows in curves.items():
         steps = [r["timesteps"] for r in rows]
         axes[0].plot(steps, [r["mean_return"] for r in rows], marker="o", label=name)
-        axes[1].plot(steps, [r["formation_rmse_m"] for r in rows], marker="o", label=name)
+        axes[1].plot(steps, [r[second] for r in rows], marker="o", label=name)
     if baseline is not None:  # the expert on the same evaluation episodes
-        axes[0].axhline(baseline["mean_return"], color="k", ls="--", label="expert")
-        axes[1].axhline(baseline["formation_rmse_m"], color="k", ls="--", label="expert")
+        for ax, key in ((axes[0], "mean_return"), (axes[1], second)):
+            if baseline.get(key) is not None:
+                ax.axhline(baseline[key], color="k", ls="--", label="expert")
     axes[0].set_yscale("symlog")  # returns span decades once a formation is lost
     axes[0].set_ylabel("evaluation return (per escort)")
-    axes[1].set_ylabel("evaluation formation RMSE [m]")
-    rmse = [r["formation_rmse_m"] for rows in curves.values() for r in rows]
-    if rmse and all(np.isfinite(v) and v > 0 for v in rmse):
+    axes[1].set_ylabel("evaluation formation RMSE [m]" if second == "formation_rmse_m" else "formation held [s]")
+    if second == "formation_rmse_m" and all(np.isfinite(v) and v > 0 for v in rmse):
         axes[1].set_yscale("log")  # errors span decades between a stable and a lost formation
     for ax in axes:
         ax.set_xlabel("training timesteps")
@@ -377,6 +388,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         json.dumps(
             {"seed": args.seed, "episodes": args.episodes, "seconds": args.seconds, "results": _jsonable(results)},
             indent=2,
+            allow_nan=False,
         )
     )
     written = [out / "results.md", out / "results.json"]

@@ -17,6 +17,9 @@ terminal observation, the τ̄ of the episode's last tick).
 
     >>> from training.residual import ResidualConfig, ResidualVecEnv
     >>> venv = ResidualVecEnv(ResidualConfig(num_scenes=16, scenario="spiral", decision_period=5))
+    >>> seeds = venv.seed(0)
+    >>> venv.reset().shape                      # the observation ends with the expert's τ̄ (3)
+    (128, 123)
 """
 
 from __future__ import annotations

@@ -17,12 +17,15 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 __all__ = [
     "ALGOS",
     "EVAL_FIELDS",
     "algo_class",
     "append_evaluation",
     "checkpoint_step",
+    "check_policy_folder",
     "checkpoints",
     "latest_checkpoint",
     "load_policy",
@@ -47,7 +50,7 @@ def algo_class(algo: str):
 def write_json_atomic(path: Path, data: dict) -> None:
     """``data`` as JSON at ``path``, written beside it and renamed over it."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2))
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=False))  # NaN is not JSON: fail here, not in a reader
     os.replace(tmp, path)
 
 
@@ -65,7 +68,7 @@ def save_policy(model, folder: Path, state: dict) -> Path:
         norm.save(str(tmp / "vecnormalize.pkl"))
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
-    (tmp / "state.json").write_text(json.dumps(state, indent=2))
+    (tmp / "state.json").write_text(json.dumps(state, indent=2, allow_nan=False))
     if folder.exists():  # best/ and final/ are replaced; a rename cannot replace a non-empty folder
         old = folder.with_name(f".{folder.name}.old{os.getpid()}")
         os.replace(folder, old)
@@ -97,14 +100,26 @@ def latest_checkpoint(out: str | Path) -> Path | None:
     return done[-1] if done else None
 
 
+def check_policy_folder(folder: str | Path) -> Path:
+    """``folder`` if it holds a saved policy; else a ``ValueError`` that names what is there
+    (a run folder: its ``best/`` and ``final/``; a missing folder)."""
+    folder = Path(folder)
+    if (folder / "model.zip").is_file() and (folder / "state.json").is_file():
+        return folder
+    if not folder.exists():
+        raise ValueError(f"no policy folder {folder}: it does not exist")
+    inside = [str(folder / name) for name in ("best", "final") if (folder / name / "model.zip").is_file()]
+    inside += [str(p) for p in checkpoints(folder)[-1:]]
+    hint = f"; this looks like a run folder, pass one of {', '.join(inside)}" if inside else ""
+    raise ValueError(f"no policy in {folder}: expected {folder / 'model.zip'} and {folder / 'state.json'}{hint}")
+
+
 def load_policy(folder: str | Path, venv=None):
     """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
     frozen (evaluation: no updates, raw rewards)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    folder = Path(folder)
-    if not (folder / "model.zip").is_file():
-        raise ValueError(f"no policy in {folder}: expected {folder / 'model.zip'}")
+    folder = check_policy_folder(folder)
     state = json.loads((folder / "state.json").read_text())
     cls = algo_class(state["algo"])
     model = cls.load(folder / "model.zip", device="cpu")
@@ -157,4 +172,7 @@ def truncate_evaluations(out: Path, upto: int) -> None:
     if path.is_file():
         path.unlink()
     for r in rows:
-        append_evaluation(out, {k: (int(r[k]) if k == "timesteps" else r.get(k, "")) for k in EVAL_FIELDS})
+        # a metric that did not apply was read back as NaN: it is written back as an empty cell
+        cells = {k: r.get(k, "") for k in EVAL_FIELDS}
+        cells = {k: "" if isinstance(v, float) and not np.isfinite(v) else v for k, v in cells.items()}
+        append_evaluation(out, {**cells, "timesteps": int(r["timesteps"])})

@@ -216,6 +216,19 @@ def _new_model(cfg: TrainConfig, venv):
 
 
 # ---------------------------------------------------------------------------- callbacks
+def _evaluation_line(row: dict) -> str:
+    """One line of a periodic evaluation, for the console."""
+
+    def cell(key: str, fmt: str) -> str:
+        return "-" if row.get(key) is None else format(row[key], fmt)
+
+    return (
+        f"eval @ {row['timesteps']:,} steps: return {row['mean_return']:.2f}, formation RMSE "
+        f"{cell('formation_rmse_m', '.3f')} m, tracking RMSE {cell('tracking_rmse_m', '.3f')} m, "
+        f"collisions {cell('collisions', '.2f')}, formation held {cell('formation_held_s', '.1f')} s"
+    )
+
+
 def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -261,7 +274,9 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
             summary = evaluate_model(self.model, cfg, seeds=cfg.eval_seeds, seconds=cfg.eval_seconds)
             row = {"timesteps": int(self.model.num_timesteps), "wall_s": round(self.wall(), 3), **summary}
             for k in EVAL_FIELDS[2:]:
-                self.logger.record(f"eval/{k}", row[k])
+                if row[k] is not None:  # a metric that applies to no episode is left out, never NaN
+                    self.logger.record(f"eval/{k}", row[k])
+            print(_evaluation_line(row), flush=True)
             append_evaluation(out, row)
             if row["mean_return"] > self.best:
                 self.best = row["mean_return"]
@@ -302,6 +317,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         raise ValueError(f"--resume: no complete checkpoint under {out / 'checkpoints'}")
     if ckpt is not None:
         state = json.loads((ckpt / "state.json").read_text())
+        print(f"resuming {out} from step {state['num_timesteps']:,} ({ckpt.name})", flush=True)
         wall_offset = float(state["wall_s"])
         parts = len(list((out / "logs").glob("progress*.csv")))
         if (ckpt / "vecnormalize.pkl").is_file():
