@@ -23,7 +23,7 @@ from .core.dynamics import VehicleParams
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput
 from .core.messages import Received, ReceiverViews, compose_messages, receiver_views
 from .core.obstacles import Obstacle
-from .core.sim import Sim
+from .core.sim import Sim, scene_seeds
 from .core.target import TargetAutopilot, desired_velocity
 
 if TYPE_CHECKING:
@@ -87,19 +87,15 @@ class World:
         as the module docstring says; draw each scene's model mismatch and random obstacle field."""
         B = self.num_scenes
         rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        seeds = self._scene_seeds(seed, np.flatnonzero(rows))
+        seeds = scene_seeds(seed, np.flatnonzero(rows), B)
         if self.scenario.random_field is not None:
             for b, s in seeds.items():
                 field_seed = s if s is not None else int(self.sim.rng(b).integers(2**31))
                 self._obstacles[b] = list(self.scenario.obstacles_for([field_seed])[0])
             self.sim.set_obstacles(self._obstacles)
-        if all(s is not None for s in seeds.values()):
-            full = [0] * B
-            for b, s in seeds.items():
-                full[b] = s
-            self.sim.reset(seed=full, mask=None if mask is None else rows)
-        else:
-            self.sim.reset(seed=None, mask=None if mask is None else rows)
+        # a partly seeded batch is reset unseeded, as a wholly unseeded one
+        given = seed if all(s is not None for s in seeds.values()) else None
+        self.sim.reset(seed=given, mask=None if mask is None else rows)
         mismatch = self.disturbances.mismatch
         if mismatch.active:
             for b in np.flatnonzero(rows):
@@ -118,17 +114,6 @@ class World:
         if self.channel is not None:
             self.channel.reset(None if mask is None else rows)
         self._sense()
-
-    def _scene_seeds(self, seed: int | Sequence[int | None] | None, rows: Array) -> dict[int, int | None]:
-        """Scene → seed for the scenes being reset (None: draw from the scene's generator)."""
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return {int(b): int(seed) + int(b) for b in rows}
-        if seed is None:
-            return {int(b): None for b in rows}
-        every = list(seed)
-        if len(every) != self.num_scenes:
-            raise ValueError(f"seed must be an int or a sequence of {self.num_scenes} ints, got {len(every)}")
-        return {int(b): None if every[b] is None else int(every[b]) for b in rows}
 
     # ------------------------------------------------------------------ sensing
     def _sense(self) -> None:

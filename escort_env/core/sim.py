@@ -49,7 +49,21 @@ from .state import (
 
 Array = np.ndarray
 
-__all__ = ["SimParams", "InitialConditions", "SimState", "Sim", "normalize_attitude", "INTEGRATORS"]
+__all__ = ["SimParams", "InitialConditions", "SimState", "Sim", "normalize_attitude", "scene_seeds", "INTEGRATORS"]
+
+
+def scene_seeds(seed: int | Sequence[int | None] | None, rows: Array, num_scenes: int) -> dict[int, int | None]:
+    """Scene → seed for the scenes ``rows`` being reset, by the batch's convention: an int s
+    seeds scene b with s + b, a sequence gives one seed per scene (all ``num_scenes`` of them),
+    None (or a None entry) leaves the scene to draw from its own generator."""
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return {int(b): int(seed) + int(b) for b in rows}
+    if seed is None:
+        return {int(b): None for b in rows}
+    every = list(seed)
+    if len(every) != num_scenes:
+        raise ValueError(f"seed must be an int or a sequence of {num_scenes} ints, got {len(every)}")
+    return {int(b): None if every[b] is None else int(every[b]) for b in rows}
 
 
 class Sim:
@@ -128,17 +142,9 @@ class Sim:
         return np.flatnonzero(m)
 
     def _seed_scenes(self, seed: int | Sequence[int] | None, rows: Array) -> None:
-        if seed is None:
-            return
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + int(b) for b in rows]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_scenes:
-                raise ValueError(f"seed must be an int or a sequence of {self.num_scenes} ints, got {len(seeds)}")
-            seeds = [seeds[b] for b in rows]
-        for b, s in zip(rows, seeds):
-            self._rngs[b] = np.random.default_rng(s)
+        for b, s in scene_seeds(seed, rows, self.num_scenes).items():
+            if s is not None:
+                self._rngs[b] = np.random.default_rng(s)
 
     def set_current(self, current: Array) -> None:
         """Set the uniform ocean current of every scene, (B, 3) or (3,) [m/s], Earth frame."""
