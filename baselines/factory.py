@@ -42,6 +42,10 @@ def make_expert(
     n = spec.formation.num_vehicles
     receivers = n if target else n - 1
 
+    # what the expert knows of the plant: its nominal vehicle and thruster lag
+    d = spec.scenario.disturbances
+    nominal = {"vehicle": spec.config.vehicle, "actuator_lag": d.actuator_lag, "link_delay": d.acoustic.delay}
+
     def build(scenes: int) -> FormationPolicy:
         return policy_class(
             spec.formation,
@@ -50,7 +54,7 @@ def make_expert(
             gains,
             control_target=target,
             actuator_limits=spec.actuator_limits,
-            **kwargs,
+            **(nominal | kwargs if issubclass(policy_class, RGSAPFExpert) else kwargs),
         )
 
     if spec.acoustic:

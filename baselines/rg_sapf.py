@@ -3,7 +3,7 @@
 For the controlled vehicles c (the escorts, or all n when the HOV is controlled too):
 
     β   = ‖p̃‖² − d²,   d_v = d ḋ,   g = −k_v β + d_v
-    λ   = (R_c R_cᵀ + λ_d² I)⁻¹ g                       regularised R_c⁺ (MATH §6.3)
+    λ   = (R_c R_cᵀ + λ_d² I)⁻¹ g                       regularised R_c⁺ (docs/equations.md §6.3)
     v_f = R_cᵀ λ + 1 ⊗ w                                (46b)
     τ   = −k_a (ṗ − v_f) + Y(ṗ, v_f, v̇_f) ϕ̂ − R_cᵀ β     (46a),  ϕ̂̇ = −Γ Yᵀ ṽ  (46d)
 
@@ -13,7 +13,7 @@ For the controlled vehicles c (the escorts, or all n when the HOV is controlled 
   ``R_c v_f,c + R_n ṗ_n = g`` holds exactly, so ``β̇ = −2 k_v β`` as in the full law; with
   the HOV pinned, R_c still has full row rank 3n − 6 for a rigid framework.
 
-``v̇_f`` is taken in closed form from measured quantities (MATH §3):
+``v̇_f`` is taken in closed form from measured quantities (docs/equations.md §3.4):
 ``Ġ = S ⊙ (Ṗ P̃ᵀ + P̃ Ṗᵀ)``, ``λ̇ = G⁻¹ (ġ − Ġ λ)``, ``ġ = −k_v β̇ + d/dt(d ḋ)``,
 ``β̇ = 2 (R ṗ − d_v)``, ``v̇_f = R_cᵀ λ̇ + Ṙ_cᵀ λ + 1 ⊗ ẇ`` with
 ``ẇ = v̇_t + k_t (v_t − ṗ_n)`` for the full law and, for escorts only, the HOV's measured
@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.adaptive import GAIN_PRESETS, Gains, adaptive_tracking, pitch_guard
+from escort_env.core.actuation import LagCompensator
+from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, pitch_guard, tracking_input
+from escort_env.core.dynamics import VehicleParams, parameter_vector
 from escort_env.core.formation import Formation
 from escort_env.core.guidance import ExpertInput
 from escort_env.core.rigidity import incidence_matrix
@@ -100,6 +102,12 @@ class RGSAPFExpert:
         control_target: also drive the HOV (the paper's full law over all n); otherwise the
             escorts only, around an HOV that follows its own autopilot.
         actuator_limits: τ̄ is clipped to these (surge N, pitch N·m, yaw N·m).
+        vehicle: the nominal vehicle, whose ϕ₀ starts and bounds ϕ̂ (``Gains.adapt_*``); default:
+            the paper's.
+        actuator_lag: the thrusters' nominal time constant [s], compensated as
+            ``Gains.lag_response`` asks (``core.actuation``); 0: none.
+        link_delay: the acoustic link's nominal delay [s], on which κ is scheduled
+            (``Gains.cross_delay``); 0: no link.
     """
 
     def __init__(
@@ -110,6 +118,9 @@ class RGSAPFExpert:
         gains: Gains | str = "default",
         control_target: bool = False,
         actuator_limits: tuple[float, float, float] | None = None,
+        vehicle: VehicleParams | None = None,
+        actuator_lag: float = 0.0,
+        link_delay: float = 0.0,
     ) -> None:
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
@@ -123,15 +134,24 @@ class RGSAPFExpert:
         n = formation.num_vehicles
         self.controlled = np.arange(n) if control_target else np.arange(n - 1)
         self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
-        self.phi_hat = np.zeros((num_scenes, len(self.controlled), 12))
+        nominal = parameter_vector(vehicle if vehicle is not None else VehicleParams())
+        self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)
         self.last_beta = np.zeros((num_scenes, len(formation.edges)))
+        self.cross_factor = gains.delay_weight(link_delay)
+        lag = actuator_lag if gains.lag_response is not None else 0.0
+        self.compensator = LagCompensator(
+            (num_scenes, len(self.controlled)), lag, gains.lag_response or 1.0, control_dt, self.limits
+        )
+
+    @property
+    def phi_hat(self) -> Array:
+        """ϕ̂ (B, m, 12) of the controlled vehicles."""
+        return self.estimator.phi_hat
 
     def reset(self, mask: Array | None = None) -> None:
-        """ϕ̂ ← 0 (the paper's ϕ̂(0) = 0) for the scenes in ``mask`` (all by default)."""
-        if mask is None:
-            self.phi_hat[:] = 0.0
-        else:
-            self.phi_hat[np.asarray(mask)] = 0.0
+        """ϕ̂ ← its start (ϕ₀, or 0 with the paper's gains) for the scenes in ``mask`` (all by default)."""
+        self.estimator.reset(mask)
+        self.compensator.reset(mask)
 
     def act(self, obs: ExpertInput) -> Array:
         """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""
@@ -165,7 +185,8 @@ class RGSAPFExpert:
         )
         self.last_beta = beta
         c = self.controlled
-        tau_bar, self.phi_hat = adaptive_tracking(
+        kappa = self.cross_factor * g.cross_scale(obs.distance)[:, None, None]
+        tau_bar, Y, v_err = tracking_input(
             obs.pitch[:, c],
             obs.yaw[:, c],
             obs.body_velocity[:, c],
@@ -173,15 +194,24 @@ class RGSAPFExpert:
             obs.hand_length[:, c],
             v_f,
             v_f_dot,
-            self.phi_hat,
+            self.estimator.phi_hat,
             g.k_a,
-            g.gamma,
-            self.control_dt,
-            extra=-rt_beta,
+            extra=-kappa * rt_beta,
         )
+        pitch = obs.pitch[:, c]
         tau_bar = pitch_guard(
-            tau_bar, obs.pitch[:, c], obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping
+            tau_bar, pitch, obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping
         )
+        frozen = None
         if self.limits is not None:
-            tau_bar = np.clip(tau_bar, -self.limits, self.limits)
-        return tau_bar
+            clipped = np.clip(tau_bar, -self.limits, self.limits)
+            if g.adapt_freeze:
+                frozen = np.any(clipped != tau_bar, axis=-1)
+            tau_bar = clipped
+        if g.adapt_freeze:
+            guarded = np.abs(pitch) > g.guard_angle
+            frozen = guarded if frozen is None else frozen | guarded
+            if obs.message_age is not None:
+                frozen |= np.max(obs.message_age, axis=-1, keepdims=True) > g.stale_after
+        self.estimator.update(Y, v_err, self.control_dt, frozen)
+        return self.compensator.command(tau_bar)

@@ -275,6 +275,30 @@ def _scenario_arguments(parser: argparse.ArgumentParser, default: str | None) ->
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    """One disturbance at a time: the printed law against the default expert."""
+    from . import robustness
+    from .scenarios import make_scenario
+
+    if args.seeds < 1 or args.seconds <= 0:
+        raise ValueError(f"--seeds must be >= 1 and --seconds > 0, got {args.seeds} and {args.seconds}")
+    scenario = make_scenario(args.scenario).with_overrides([f"duration={args.seconds}", *args.set])
+    policies = {name: policy_factory("rg-sapf", name)[0] for name in args.gains}
+    seeds = range(args.seed, args.seed + args.seeds)
+    result = robustness.sweep(scenario, policies, seeds, args.axes, progress=not args.quiet)
+    out = Path(args.out)
+    robustness.write_json(result, out / "robustness.json")
+    robustness.plot(result, out / "robustness.png")
+    for data in result["axes"].values():
+        print(f"{data['label']}: " + ", ".join(f"{v:g}" for v in data["values"]))
+        for name, points in data["policies"].items():
+            cells = [("-" if p["formation_rmse_m"] is None else f"{p['formation_rmse_m']:.3g}") for p in points]
+            hits = sum(p["collisions"] for p in points)
+            print(f"  {name:>8}: formation RMSE [m] {' '.join(cells)}  (collisions {hits})")
+    print(f"wrote {out / 'robustness.json'} and {out / 'robustness.png'}")
+    return 0
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; ``train``'s and ``evaluate``'s options (which import torch and SB3, seconds of
     start-up) are added only when ``command`` is one of them or None (the full parser)."""
@@ -315,6 +339,19 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
     bench.add_argument("--json", default=None, help="write the report as JSON here")
     bench.set_defaults(func=_cmd_bench)
+    robust = sub.add_parser(
+        "robustness", help="sweep one disturbance at a time: the printed law against the default expert", **explained
+    )
+    robust.add_argument("--scenario", default="spiral", help="a named scenario")
+    robust.add_argument("--gains", nargs="+", default=["plain", "default"], help="gain presets compared")
+    robust.add_argument("--axes", nargs="+", default=None, help="lag delay loss noise mismatch current (all)")
+    robust.add_argument("--seeds", type=int, default=16, help="episodes per point (seeds seed..seed+N-1)")
+    robust.add_argument("--seed", type=int, default=20000, help="the first seed (no test uses 20000..)")
+    robust.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per episode")
+    robust.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="further scenario overrides")
+    robust.add_argument("--out", default="out/robustness", help="folder for robustness.json and .png")
+    robust.add_argument("--quiet", action="store_true", help="no progress bars")
+    robust.set_defaults(func=_cmd_robustness)
     # train's options carry their defaults in their help already (from TrainConfig's docstring)
     train = sub.add_parser("train", help="train a residual (or from-scratch) policy with SB3 PPO/SAC")
     train.set_defaults(func=_cmd_train)

@@ -48,7 +48,7 @@ def run_scenario(
     make_policy: PolicyFactory,
     seeds: Sequence[int],
     metric_params: MetricParams | None = None,
-    progress: bool = False,
+    progress: bool | None = None,
     stop_at_goal: bool = False,
 ) -> tuple[list[dict], dict[str, Array]]:
     """Run one episode of ``scenario`` per seed, all seeds as one batch.
@@ -57,12 +57,12 @@ def run_scenario(
         scenario: what to run (the world: plant, HOV autopilot, planner, disturbances).
         make_policy: ``(spec, num_scenes) -> policy``, e.g. ``baselines.make_expert``.
         seeds: one per scene.
-        progress: show a tqdm progress bar.
+        progress: show a tqdm progress bar; ``None`` (default): when stderr is a terminal.
         stop_at_goal: end the batch early once every scene's HOV has reached the goal (goal
             routes only; checked every 100 steps), so that wall time measures the task.
 
     Returns:
-        (metrics per seed with the DESIGN.md keys, the recorded (T, B, ...) arrays).
+        (metrics per seed with the keys of ``core.metrics.METRIC_KEYS``, the recorded (T, B, ...) arrays).
     """
     seeds = list(seeds)
     spec = EscortSpec.make(scenario)
@@ -73,10 +73,11 @@ def run_scenario(
     steps = spec.max_cycles
     history = History()
     chunks: Sequence[int] = range(0, steps, 100)
-    if progress:
+    if progress is None or progress:
         from tqdm import tqdm
 
-        chunks = tqdm(chunks, desc=scenario.name, unit="x100 steps")
+        # disable=None: tqdm's own rule, off where stderr is not a terminal (logs, CI)
+        chunks = tqdm(chunks, desc=scenario.name, unit="x100 steps", disable=None if progress is None else False)
     wall = _time.perf_counter()
     for start in chunks:
         run_policy(world, policy, min(100, steps - start), history)

@@ -71,8 +71,9 @@ class History:
     def metrics(
         self, world: World, wall_time: float = 0.0, params: MetricParams | None = None, num_scenes: int | None = None
     ) -> list[dict]:
-        """Episode metrics (the DESIGN.md keys) of every scene recorded, from ``world``'s formation,
-        route and obstacles; ``num_scenes``: how many scenes the records hold (default: the world's)."""
+        """Episode metrics (the keys of ``core.metrics.METRIC_KEYS``, docs/equations.md §7) of every
+        scene recorded, from ``world``'s formation, route and obstacles; ``num_scenes``: how many
+        scenes the records hold (default: the world's)."""
         a = self.arrays()
         route = world.scenario.route
         count = world.num_scenes if num_scenes is None else int(num_scenes)

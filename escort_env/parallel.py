@@ -19,8 +19,9 @@ Termination (all agents at once): any contact (vehicle–obstacle or vehicle–v
 within ``goal_tolerance`` of a goal route's goal, or an unrecoverable formation (an edge error
 above ``max_edge_error``). Truncation: ``max_cycles`` steps (default: the scenario's duration).
 Agents that are done leave ``agents``. The last step's infos carry the episode metrics
-(``infos[agent]["episode_metrics"]``, the keys of DESIGN.md; not ``"episode"``, which
-stable-baselines3 reserves for its Monitor's {r, l, t}).
+(``infos[agent]["episode_metrics"]``, the keys of ``escort_env.core.metrics.METRIC_KEYS``,
+docs/equations.md §7; not ``"episode"``, which stable-baselines3 reserves for its Monitor's
+{r, l, t}).
 
 Arguments: ``scenario`` (a name or a ``Scenario``), ``max_cycles``, ``render_mode``
 (``"human"``, ``"rgb_array"`` or None), ``overrides`` (``key=value`` strings or a mapping, as

@@ -37,6 +37,7 @@ from .core.disturbances import (
     SensorNoise,
     make_disturbances,
 )
+from .core.estimation import NavigationParams
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
 from .core.planner import PlannerParams
@@ -92,7 +93,9 @@ class Scenario:
         autopilot: the HOV's own autopilot gains (``Gains``, or a preset name: ``default``,
             ``paper``); part of the world, so the HOV moves the same whatever drives the escorts.
         disturbances: currents, sensor noise, model mismatch, actuator lag (``DisturbanceConfig``;
-            a preset name is accepted: ``none``, ``pool``, ``realistic``).
+            a preset name is accepted: ``none``, ``mild``, ``pool``, ``realistic``, ``harsh``).
+        navigation: each vehicle's navigation filter on its noisy sensors
+            (``core.estimation.NavigationParams``; it acts only where there is sensor noise).
     """
 
     name: str
@@ -107,6 +110,7 @@ class Scenario:
     reconfig: ReconfigParams = field(default_factory=ReconfigParams)
     autopilot: Gains = field(default_factory=Gains)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    navigation: NavigationParams = field(default_factory=NavigationParams)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -139,7 +143,7 @@ class Scenario:
         ``sim.control_dt=0.005``. Values are parsed as YAML; unknown keys are errors."""
         pairs = dict(items) if isinstance(items, Mapping) else dict(parse_override(i) for i in items)
         scenario, config_items = self, {}
-        sections = ("route", "planner", "reconfig", "random_field", "autopilot")
+        sections = ("route", "planner", "reconfig", "random_field", "autopilot", "navigation")
         for key, value in pairs.items():
             head, _, rest = key.partition(".")
             if head == "disturbances":
@@ -184,6 +188,7 @@ class Scenario:
             ("planner", PlannerParams),
             ("reconfig", ReconfigParams),
             ("random_field", RandomField),
+            ("navigation", NavigationParams),
         ):
             if data.get(key) is not None:
                 kwargs[key] = from_dict(kind, data[key], key)

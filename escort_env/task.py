@@ -190,7 +190,8 @@ class EscortTask:
         )
 
     def episode_metrics(self, scenes: Sequence[int]) -> list[dict]:
-        """The DESIGN.md metrics of the episodes of ``scenes`` up to now (needs ``record_metrics``)."""
+        """The episode metrics (keys of ``core.metrics.METRIC_KEYS``, docs/equations.md §7) of the
+        episodes of ``scenes`` up to now (needs ``record_metrics``)."""
         if not self.record_metrics:
             raise ValueError("episode metrics need record_metrics=True")
         return [self.history.scene(b, int(self._episode_start[b])).metrics(self.world, num_scenes=1)[0] for b in scenes]

@@ -10,7 +10,8 @@ SB3's contract: when a scene's episode ends, every row of the scene is ``done``,
 ``infos[i]["terminal_observation"]`` holds the last observation, ``infos[i]["TimeLimit.truncated"]``
 is True where it ended by the time limit and not by a termination, and the returned
 observation is already the first of the scene's next episode (autoreset, drawn from the
-scene's own generator). The episode metrics (DESIGN.md keys) are in
+scene's own generator). The episode metrics (the keys of
+``escort_env.core.metrics.METRIC_KEYS``, docs/equations.md §7) are in
 ``infos[i]["episode_metrics"]`` of those rows when ``record_metrics`` (default).
 
     >>> import escort_env

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from .core.disturbances import AcousticChannel
-from .core.dynamics import VehicleParams
+from .core.dynamics import VehicleParams, parameter_vector
+from .core.estimation import NavigationFilter
 from .core.guidance import ExpertInput, Guidance, GuidanceOutput
 from .core.messages import Received, ReceiverViews, compose_messages, receiver_views
 from .core.obstacles import Obstacle
@@ -51,9 +52,19 @@ class World:
         self.guidance = Guidance(
             self.formation, scenario.route, scenario.planner, scenario.reconfig, B, dt, cfg.sim.collision_radius
         )
-        self.autopilot = TargetAutopilot(scenario.autopilot, B, dt)
+        self.autopilot = TargetAutopilot(
+            scenario.autopilot,
+            B,
+            dt,
+            parameter_vector(cfg.vehicle),
+            np.asarray(cfg.sim.actuator_limits, dtype=float),
+            scenario.disturbances.actuator_lag,
+        )
         self.disturbances = d = scenario.disturbances
-        self.channel = AcousticChannel(d.acoustic) if d.acoustic.active else None
+        self.channel = AcousticChannel(d.acoustic, dt) if d.acoustic.active else None
+        self.navigation = None
+        if d.noise.active and scenario.navigation.enabled:
+            self.navigation = NavigationFilter(dt, d.noise.position_std, d.noise.velocity_std, scenario.navigation)
         #: whether ``expert_input`` extrapolates held messages to now (p + age · ṗ)
         self.extrapolate = True
         sim.set_current_field(d.current)
@@ -113,13 +124,22 @@ class World:
         self._hov_accel[rows] = np.nan
         if self.channel is not None:
             self.channel.reset(None if mask is None else rows)
-        self._sense()
+        self._sense(restart=rows)
 
     # ------------------------------------------------------------------ sensing
-    def _sense(self) -> None:
+    def _sense(self, restart: Array | None = None) -> None:
+        """Read the sensors (and run each vehicle's navigation filter on them; ``restart``: the
+        scenes whose filters start afresh), then exchange this tick's messages."""
         sim = self.sim
         rngs = [sim.rng(b) for b in range(sim.num_scenes)]
-        self.measured = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, rngs)
+        reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, rngs)
+        if self.navigation is not None:
+            if restart is not None:
+                self.navigation.reset(*reading, mask=restart)
+                reading = (self.navigation.position.copy(), self.navigation.velocity.copy())
+            else:
+                reading = tuple(a.copy() for a in self.navigation.update(*reading))
+        self.measured = reading
         self.received = None
         if self.channel is not None:
             position, velocity = self.measured

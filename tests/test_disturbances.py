@@ -116,33 +116,32 @@ def test_presets_and_errors():
     assert sc.disturbances.noise.position_std == 0.3 and sc.disturbances.actuator_lag == 0.1
     with pytest.raises(ValueError, match="valid keys of noise"):
         make_scenario("spiral").with_overrides(["disturbances.noise.sigma=1"])
-    assert set(DISTURBANCE_PRESETS) == {"none", "pool", "realistic"}
+    assert set(DISTURBANCE_PRESETS) == {"none", "pool", "mild", "realistic", "harsh"}
 
 
 def test_expert_on_delayed_views_keeps_the_formation_by_dead_reckoning():
     """Every vehicle runs eq. 46 on its own view, extrapolating each held message by its age.
-    At 0.1 s of delay the formation RMSE stays below 0.1 m (seamount, 30 s); at 0.2 s the loop is
-    marginal — no collision, 0.09 m on seeds 0, 2, 3 but 0.8 m on seed 1 (README). With 10 % of
-    the messages lost as well, the copies' views differ by millimetres, eq. 46's R⁺ (a global
-    solve) turns that into growing edge errors and the formation is lost."""
-    for delay, seeds in ((10, [0, 1]), (20, [1])):
+    At 0.1 s of delay the formation RMSE stays below 0.1 m (seamount, 30 s); at 0.2 s no collision."""
+    for delay, seeds in ((0.1, [0, 1]), (0.2, [1])):
         scenario = (
             make_scenario("seamount").replace(duration=30.0).with_overrides([f"disturbances.acoustic.delay={delay}"])
         )
         metrics, _ = run_scenario(scenario, make_expert, seeds)
         for m in metrics:
             assert m["collisions"] == 0
-            if delay == 10:
+            if delay == 0.1:
                 assert m["formation_rmse_m"] < 0.1
 
 
 def test_expert_under_the_realistic_preset_stays_finite():
     """Under everything at once (current, noise, mismatch, 0.1 s thruster lag, the acoustic link)
-    the high-gain eq. 46 loses the formation (README, Disturbances): a finding, the room a learned
-    residual has to win. The simulation must stay finite all the same."""
+    the default expert (bounded adaptation, κ, navigation filter, lag compensation) holds the
+    formation; the printed law (``plain`` gains) loses it, and the simulation stays finite."""
     scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
-    _, arrays = run_scenario(scenario, make_expert, [0, 1])
+    metrics, arrays = run_scenario(scenario, make_expert, [0, 1])
     assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")
+    for m in metrics:
+        assert m["collisions"] == 0 and m["formation_rmse_m"] < 0.15 and m["escort_ratio"] >= 0.99
     env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=20)
     obs, _ = env.reset(seed=0)
     assert all(np.all(np.isfinite(o)) for o in obs.values())
@@ -151,7 +150,7 @@ def test_expert_under_the_realistic_preset_stays_finite():
 def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_masked():
     from escort_env.core.disturbances import AcousticChannel, AcousticLink
 
-    channel = AcousticChannel(AcousticLink(delay=3))
+    channel = AcousticChannel(AcousticLink(delay=0.03), 0.01)
     rng = [np.random.default_rng(0)]
     for k in range(10):
         r = channel.transmit(np.full((1, 2, 1), float(k)), rng)
@@ -163,7 +162,7 @@ def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_maske
         else:
             assert arrived[0, 0, 1] and held[0, 0, 1, 0] == k - 3  # sent 3 periods ago
         assert held[0, 0, 0, 0] == k  # its own state is always current
-    lossy = AcousticChannel(AcousticLink(dropout=0.5))
+    lossy = AcousticChannel(AcousticLink(dropout=0.5), 0.01)
     rng = [np.random.default_rng(1)]
     lost = 0
     last = np.zeros(1)
@@ -183,7 +182,7 @@ def test_acoustic_dropout_reaches_the_observation_masks():
     env = escort_env.parallel_env(
         scenario="spiral",
         max_cycles=50,
-        overrides=["disturbances.acoustic.delay=5", "disturbances.acoustic.dropout=0.5"],
+        overrides=["disturbances.acoustic.delay=0.05", "disturbances.acoustic.dropout=0.5"],
     )
     obs, _ = env.reset(seed=0)
     sl = env.layout.slices

@@ -1,4 +1,4 @@
-"""The vehicle model of MATH §1 against independent computations."""
+"""The vehicle model of docs/equations.md §1 against independent computations."""
 
 import numpy as np
 import pytest
@@ -48,7 +48,7 @@ def test_jacobian_times_its_inverse_is_identity(rng):
     assert T.shape == J.shape == (N, 3, 3)
     np.testing.assert_allclose(J @ T, np.broadcast_to(np.eye(3), (N, 3, 3)), atol=1e-10)
     np.testing.assert_allclose(T @ J, np.broadcast_to(np.eye(3), (N, 3, 3)), atol=1e-10)
-    # det T = −L² cos θ (MATH §1 quotes its magnitude): singular exactly at θ = ±90°.
+    # det T = −L² cos θ (docs/equations.md §1.2): singular exactly at θ = ±90°.
     np.testing.assert_allclose(np.linalg.det(T), -(L**2) * np.cos(theta), rtol=1e-10)
 
 

@@ -124,7 +124,7 @@ def settle_time(errors, dt, tol=0.1):
 
 
 def test_paper_gains_at_1ms_converge_within_two_seconds_from_level_starts():
-    """MATH §3: the paper's gains at a 1 ms control period, closed-form v̇_f, full law."""
+    """docs/equations.md §3.5: the paper's gains at a 1 ms control period, closed-form v̇_f, full law."""
     rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1, 2], attitude="aligned", control_target=True)
     h = rollout.run(4000).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
@@ -164,7 +164,7 @@ def test_escorts_around_the_autopiloted_hov_converge():
 
 @pytest.mark.parametrize(
     "preset, control_dt, converges",
-    [("paper", 0.005, True), ("paper", 0.05, False), ("default", 0.02, True), ("default", 0.05, False)],
+    [("paper", 0.005, True), ("paper", 0.05, False), ("default", 0.05, True), ("default", 0.1, False)],
 )
 def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
     """The table in ``GAIN_PRESETS``' docs: where each preset settles (level starts, 5 s)."""
@@ -187,7 +187,7 @@ def test_rg_apf_is_the_same_law_in_a_world_with_the_apf_planner():
 
 
 def test_lyapunov_function_does_not_increase_along_a_spiral():
-    """W_m = Σ ¼β² + ½ ṽᵀMṽ + ½ ϕ̃ᵀΓ⁻¹ϕ̃ (MATH §3) with Ẇ_m = −k_v βᵀβ − k_a ṽᵀṽ ≤ 0.
+    """W_m = Σ ¼β² + ½ ṽᵀMṽ + ½ ϕ̃ᵀΓ⁻¹ϕ̃ (docs/equations.md §3.3) with Ẇ_m = −k_v βᵀβ − k_a ṽᵀṽ ≤ 0.
 
     Full law, the paper's gains at 1 ms (closest to the continuous-time design), level starts
     close to the formation (5 cm, at rest) so that neither the actuator limits nor the pitch

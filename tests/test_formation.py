@@ -1,4 +1,4 @@
-"""Formations, affine reconfiguration and the hull test (MATH §4)."""
+"""Formations, affine reconfiguration and the hull test (docs/equations.md §4)."""
 
 import numpy as np
 import pytest

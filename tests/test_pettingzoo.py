@@ -17,7 +17,7 @@ def make(scenario, target, **kwargs):
     )
 
 
-# DESIGN.md names the HOV agent "hov"; PettingZoo would prefer "<descriptor>_<number>".
+# The project names the HOV agent "hov"; PettingZoo would prefer "<descriptor>_<number>".
 @pytest.mark.filterwarnings("ignore:We recommend agents to be named")
 @pytest.mark.parametrize("target", [False, True], ids=["escorts", "with_hov"])
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
@@ -124,7 +124,7 @@ def test_bad_input_gets_clear_errors():
         escort_v0.parallel_env(render_mode="ascii")
 
 
-@pytest.mark.parametrize("disturbances", [(), ("disturbances=pool", "disturbances.acoustic.delay=20")])
+@pytest.mark.parametrize("disturbances", [(), ("disturbances=pool", "disturbances.acoustic.delay=0.2")])
 def test_expert_metrics_agree_with_the_core(disturbances):
     """The expert acting through the environment (on its observations' measurements and, behind
     an acoustic link, on every vehicle's delayed view) gives the metrics of the expert on the core."""

@@ -1,4 +1,4 @@
-"""APF / SAPF planner (MATH §5): gains, bound requirements, GNWON, local minima, smoothness."""
+"""APF / SAPF planner (docs/equations.md §5): gains, bound requirements, GNWON, local minima, smoothness."""
 
 import numpy as np
 import pytest

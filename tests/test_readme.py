@@ -1,4 +1,4 @@
-"""The README runs as written: every Python block and every ``escort-env`` command, in order.
+"""The README (and docs/design.md) run as written: every Python block and ``escort-env`` command, in order.
 
 Each block runs in a fresh interpreter in one scratch folder (so a file a block writes or a
 YAML block names — a block whose first line is ``# NAME.yaml`` — is there for the next), after
@@ -22,13 +22,14 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text()
+DOCUMENTS = ("README.md", "docs/design.md")  # the pages whose examples a reader runs
 BLOCK = re.compile(r"```(\w*)\n(.*?)```", re.S)
 
 
-def _blocks() -> list[tuple[str, int, str]]:
-    """(language, line, text) of every fenced block."""
-    return [(m.group(1), README[: m.start()].count("\n") + 1, m.group(2)) for m in BLOCK.finditer(README)]
+def _blocks(name: str = "README.md") -> list[tuple[str, int, str]]:
+    """(language, line, text) of every fenced block of one page."""
+    text = (ROOT / name).read_text()
+    return [(m.group(1), text[: m.start()].count("\n") + 1, m.group(2)) for m in BLOCK.finditer(text)]
 
 
 def _commands(text: str) -> list[list[str]]:
@@ -64,22 +65,23 @@ def test_the_readme_parses_into_blocks_and_commands():
     assert kinds.count("python") >= 6 and sum(len(_commands(t)) for k, _, t in _blocks() if k != "python") >= 8
 
 
-def test_every_readme_block_and_command_runs(tmp_path):
+@pytest.mark.parametrize("name", DOCUMENTS)
+def test_every_readme_block_and_command_runs(tmp_path, name):
     ran = 0
-    for kind, line, text in _blocks():
+    for kind, line, text in _blocks(name):
         first = text.splitlines()[0] if text.strip() else ""
-        if kind == "yaml" and (name := re.match(r"#\s*(\S+\.ya?ml)", first)):
-            (tmp_path / name.group(1)).write_text(text)
+        if kind == "yaml" and (file := re.match(r"#\s*(\S+\.ya?ml)", first)):
+            (tmp_path / file.group(1)).write_text(text)
         elif kind == "python":
-            script = tmp_path / f"readme_{line}.py"
+            script = tmp_path / f"block_{line}.py"
             script.write_text(text)
-            prelude = f"import readme_budget; exec(compile(open({str(script)!r}).read(), 'README.md:{line}', 'exec'))"
-            _run(["-c", prelude], tmp_path, f"README.md:{line} (python)", "stable_baselines3" in text)
+            prelude = f"import readme_budget; exec(compile(open({str(script)!r}).read(), '{name}:{line}', 'exec'))"
+            _run(["-c", prelude], tmp_path, f"{name}:{line} (python)", "stable_baselines3" in text)
             ran += 1
         elif kind in ("bash", "sh", ""):
             for args in _commands(text):
                 main = "import readme_budget, sys; from escort_env.cli import main; sys.exit(main(sys.argv[1:]))"
-                what = f"README.md:{line}: escort-env {' '.join(args)}"
+                what = f"{name}:{line}: escort-env {' '.join(args)}"
                 _run(["-c", main, *args], tmp_path, what, args[0] in ("train", "evaluate"))
                 ran += 1
-    assert ran >= 14
+    assert ran >= (14 if name == "README.md" else 1)

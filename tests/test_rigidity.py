@@ -1,4 +1,4 @@
-"""Rigidity graph (MATH §2) against finite differences and rank arguments."""
+"""Rigidity graph (docs/equations.md §2) against finite differences and rank arguments."""
 
 import itertools
 

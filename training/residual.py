@@ -1,6 +1,6 @@
 """Residual policies on top of the RG-SAPF expert: ``ResidualVecEnv``, an SB3 ``VecEnv``.
 
-MATH §6: torque actions held for 20 ms or more cannot stabilise these vehicles, so a policy
+docs/equations.md §6.2: torque actions held for 20 ms or more cannot stabilise these vehicles, so a policy
 that decides every ``decision_period`` control ticks acts *inside* the expert's loop: at every
 tick the expert (``baselines.make_expert``) recomputes τ̄ from what the environment exposes
 (``EscortTask.expert_input``, behind an acoustic link every vehicle's own view), and the learned

@@ -6,7 +6,8 @@ sinusoid in time), a linear shear with depth and a Lamb-Oseen vortex about a ver
 the simulator adds it to the kinematics at every Runge-Kutta stage. ``ModelMismatch`` draws
 each vehicle's mass, inertias and damping per episode around the nominal values, while the
 controllers keep the nominal ones. ``DisturbanceConfig`` gathers them with the sensor noise
-and the actuator lag; ``DISTURBANCE_PRESETS`` holds ``none``, ``pool`` and ``realistic``.
+and the actuator lag; ``DISTURBANCE_PRESETS`` holds ``none``, ``pool`` and the graded
+``mild``, ``realistic``, ``harsh``.
 
 ``SensorNoise`` perturbs every relative measurement an expert or agent receives: hand
 positions and hand velocities of all vehicles get independent zero-mean Gaussian noise of the
@@ -191,22 +192,25 @@ class AcousticLink:
 
     Attributes:
         delay: messages (a neighbour's hand position and velocity, the HOV's broadcast e_t and
-            v_d) arrive this many control periods after they were sent.
-        dropout: probability that a message from one sender to one receiver is lost, drawn
-            independently per pair and step. A lost message is never invented: the receiver
-            keeps the last one it got and the observation's mask for that neighbour is 0.
+            v_d) arrive this many seconds after they were sent (rounded to whole control
+            periods, so 0.2 s is 0.2 s at any ``control_dt``).
+        dropout: probability in [0, 1) that a message from one sender to one receiver is lost,
+            drawn independently per pair and step. A lost message is never invented: the
+            receiver keeps the last one it got and the observation's mask for that neighbour is 0.
     """
 
-    delay: int = 0
+    delay: float = 0.0
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.delay, bool) or not isinstance(self.delay, (int, np.integer)) or self.delay < 0:
-            raise ValueError(
-                f"AcousticLink.delay must be an integer number of control periods >= 0, got {self.delay!r}"
-            )
-        if not (0.0 <= self.dropout < 1.0):
-            raise ValueError(f"AcousticLink.dropout must be a probability in [0, 1), got {self.dropout!r}")
+        if isinstance(self.delay, bool) or not (np.isfinite(self.delay) and self.delay >= 0):
+            raise ValueError(f"disturbances.acoustic.delay must be a time in seconds >= 0, got {self.delay!r}")
+        if isinstance(self.dropout, bool) or not (0.0 <= self.dropout < 1.0):
+            raise ValueError(f"disturbances.acoustic.dropout must be a probability in [0, 1), got {self.dropout!r}")
+
+    def periods(self, control_dt: float) -> int:
+        """The delay in whole control periods of ``control_dt`` [s]."""
+        return int(round(self.delay / control_dt))
 
     @property
     def active(self) -> bool:
@@ -216,14 +220,16 @@ class AcousticLink:
 class AcousticChannel:
     """The messages every receiver holds, for B scenes of n vehicles (state of an ``AcousticLink``).
 
+    ``control_dt`` [s] turns the link's delay into control periods.
     ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m) (the layout
     of ``messages.MessageField``), and returns a ``messages.Received``: what every receiver holds
     of every sender, whether it arrived this period, whether any message from that sender ever
     arrived (elsewhere the held values are zeros and must not be used) and its age.
     """
 
-    def __init__(self, link: AcousticLink) -> None:
+    def __init__(self, link: AcousticLink, control_dt: float) -> None:
         self.link = link
+        self.delay = link.periods(control_dt)  # [control periods]
         self._sent: list[Array] = []
         self._held: Array | None = None
         self._ever: Array | None = None
@@ -248,7 +254,7 @@ class AcousticChannel:
     def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
         B, n, m = message.shape
         self._sent.append(np.array(message, copy=True))
-        self._sent = self._sent[-(self.link.delay + 1) :]
+        self._sent = self._sent[-(self.delay + 1) :]
         if self._held is None:
             self._held = np.zeros((B, n, n, m))
             self._ever = np.zeros((B, n, n), dtype=bool)
@@ -256,7 +262,7 @@ class AcousticChannel:
             self._count = np.zeros(B, dtype=np.int64)
         self._count += 1  # messages sent since each scene's reset
         arrived = np.zeros((B, n, n), dtype=bool)
-        due_rows = self._count > self.link.delay  # a message sent `delay` periods ago is due now
+        due_rows = self._count > self.delay  # a message sent `delay` periods ago is due now
         if np.any(due_rows):
             arrived[due_rows] = True
             if self.link.dropout > 0:
@@ -265,7 +271,7 @@ class AcousticChannel:
             due = self._sent[0][:, None, :, :]  # (B, 1, n, m): sender j's message, for every receiver
             self._held = np.where(arrived[..., None], due, self._held)
         eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, self.link.delay, self.age + 1)
+        self.age = np.where(arrived, self.delay, self.age + 1)
         self.age[:, eye] = 0
         arrived |= eye  # a vehicle always knows its own state
         self._ever |= arrived
@@ -297,30 +303,40 @@ class DisturbanceConfig:
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
 
 
+def _open_water(scale: float, noise: SensorNoise, mismatch: float, lag: float, delay: float, dropout: float):
+    """Open-water disturbances: a current of ``scale`` × (0.15, 0.1, 0) m/s with gusts of
+    ``scale`` × (0.1, 0.05, 0) m/s (2 min period) and ``scale`` × 0.005 1/s of shear."""
+    return DisturbanceConfig(
+        current=CurrentField(
+            uniform=(0.15 * scale, 0.1 * scale, 0.0),
+            gust=(0.1 * scale, 0.05 * scale, 0.0),
+            gust_frequency=2 * np.pi / 120,
+            shear=0.005 * scale,
+            shear_depth=30.0,
+        ),
+        noise=noise,
+        mismatch=ModelMismatch(mass=mismatch, inertia=mismatch, damping=1.5 * mismatch),
+        actuator_lag=lag,
+        acoustic=AcousticLink(delay=delay, dropout=dropout),
+    )
+
+
+#: Graded presets. ``realistic`` is open water as an AUV meets it: a 0.18 m/s current with
+#: ±0.11 m/s gusts and shear, the pool's sensor noise, ±20 % mass and inertia and ±30 % damping,
+#: thrusters that answer in 0.1 s, acoustic messages 0.2 s late with 10 % lost. ``mild`` is half
+#: of it on every axis; ``harsh`` markedly worse on every axis: a 0.4 m/s current, σ = 0.3 m and
+#: 0.2 m/s, ±40 % (±60 % damping), a 0.25 s lag, messages 0.5 s late with 30 % lost.
 DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
     "none": DisturbanceConfig(),
     "pool": DisturbanceConfig(noise=POOL_VISUAL_NOISE),
-    # Open water as an AUV meets it: a 0.2 m/s current with 0.1 m/s gusts of a 2-minute period,
-    # 0.005 1/s of shear with depth, the pool's sensor noise, ±20 % mass and inertia, ±30 %
-    # damping, thrusters that answer in 0.1 s, and acoustic messages 0.2 s late with 10 % lost.
-    "realistic": DisturbanceConfig(
-        current=CurrentField(
-            uniform=(0.15, 0.1, 0.0),
-            gust=(0.1, 0.05, 0.0),
-            gust_frequency=2 * np.pi / 120,
-            shear=0.005,
-            shear_depth=30.0,
-        ),
-        noise=POOL_VISUAL_NOISE,
-        mismatch=ModelMismatch(mass=0.2, inertia=0.2, damping=0.3),
-        actuator_lag=0.1,
-        acoustic=AcousticLink(delay=20, dropout=0.1),
-    ),
+    "mild": _open_water(0.5, SensorNoise(0.075, 0.05), 0.1, 0.05, 0.1, 0.05),
+    "realistic": _open_water(1.0, POOL_VISUAL_NOISE, 0.2, 0.1, 0.2, 0.1),
+    "harsh": _open_water(2.2, SensorNoise(0.3, 0.2), 0.4, 0.25, 0.5, 0.3),
 }
 
 
 def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
-    """A preset by name (``none``, ``pool``, ``realistic``) or the config itself."""
+    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``) or the config itself."""
     if isinstance(preset, DisturbanceConfig):
         return preset
     if preset not in DISTURBANCE_PRESETS:

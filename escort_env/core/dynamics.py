@@ -1,4 +1,4 @@
-"""Vehicle model of the paper (MATH.md §1, eq. 3-10), batched over any leading dimensions.
+"""Vehicle model of the paper (docs/equations.md §1, eq. 3-10), batched over any leading dimensions.
 
 State of one vehicle: centre of mass ``c = (x, y, z)`` [m] (Earth frame, z up), pitch ``θ``
 and yaw ``φ`` [rad], body velocities ``η = (v, w_θ, w_φ)`` [m/s, rad/s, rad/s].
@@ -10,7 +10,7 @@ element by element instead of calling ``matmul``: the result is then bitwise ide
 whatever the batch size (BLAS picks different kernels for different sizes), which is what lets
 a batch of scenes step exactly like the same scenes run one by one.
 
-The hand-point Jacobian ``J`` contains ``1/cos θ`` and is singular at ``θ = ±90°`` (MATH §6);
+The hand-point Jacobian ``J`` contains ``1/cos θ`` and is singular at ``θ = ±90°`` (docs/equations.md §6.1);
 the simulator keeps ``|θ|`` below ``SimParams.pitch_limit`` so that every quantity here
 stays finite along a simulated trajectory.
 """
@@ -122,7 +122,7 @@ def hand_jacobian(theta: Array, phi: Array, L: Array | float) -> Array:
 
 
 def _jacobian_rows(theta: Array, phi: Array) -> tuple[Array, Array, Array]:
-    """Rows (r1, q2, q3) of J without the 1/L factors (MATH §1), each (..., 3)."""
+    """Rows (r1, q2, q3) of J without the 1/L factors (docs/equations.md §1.2), each (..., 3)."""
     ct, st, cp, sp = _trig(theta, phi)
     ct, st, cp, sp = np.broadcast_arrays(ct, st, cp, sp)
     zero = np.zeros_like(ct)
@@ -219,7 +219,7 @@ def regressor(
     mu: Array,
     mu_dot: Array,
 ) -> Array:
-    """Regressor Y with M μ̇ + C μ + D ṗ = Y ϕ (eq. 10, MATH §1), shape (..., 3, 12).
+    """Regressor Y with M μ̇ + C μ + D ṗ = Y ϕ (eq. 10, docs/equations.md §1.4), shape (..., 3, 12).
 
     Y depends on neither L nor the masses: those are all inside ϕ (see ``parameter_vector``).
     """
@@ -236,7 +236,7 @@ def regressor(
 
 
 def parameter_vector(params: VehicleParams) -> Array:
-    """ϕ of eq. 10 in the order of MATH §1, shape (12,).
+    """ϕ of eq. 10 in the order of docs/equations.md §1.4, shape (12,).
 
     ϕ = (m, I1/L², I2/L², D̄11, D̄12/L, D̄13/L, D̄21/L, D̄22/L², D̄23/L², D̄31/L, D̄32/L², D̄33/L²)
     """

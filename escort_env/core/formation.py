@@ -1,4 +1,4 @@
-"""Nominal formations, affine reconfiguration and the escort (convex hull) test (MATH.md §4).
+"""Nominal formations, affine reconfiguration and the escort (convex hull) test (docs/equations.md §4).
 
 A formation is a nominal shape ``p°`` of n hand positions relative to the HOV, which is the
 last vehicle (index ``n − 1``) and sits at the origin of the shape, plus a minimally rigid

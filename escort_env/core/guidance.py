@@ -1,7 +1,7 @@
 """Guidance: route, waypoint planner and formation reconfiguration, stepped together.
 
 Each control period ``Guidance.step`` moves the waypoint ``p_t`` (``planner``), updates the
-formation scale ``s`` from the free space around it (affine reconfiguration, MATH §4) and
+formation scale ``s`` from the free space around it (affine reconfiguration, docs/equations.md §4) and
 returns the desired distances ``d``, ``ḋ`` and ``d/dt(d ḋ)`` that the formation law needs,
 as a ``GuidanceOutput``.
 
@@ -231,7 +231,7 @@ class Guidance:
         ps = self.planner.state
         d0 = self.nominal_distances
         s, sd, sdd = self.scale[:, None], self.scale_rate[:, None], self.scale_accel[:, None]
-        # d = s d°, ḋ = ṡ d°, d/dt(d ḋ) = (ṡ² + s s̈) d°²  (A = s I, MATH §4)
+        # d = s d°, ḋ = ṡ d°, d/dt(d ḋ) = (ṡ² + s s̈) d°²  (A = s I, docs/equations.md §4)
         goal, _, _ = self.route.reference(time)
         return GuidanceOutput(
             waypoint=ps.position.copy(),
@@ -262,6 +262,8 @@ class ExpertInput:
         distance, distance_rate, dv_rate: d, ḋ, d/dt(d ḋ) (B, l).
         target_accel: the HOV's measured hand acceleration (B, 3) [m/s²] (its IMU, broadcast
             with e_t), or None; escorts use it as the feed-forward of the HOV's motion.
+        message_age: how old each vehicle's data in this view is (B, n) [s] (0: fresh), or None
+            when every datum is fresh (no acoustic link).
     """
 
     pitch: Array
@@ -277,3 +279,4 @@ class ExpertInput:
     distance_rate: Array
     dv_rate: Array
     target_accel: Array | None = None
+    message_age: Array | None = None

@@ -67,7 +67,7 @@ def unpack(x: Array) -> tuple[Array, Array, Array, Array]:
 
 def pitch_envelope(pitch: Array, pitch_rate: Array, limit: float) -> tuple[Array, Array, Array]:
     """(pitch clamped to ±limit [rad], pitch rate without its outward part where clamped, where
-    the envelope acted): the projection applied after every substep (MATH §6)."""
+    the envelope acted): the projection applied after every substep (docs/equations.md §6.1)."""
     over = np.abs(pitch) > limit
     if not np.any(over):
         return pitch, pitch_rate, over

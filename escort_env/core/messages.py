@@ -117,6 +117,7 @@ def receiver_views(
         fresh, **{f.name: per_receiver(getattr(fresh, f.name)) for f in dataclasses.fields(fresh)}
     )
     position, velocity = view[..., MessageField.POSITION], view[..., MessageField.VELOCITY]
+    inp.message_age = (received.age[:, rcv] * control_dt).reshape(B * R, n)
     if extrapolate:
         age = received.age[:, rcv][..., None] * control_dt
         position = position + age * velocity

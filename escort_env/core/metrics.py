@@ -1,4 +1,4 @@
-"""Per-scene episode metrics with the keys of DESIGN.md, computed from recorded states.
+"""Per-scene episode metrics with the keys ``METRIC_KEYS`` (docs/equations.md §7), computed from recorded states.
 
 Every value is a finite number, a bool, or ``None`` where the metric does not apply (no
 obstacles, no goal, too few escorts for the hull, never converged); NaN never appears.

@@ -1,4 +1,4 @@
-"""Per-agent observations and the global state, batched over scenes (the layout of DESIGN.md).
+"""Per-agent observations and the global state, batched over scenes (layout below).
 
 An agent observes only what it could measure (no absolute positions). Layout of one agent's
 observation vector (``ObservationLayout`` gives each block as a named slice; D is the largest

@@ -1,7 +1,7 @@
 """Waypoint planners: traditional APF (eq. 11-14) and the safe APF (SAPF, eq. 20-30), batched.
 
 The planner moves the waypoint ``p_t`` the HOV tracks. Its output is a velocity field
-(MATH §5): ``v_cmd = v_ref + F_att + Σ F_rep (+ F_escape)``, saturated at ``max_speed``, then
+(docs/equations.md §5): ``v_cmd = v_ref + F_att + Σ F_rep (+ F_escape)``, saturated at ``max_speed``, then
 smoothed by a first-order filter whose rate is bounded by ``max_accel``, so that ``p_t``,
 ``v_t`` and ``v̇_t`` are all continuous and bounded. ``v_ref`` is the velocity of a moving
 reference (the spiral) or zero for a fixed goal.
@@ -21,7 +21,7 @@ Forces (all with units of velocity, m/s):
 
 Repulsive gain (eq. 29-30, Widrow-Hoff): ``k ← clip(k + γ (d_safe − d_min), k_low, k_up)``
 with ``d_min`` the least envelope clearance. The bounds follow from the two requirements
-of MATH §5; with ``a(d) = (1/d − 1/ρ0) ĝ^h / d²`` the normal repulsion per unit gain and
+of docs/equations.md §5.4; with ``a(d) = (1/d − 1/ρ0) ĝ^h / d²`` the normal repulsion per unit gain and
 ``b(d) = ½ (1/d − 1/ρ0)² h ĝ^(h−1) / ρ_g`` the goalward part per unit gain:
 
 * lower bound — at ``d_o = d_safe`` the repulsion alone pushes away from the obstacle at

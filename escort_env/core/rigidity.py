@@ -1,4 +1,4 @@
-"""Rigidity graph of the formation (MATH.md §2, eq. 1-2, Lemma 1), batched.
+"""Rigidity graph of the formation (docs/equations.md §2, eq. 1-2, Lemma 1), batched.
 
 Positions ``p`` are ``(..., n, 3)`` [m]; ``edges`` is an ``(l, 2)`` integer array of vehicle
 index pairs ``(i, j)``. For edge ``k = (i, j)`` the edge function is ``f_k = ‖p_i − p_j‖²``
@@ -132,7 +132,7 @@ def is_minimally_rigid(p: Array, edges: Array, tol: float | None = None) -> Arra
 
 
 def minimally_rigid_edges(points: Array, tol: float = 1e-9) -> Array:
-    """Choose a minimally rigid edge set for one framework by rank (MATH §2).
+    """Choose a minimally rigid edge set for one framework by rank (docs/equations.md §2).
 
     Pairs are tried from the shortest to the longest (ties by index) and kept when they raise
     the rank of R, until it reaches 3n − 6.

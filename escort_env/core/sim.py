@@ -6,7 +6,7 @@ substeps of the vehicle model (eq. 3, ``dynamics``), with
 
 * actuator saturation: each channel of ``τ̄`` is clipped to ``SimParams.actuator_limits``;
 * a uniform ocean current per scene, added to the kinematics ``ċ`` (``Sim.current``);
-* the pitch safeguard (MATH §6): a hydrostatic restoring moment ``−k sin θ`` (metacentric
+* the pitch safeguard (docs/equations.md §6.1): a hydrostatic restoring moment ``−k sin θ`` (metacentric
   stability, ``SimParams.pitch_restoring``) and a hard pitch envelope ``|θ| ≤ pitch_limit``
   enforced by projection after every substep (pitch clamped, the outward pitch rate removed,
   which only takes kinetic energy out). The hand-point Jacobian has ``1/cos θ``, so the

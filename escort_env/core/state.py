@@ -42,7 +42,7 @@ class SimParams:
         control_dt: control period [s]; ``step`` holds τ̄ for this long.
         substeps: physics substeps per control period: the instants at which contacts are
             checked, and the steps of the substep integrators; the default 1 ms substep resolves
-            the yaw channel's ≈ 40 ms time constant (I2 / D̄33, MATH §6).
+            the yaw channel's ≈ 40 ms time constant (I2 / D̄33, docs/equations.md §6.2).
         integrator: ``"exact"`` (default: the velocity dynamics and attitudes in closed form over
             the whole period, the position by 4-point Gauss-Legendre quadrature, ``core.exact``;
             a current field by the same rule along the path's Hermite interpolant; scenes whose

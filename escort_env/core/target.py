@@ -2,15 +2,17 @@
 
 With the HOV outside the formation law, its reference hand velocity is
 ``v_f,n = v_d = v_t + k_t (p_t − p_n)`` (46c) and ``v̇_f,n = v̇_t + k_t (v_t − ṗ_n)``; eq.
-46a/46d (``adaptive_tracking``) turn it into τ̄ with its own adaptive estimate ϕ̂ (reset per
-episode). The escorts are told ``e_t`` and ``v_d`` (the broadcast of DESIGN.md).
+46a/46d (``tracking_input``) turn it into τ̄ with its own adaptive estimate ϕ̂ (reset per
+episode, adapted by the same ``ParameterEstimator`` as the escorts'). The escorts are told
+``e_t`` and ``v_d`` (the HOV's broadcast).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .adaptive import Gains, adaptive_tracking, pitch_guard
+from .actuation import LagCompensator
+from .adaptive import Gains, ParameterEstimator, pitch_guard, tracking_input
 
 Array = np.ndarray
 
@@ -31,19 +33,43 @@ def desired_velocity(
 
 
 class TargetAutopilot:
-    """Adaptive waypoint tracker of the HOV, batched over B scenes."""
+    """Adaptive waypoint tracker of the HOV, batched over B scenes.
 
-    def __init__(self, gains: Gains, num_scenes: int, control_dt: float) -> None:
+    Args:
+        gains: its gains (``Gains``; the adaptation remedies of ``adaptive`` apply as set there).
+        num_scenes: B.
+        control_dt: control period [s].
+        nominal: ϕ₀ (12,) of the HOV's nominal model (None: zeros).
+        actuator_limits: the limits the simulator clips τ̄ to, so that adaptation freezes while
+            they bind (None: never frozen for saturation).
+        actuator_lag: the HOV's nominal thruster lag [s], compensated as ``gains.lag_response`` asks.
+    """
+
+    def __init__(
+        self,
+        gains: Gains,
+        num_scenes: int,
+        control_dt: float,
+        nominal: Array | None = None,
+        actuator_limits: Array | None = None,
+        actuator_lag: float = 0.0,
+    ) -> None:
         self.gains = gains
         self.control_dt = control_dt
-        self.phi_hat = np.zeros((num_scenes, 12))
+        self.estimator = ParameterEstimator((num_scenes,), nominal, gains)
+        self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
+        lag = actuator_lag if gains.lag_response is not None else 0.0
+        self.compensator = LagCompensator((num_scenes,), lag, gains.lag_response or 1.0, control_dt, self.limits)
+
+    @property
+    def phi_hat(self) -> Array:
+        """ϕ̂ (B, 12)."""
+        return self.estimator.phi_hat
 
     def reset(self, mask: Array | None = None) -> None:
-        """ϕ̂ ← 0 for the scenes in ``mask`` (all by default), as the paper's ϕ̂(0) = 0."""
-        if mask is None:
-            self.phi_hat[:] = 0.0
-        else:
-            self.phi_hat[np.asarray(mask)] = 0.0
+        """ϕ̂ ← its start for the scenes in ``mask`` (all by default)."""
+        self.estimator.reset(mask)
+        self.compensator.reset(mask)
 
     def act(
         self,
@@ -58,21 +84,18 @@ class TargetAutopilot:
         waypoint_accel: Array,
     ) -> Array:
         """Body input τ̄ (B, 3) of the HOV; all arguments are the HOV's own (B, ...) quantities."""
-        v_d, v_d_dot = desired_velocity(
-            waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, self.gains.k_t
-        )
-        tau_bar, self.phi_hat = adaptive_tracking(
-            pitch,
-            yaw,
-            body_velocity,
-            hand_velocity,
-            hand_length,
-            v_d,
-            v_d_dot,
-            self.phi_hat,
-            self.gains.k_a,
-            self.gains.gamma,
-            self.control_dt,
-        )
         g = self.gains
-        return pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
+        v_d, v_d_dot = desired_velocity(
+            waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, g.k_t
+        )
+        tau_bar, Y, v_err = tracking_input(
+            pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.estimator.phi_hat, g.k_a
+        )
+        tau_bar = pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
+        frozen = None
+        if g.adapt_freeze:
+            frozen = np.abs(pitch) > g.guard_angle
+            if self.limits is not None:
+                frozen |= np.any(np.abs(tau_bar) > self.limits, axis=-1)
+        self.estimator.update(Y, v_err, self.control_dt, frozen)
+        return self.compensator.command(tau_bar)

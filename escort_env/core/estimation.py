@@ -1,0 +1,93 @@
+"""Each vehicle's navigation filter: a Kalman filter on its own noisy position and velocity.
+
+The sensors (``disturbances.SensorNoise``) draw fresh noise every control tick. A controller
+that reads them raw puts that noise straight into the formation's spring (−κ Rᵀβ, eq. 46a),
+and, behind a lossy acoustic link, a held message carries another draw than a fresh one, so the
+on-board copies of the law disagree by about the noise (0.2 m at σ = 0.15 m). A real vehicle
+fuses its sensors first and broadcasts the result. ``NavigationFilter`` does that per vehicle
+and axis with the constant-velocity model
+
+    x = (p, ṗ),  x⁺ = F x + G a,  F = [[1, Δt], [0, 1]],  G = (Δt²/2, Δt),  a ~ N(0, σ_a²)
+    z = x + n,   n ~ N(0, diag(σ_p², σ_v²))
+
+at its steady-state gain K (the discrete algebraic Riccati equation, ``scipy.linalg``): the
+noise is the same every tick, so the gain is too, and one (2, 2) matrix serves every scene,
+vehicle and axis. With σ_p = 0.15 m, σ_v = 0.1 m/s, σ_a = 1 m/s² at 10 ms the position error
+falls from 0.15 m to about 0.03 m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .validation import require_positive
+
+Array = np.ndarray
+
+__all__ = ["NavigationParams", "NavigationFilter", "steady_state_gain"]
+
+
+@dataclass(frozen=True)
+class NavigationParams:
+    """Attributes:
+    enabled: filter the sensors' readings (only where they are noisy).
+    accel_std: σ_a, the process noise: how hard a vehicle may accelerate between ticks [m/s²].
+        Smaller smooths more and lags more.
+    """
+
+    enabled: bool = True
+    accel_std: float = 5.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("accel_std",))
+
+
+def steady_state_gain(dt: float, position_std: float, velocity_std: float, accel_std: float) -> Array:
+    """The steady-state Kalman gain K (2, 2) of the module docstring's model (posterior form:
+    x̂ = x̂⁻ + K (z − x̂⁻))."""
+    if not (np.isfinite(position_std) and np.isfinite(velocity_std) and position_std >= 0 and velocity_std >= 0):
+        raise ValueError(f"sensor noise σ must be finite and >= 0, got {position_std!r}, {velocity_std!r}")
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    G = np.array([[0.5 * dt * dt], [dt]])
+    Q = accel_std**2 * (G @ G.T)
+    # a noise-free channel is trusted almost fully; the floor keeps R positive definite
+    R = np.diag([max(position_std, 1e-9) ** 2, max(velocity_std, 1e-9) ** 2])
+    P = scipy.linalg.solve_discrete_are(F.T, np.eye(2), Q, R)  # the prior covariance
+    return P @ np.linalg.inv(P + R)
+
+
+class NavigationFilter:
+    """Filtered (position, velocity) of B scenes × n vehicles, one filter per vehicle and axis.
+
+    Args:
+        dt: control period [s]; position_std, velocity_std: the sensors' σ [m, m/s];
+        params: ``NavigationParams``.
+    """
+
+    def __init__(self, dt: float, position_std: float, velocity_std: float, params: NavigationParams) -> None:
+        self.dt = float(dt)
+        self.gain = steady_state_gain(dt, position_std, velocity_std, params.accel_std)
+        self.position: Array | None = None
+        self.velocity: Array | None = None
+
+    def reset(self, position: Array, velocity: Array, mask: Array | None = None) -> tuple[Array, Array]:
+        """Start the filters of the scenes in ``mask`` (B,) (all by default) at this reading."""
+        if mask is None or self.position is None:
+            self.position, self.velocity = np.array(position, dtype=float), np.array(velocity, dtype=float)
+        else:
+            rows = np.asarray(mask, dtype=bool)
+            self.position[rows], self.velocity[rows] = position[rows], velocity[rows]
+        return self.position, self.velocity
+
+    def update(self, position: Array, velocity: Array) -> tuple[Array, Array]:
+        """One tick: predict by Δt, correct with this reading (B, n, 3) each; the new estimate."""
+        p_prior = self.position + self.dt * self.velocity
+        v_prior = self.velocity
+        rp, rv = position - p_prior, velocity - v_prior
+        K = self.gain
+        self.position = p_prior + K[0, 0] * rp + K[0, 1] * rv
+        self.velocity = v_prior + K[1, 0] * rp + K[1, 1] * rv
+        return self.position, self.velocity
