@@ -144,13 +144,16 @@ class World:
         if self.channel is not None:
             position, velocity = self.measured
             e_t, v_d = self.broadcast()
-            message = compose_messages(position, velocity, self.hov, e_t, v_d)
+            g = self.guide
+            scale = np.stack([g.scale, g.scale_rate, g.scale_accel], axis=-1)
+            message = compose_messages(position, velocity, self.hov, e_t, v_d, self._hov_accel, scale)
             self.received = self.channel.transmit(message, [sim.rng(b) for b in range(sim.num_scenes)])
 
     def broadcast(self) -> tuple[Array, Array]:
-        """The HOV's broadcast: tracking error e_t = p_t − p_n and desired velocity v_d (eq. 46c), (B, 3) each."""
-        sim, g, hov = self.sim, self.guide, self.hov
-        p, p_dot = sim.hand_position[:, hov], sim.hand_velocity[:, hov]
+        """The HOV's broadcast from its own navigation solution: tracking error e_t = p_t − p_n and
+        desired velocity v_d (eq. 46c), (B, 3) each."""
+        g, hov = self.guide, self.hov
+        p, p_dot = self.measured[0][:, hov], self.measured[1][:, hov]
         v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, self.autopilot.gains.k_t)
         return g.waypoint - p, v_d
 
@@ -188,7 +191,13 @@ class World:
         if self.received is None:
             return fresh
         return receiver_views(
-            fresh, self.received, self.receivers(control_target), self.hov, self.control_dt, self.extrapolate
+            fresh,
+            self.received,
+            self.receivers(control_target),
+            self.hov,
+            self.control_dt,
+            self.extrapolate,
+            self.guidance.nominal_distances,
         )
 
     # ------------------------------------------------------------------ step
@@ -203,12 +212,13 @@ class World:
         else:
             tau[:, :hov] = tau_controlled
             s, g = sim.state, self.guide
+            # the HOV steers on its own navigation solution, as the escorts do on theirs
             tau[:, hov] = self.autopilot.act(
                 s.pitch[:, hov],
                 s.yaw[:, hov],
                 s.body_velocity[:, hov],
-                sim.hand_position[:, hov],
-                sim.hand_velocity[:, hov],
+                self.measured[0][:, hov],
+                self.measured[1][:, hov],
                 sim.hand_length[:, hov],
                 g.waypoint,
                 g.waypoint_velocity,

@@ -2,8 +2,9 @@
 
 The README's examples are written for real use (full episodes, millions of timesteps); here each
 keeps its meaning and runs for seconds. Nothing of the README's text is edited: episodes are
-capped at ``MAX_CYCLES`` control periods, PPO rollouts at ``N_STEPS`` steps and a single
-rollout, training runs and evaluations at a few hundred timesteps and one short episode.
+capped at ``MAX_CYCLES`` control periods, robustness sweeps at two seeds per point, PPO
+rollouts at ``N_STEPS`` steps and a single rollout, training runs and evaluations at a few
+hundred timesteps and one short episode.
 """
 
 from __future__ import annotations
@@ -63,7 +64,19 @@ def _cap_training() -> None:
     train.train, evaluate.evaluate = small_train, small_evaluate
 
 
+def _cap_robustness() -> None:
+    import escort_env.robustness as robustness
+
+    sweep = robustness.sweep
+
+    def small_sweep(scenario, policies, seeds, axes=None, values=None, progress=None):
+        return sweep(scenario, policies, list(seeds)[:2], axes, values, progress=False)
+
+    robustness.sweep = small_sweep
+
+
 _cap_episodes()
+_cap_robustness()
 if os.environ.get("README_BUDGET_TRAINING"):  # torch and SB3 cost seconds to import: only where used
     _cap_sb3()
     _cap_training()

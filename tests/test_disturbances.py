@@ -136,7 +136,7 @@ def test_expert_on_delayed_views_keeps_the_formation_by_dead_reckoning():
 def test_expert_under_the_realistic_preset_stays_finite():
     """Under everything at once (current, noise, mismatch, 0.1 s thruster lag, the acoustic link)
     the default expert (bounded adaptation, κ, navigation filter, lag compensation) holds the
-    formation; the printed law (``plain`` gains) loses it, and the simulation stays finite."""
+    formation, and the simulation stays finite."""
     scenario = make_scenario("seamount").replace(duration=30.0, disturbances="realistic")
     metrics, arrays = run_scenario(scenario, make_expert, [0, 1])
     assert all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f")

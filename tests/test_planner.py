@@ -96,3 +96,20 @@ def test_bad_planner_params():
         PlannerParams(max_speed=0.0)
     with pytest.raises(ValueError, match="safe_distance"):
         PlannerParams(safe_distance=9.0)
+
+
+def test_lookahead_uses_the_closing_speed():
+    """An obstacle coming at the waypoint pushes harder than the same obstacle moving away: the
+    look-ahead shortens the distance by the closing speed −d(gap)/dt (checked by differencing)."""
+    planner = Planner(PlannerParams(lookahead=2.0), 1)
+    planner.reset(np.zeros((1, 3)), np.zeros((1, 3)))
+    here, goal = np.zeros((1, 3)), np.array([[50.0, 0.0, 0.0]])
+    push = {}
+    for name, vy in (("approaching", -0.5), ("receding", 0.5), ("still", 0.0)):
+        field = ObstacleField.build([Obstacle(center=(0.0, 8.0, 0.0), radius=3.0, velocity=(0.0, vy, 0.0))], 1)
+        v_cmd, _ = planner.field(here, goal, np.zeros((1, 3)), field, np.zeros(1), np.zeros(1))
+        push[name] = -v_cmd[0, 1]  # away from the obstacle, along −y
+        gap = [field.signed_distance(here[:, None], np.array([t]))[0][0, 0, 0] for t in (0.0, 0.01)]
+        assert (gap[0] - gap[1]) / 0.01 == pytest.approx(-vy, abs=1e-9)  # the closing speed
+    assert push["approaching"] > push["still"] > 0
+    assert push["receding"] == pytest.approx(push["still"])

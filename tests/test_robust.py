@@ -257,3 +257,28 @@ def test_robustness_command_writes_strict_json_and_a_figure(tmp_path):
         from escort_env.robustness import sweep
 
         sweep(make_scenario("spiral"), {}, [0], axes=["storm"])
+
+
+def test_the_hovs_data_obey_the_link_and_its_broadcast_comes_from_its_navigation_solution():
+    scenario = make_scenario("spiral").with_overrides(
+        ["disturbances=pool", "disturbances.acoustic.delay=0.05", "sim.control_dt=0.005", "sim.substeps=5"]
+    )
+    world = World(scenario, 2)
+    assert world.channel.delay == 10  # 0.05 s at 5 ms
+    expert = make_expert(EscortSpec.make(scenario), 2)
+    world.reset(seed=[31, 32])
+    expert.reset()
+    accel, scale = [], []
+    for _ in range(40):
+        accel.append(world._hov_accel.copy())
+        scale.append(world.guide.scale.copy())
+        views = world.expert_input()
+        run_policy(world, expert, 1)
+    R = world.receivers(False)
+    sent = np.repeat(accel[-1 - 10], R, axis=0)  # the HOV's acceleration as it was 10 periods ago
+    np.testing.assert_allclose(views.input.target_accel, sent)
+    e_t, _ = world.broadcast()
+    hov = world.hov
+    np.testing.assert_allclose(e_t, world.guide.waypoint - world.measured[0][:, hov])
+    assert not np.allclose(world.measured[0][:, hov], world.sim.hand_position[:, hov])  # a noisy sensor
+    assert np.all(np.isfinite(views.input.distance))

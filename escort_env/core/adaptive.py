@@ -205,9 +205,9 @@ class Gains:
     adapt_sigma: float = 0.0
     adapt_freeze: bool = True
     stale_after: float = 1.0
-    cross_weight: float = 0.2
+    cross_weight: float = 0.5
     cross_length: float | None = 10.0
-    cross_delay: float | None = 0.2
+    cross_delay: float | None = 0.05
     lag_response: float | None = 0.02
 
     def __post_init__(self) -> None:
@@ -246,21 +246,22 @@ class Gains:
 #:              eq. 46d as printed, κ = 1                   random starts: 7/8 seeds at
 #:                                                          5 ms, 5/8 at 10 ms, 1/8 at 20 ms
 #: ``default``  k_a = 8, k_v = 2, k_t = 1, Γ = 0.2 I,       level and random starts: 5-50 ms 100 ms
-#:              projected ϕ̂ from ϕ₀, κ = 0.2 (at 10 m
-#:              edges; halved behind a 0.2 s link),
+#:              projected ϕ̂ from ϕ₀, κ = 0.5 (at 10 m
+#:              edges; 0.1 behind a 0.2 s link),
 #:              lag compensation T_r = 20 ms
 #: ===========  ==========================================  ===============================  ===============
 #:
 #: docs/equations.md §3.5 reports the paper's gains diverging from 5 ms on without saturation;
 #: with the actuator limits they stay bounded. The default's k_a, k_v, k_t, Γ were chosen by a
 #: search at 10 ms from the paper's random attitudes (k_a = 10 was as fast on the spiral but
-#: diverged on one seamount seed). Its robust adaptation and κ came from measurements under
-#: ``realistic`` (README, "The expert under disturbances"): κ = 1 is an unstable spring with a
-#: 0.1 s thruster lag and 0.2 s message delays; κ ≤ 0.1 holds the formation best there, but from
-#: the paper's random attitudes a vehicle that turns round late (through the pitch guard)
-#: then bumps the formation past 0.1 m after 4 s, which κ = 0.2 prevents. Without the 0.2 s
-#: delay κ = 0.2 holds under the rest of ``realistic`` as well as κ = 0.1 does, so κ is
-#: scheduled on the link's nominal delay (``cross_delay``).
+#: diverged on one seamount seed). Its robust adaptation and κ come from measurements under
+#: ``realistic`` (README, "The expert under disturbances"; ``benchmarks/robust_figures.py``):
+#: with the 0.1 s thruster lag compensated and the navigation filter on, κ = 0.5 holds the
+#: formation to 0.03 m RMS under everything but the acoustic delay, and κ = 1 does not
+#: (0.57 m); with the 0.2 s delay as well only κ ≤ 0.1 does (0.2: 0.16 m, 1: lost). From the
+#: paper's random attitudes a small κ lets a vehicle that turns round late (through the pitch
+#: guard) bump the formation past 0.1 m after 4 s; κ = 0.5 settles all 24 seeds within 0.9 s
+#: (full law). Hence κ = 0.5 scheduled on the link's nominal delay τ as 0.5 / (1 + τ / 0.05 s).
 GAIN_PRESETS: dict[str, Gains] = {
     "paper": Gains(
         k_a=5.0,

@@ -12,7 +12,15 @@ field                  slice   content
 ``velocity``           3:6     its measured hand velocity ṗ_j [m/s]
 ``tracking_error``     6:9     HOV only: e_t = p_t − p_n [m] (zeros from escorts)
 ``desired_velocity``   9:12    HOV only: v_d = v_t + k_t e_t [m/s]
+``acceleration``       12:15   HOV only: its measured hand acceleration [m/s²] (NaN before
+                               its IMU has one period)
+``scale``              15:18   HOV only: the formation's scale s, ṡ, s̈ [1, 1/s, 1/s²], from
+                               which a receiver rebuilds d = s d°, ḋ = ṡ d°
 =====================  ======  ========================================================
+
+Everything the escorts' law needs from the HOV thus travels over the link, with the same
+delay and loss as the neighbours' positions; only the waypoint's velocity and acceleration
+(the planner's, slowly varying) are shared undelayed.
 """
 
 from __future__ import annotations
@@ -38,21 +46,32 @@ class MessageField:
     DESIRED_VELOCITY = slice(9, 12)
     #: the HOV's broadcast (e_t, v_d) as one block
     BROADCAST = slice(6, 12)
+    ACCELERATION = slice(12, 15)
+    SCALE = slice(15, 18)
 
 
-MESSAGE_SIZE = 12
+MESSAGE_SIZE = 18
 
 
 def compose_messages(
-    position: Array, velocity: Array, hov: int, tracking_error: Array, desired_velocity: Array
+    position: Array,
+    velocity: Array,
+    hov: int,
+    tracking_error: Array,
+    desired_velocity: Array,
+    acceleration: Array | None = None,
+    scale: Array | None = None,
 ) -> Array:
     """This period's messages (B, n, ``MESSAGE_SIZE``) from measured (B, n, 3) hand positions and
-    velocities and the HOV's (B, 3) broadcast; vehicle ``hov`` carries the broadcast."""
+    velocities and the HOV's (B, 3) broadcast, acceleration and (B, 3) scale (s, ṡ, s̈);
+    vehicle ``hov`` carries the broadcast. Missing HOV fields are sent as NaN."""
     message = np.zeros(position.shape[:2] + (MESSAGE_SIZE,))
     message[..., MessageField.POSITION] = position
     message[..., MessageField.VELOCITY] = velocity
     message[:, hov, MessageField.TRACKING_ERROR] = tracking_error
     message[:, hov, MessageField.DESIRED_VELOCITY] = desired_velocity
+    message[:, hov, MessageField.ACCELERATION] = np.nan if acceleration is None else acceleration
+    message[:, hov, MessageField.SCALE] = np.nan if scale is None else scale
     return message
 
 
@@ -88,8 +107,9 @@ class ReceiverViews:
             its own measurements fresh, every other vehicle's hand position and velocity as last
             received — extrapolated to now by the message's age (dead reckoning) when asked —,
             the waypoint as the HOV's (extrapolated) position plus its broadcast e_t.
-            The formation schedule (d, ḋ), the waypoint's derivatives and the HOV's measured
-            acceleration are not delayed (slowly varying; a simplification).
+            The HOV's acceleration and the formation's scale (hence d, ḋ) come from its held
+            message too (the scale extrapolated by its age); only the waypoint's derivatives are
+            not delayed (slowly varying; a simplification).
         complete: (B, R) whether receiver r has heard from every vehicle at least once; before
             that its view would need invented values (``policy.PerReceiverPolicy`` leaves it idle).
     """
@@ -99,10 +119,18 @@ class ReceiverViews:
 
 
 def receiver_views(
-    fresh: ExpertInput, received: Received, receivers: int, hov: int, control_dt: float, extrapolate: bool = True
+    fresh: ExpertInput,
+    received: Received,
+    receivers: int,
+    hov: int,
+    control_dt: float,
+    extrapolate: bool = True,
+    nominal_distances: Array | None = None,
 ) -> ReceiverViews:
     """The views of receivers 0..R−1 (the controlled vehicles) from this period's ``received``
-    messages; ``fresh`` is the centralised input (B rows) whose undelayed fields they share."""
+    messages; ``fresh`` is the centralised input (B rows) whose undelayed fields they share.
+    With ``nominal_distances`` d° (l,) the desired distances are rebuilt from the HOV's held
+    scale; without, they are shared undelayed."""
     R = int(receivers)
     B, n = fresh.hand_position.shape[:2]
     rcv = np.arange(R)
@@ -118,10 +146,22 @@ def receiver_views(
     )
     position, velocity = view[..., MessageField.POSITION], view[..., MessageField.VELOCITY]
     inp.message_age = (received.age[:, rcv] * control_dt).reshape(B * R, n)
+    age = received.age[:, rcv][..., None] * control_dt if extrapolate else np.zeros((B, R, n, 1))
     if extrapolate:
-        age = received.age[:, rcv][..., None] * control_dt
         position = position + age * velocity
         waypoint = waypoint + age[:, :, hov] * hov_message[..., MessageField.VELOCITY]
+    accel = hov_message[..., MessageField.ACCELERATION].reshape(B * R, 3)
+    inp.target_accel = None if np.all(np.isnan(accel)) else accel
+    if nominal_distances is not None:
+        s, sd, sdd = np.moveaxis(hov_message[..., MessageField.SCALE], -1, 0)  # each (B, R)
+        a = age[:, :, hov, 0]
+        s, sd = s + a * sd + 0.5 * a * a * sdd, sd + a * sdd
+        known = np.isfinite(s) & np.all(received.ever[:, rcv], axis=-1)
+        d0 = np.asarray(nominal_distances)
+        s, sd, sdd = (np.where(known, x, y)[..., None] for x, y in ((s, 1.0), (sd, 0.0), (sdd, 0.0)))
+        inp.distance = (s * d0).reshape(B * R, -1)
+        inp.distance_rate = (sd * d0).reshape(B * R, -1)
+        inp.dv_rate = ((sd**2 + s * sdd) * d0**2).reshape(B * R, -1)
     inp.hand_position = position.reshape(B * R, n, 3)
     inp.hand_velocity = velocity.reshape(B * R, n, 3)
     inp.waypoint = waypoint.reshape(B * R, 3)

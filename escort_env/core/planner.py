@@ -266,7 +266,8 @@ class Planner:
         if p.lookahead > 0:
             v_own = np.zeros_like(position) if velocity is None else velocity
             rel = obstacles.velocities(time) - v_own[:, None, :]
-            closing = np.maximum(-np.sum(rel * normal, axis=-1), 0.0)  # obstacle approaching along n̂
+            # n̂ points from the obstacle to the waypoint, so the gap shrinks at rel·n̂ = −d(gap)/dt
+            closing = np.maximum(np.sum(rel * normal, axis=-1), 0.0)
             d_eff = clearance - p.lookahead * closing
         else:
             d_eff = clearance
