@@ -150,13 +150,13 @@ def test_default_gains_reproduce_the_papers_4_s_claim_from_random_attitudes():
 def test_escorts_around_the_autopiloted_hov_converge():
     """The environment's arrangement: the HOV on its own autopilot, the expert on the escorts.
 
-    Measured (seeds 0-23): 19 of 24 settle within 4 s, the slowest in 7.0 s (escorts that
+    Measured (seeds 0-23): 24 of 24 settle within 4 s, the slowest in 3.8 s (escorts that
     start facing away from the HOV's path must turn around first).
     """
     rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3])
     h = rollout.run(1500).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
-    assert np.all(settle_time(err, 0.01) < 10.0)
+    assert np.all(settle_time(err, 0.01) < 4.0)
     track = np.linalg.norm(h["waypoint"] - h["hand_position"][:, :, 8], axis=-1)
     assert track.max() < 1.5 and track[-1].max() < 0.3
     assert not np.any(h["contact"])
