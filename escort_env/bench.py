@@ -9,12 +9,19 @@ For each batch size B it times one control step (10 ms, all physics inside it) o
   planner, formation scaling), the HOV's autopilot and the RG-SAPF law for every escort
   (``episode.step_policy``), in the ``spiral`` scenario; the expert is built by the caller's
   ``make_expert`` (the CLI loads ``baselines.make_expert`` by name);
-* ``vec_env``: ``EscortVecEnv.step`` (observations, rewards, autoreset) with random actions;
+* ``vec_env``: the whole ``EscortVecEnv.step`` (physics, guidance, the HOV's autopilot,
+  observations, rewards, autoreset) on ``static_obstacles`` with random actions — what a
+  learner waits for, and what the peers' ratios compare;
+* ``residual_env``: the whole step of the residual environment (the expert inside, one control
+  tick per decision), built by the caller's ``make_residual_env`` (the CLI loads
+  ``training.residual`` by name);
 
 and, at B = 1, one ``EscortParallelEnv.step``. In the same run, when installed (the ``bench``
-extra), the peers a user would otherwise pick: PettingZoo MPE2 ``simple_spread_v3`` (one
+extra), the peers a user would otherwise pick: PettingZoo MPE2 ``simple_spread`` (one
 environment, continuous actions) and VMAS ``navigation`` and ``simple_spread`` on the CPU at the
-same B. Rates are control steps per second (scene-steps/s) and vehicle- or agent-steps/s. Peak
+same B, each a whole environment step. A peer that cannot run is reported as such, with why.
+``profile_step`` splits our environment step into its parts (cProfile, cumulative time).
+Rates are control steps per second (scene-steps/s) and vehicle- or agent-steps/s. Peak
 memory per scene comes from a fresh subprocess per B (its peak RSS). A benchmark, not a test:
 the machines are shared and noisy, so compare the ratios measured in one run.
 """
@@ -123,15 +130,64 @@ def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, 
     }
 
 
-def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
+def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0, scenario: str = "static_obstacles") -> dict:
     from .vector import EscortVecEnv
 
-    venv = EscortVecEnv(num_scenes=num_scenes, scenario="spiral", record_metrics=False)
+    venv = EscortVecEnv(num_scenes=num_scenes, scenario=scenario, record_metrics=False)
     venv.seed(seed)
     venv.reset()
     actions = np.random.default_rng(seed).uniform(-0.1, 0.1, (venv.num_envs, 3))
     seconds, steps = _time(lambda: venv.step(actions), min_time)
-    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene}
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene, "scenario": scenario}
+
+
+def bench_residual_env(num_scenes: int, make_residual_env: Callable, min_time: float = 1.0, seed: int = 0) -> dict:
+    """The residual environment's whole step, one control tick per decision;
+    ``make_residual_env(num_scenes)`` builds it (an SB3 ``VecEnv`` of B × agents rows)."""
+    venv = make_residual_env(num_scenes)
+    venv.seed(seed)
+    venv.reset()
+    actions = np.zeros((venv.num_envs,) + venv.action_space.shape, dtype=np.float32)
+    seconds, steps = _time(lambda: venv.step(actions), min_time)
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.num_envs // num_scenes}
+
+
+def profile_step(num_scenes: int, steps: int = 20, scenario: str = "static_obstacles") -> dict[str, float]:
+    """Where one ``EscortVecEnv.step`` spends its time: seconds per step of each part (cumulative
+    cProfile time of the functions that do it), plus the whole step. Profiling slows Python
+    calls a little; read the shares, not the absolute values."""
+    import cProfile
+    import pstats
+
+    from .vector import EscortVecEnv
+
+    venv = EscortVecEnv(num_scenes=num_scenes, scenario=scenario, record_metrics=False)
+    venv.seed(0)
+    venv.reset()
+    actions = np.zeros((venv.num_envs, 3))
+    venv.step(actions)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(steps):
+        venv.step(actions)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats
+    parts = {
+        "physics (Sim.step)": ("core/sim.py", "step"),
+        "  of which contacts": ("core/contacts.py", "during_step"),
+        "guidance and planner": ("core/guidance.py", "step"),
+        "HOV autopilot": ("core/target.py", "act"),
+        "sensing and acoustic link": ("world.py", "_sense"),
+        "observations": ("task.py", "observe"),
+        "HOV-in-hull test": ("core/predicates.py", "hov_escorted"),
+        "rewards": ("core/reward.py", "agent_rewards"),
+        "whole step": ("vector.py", "step_wait"),
+    }
+    out = {}
+    for label, (file, name) in parts.items():
+        total = sum(v[3] for (f, _, fn), v in stats.items() if f.endswith(file) and fn == name)
+        out[label] = total / steps
+    return out
 
 
 def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
@@ -144,25 +200,31 @@ def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
 
 
-def bench_mpe2(min_time: float = 1.0, seed: int = 0) -> dict | None:
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
-    env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=10**9)
+def bench_mpe2(min_time: float = 1.0, seed: int = 0) -> dict:
+    """MPE2's simple_spread (``simple_spread_v4``, or ``_v3`` in mpe2 < 1.2), or why it cannot run."""
+    module = None
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            module = __import__(f"mpe2.{name}", fromlist=[name])
+            break
+        except ImportError:
+            continue
+    if module is None:
+        return {"unavailable": "mpe2 is not installed (pip install -e '.[bench]')"}
+    env = module.parallel_env(continuous_actions=True, max_cycles=10**9)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = {a: rng.uniform(0, 1, env.action_space(a).shape).astype(np.float32) for a in env.possible_agents}
     seconds, steps = _time(lambda: env.step(actions), min_time)
-    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
+    return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents), "env": name}
 
 
-def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict | None:
+def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
     try:
         import torch
         import vmas
     except ImportError:
-        return None
+        return {"unavailable": "vmas is not installed (pip install -e '.[bench]')"}
     env = vmas.make_env(scenario=scenario, num_envs=num_scenes, device="cpu", continuous_actions=True, seed=seed)
     env.reset()
     actions = env.get_random_actions()
@@ -192,6 +254,13 @@ def peak_memory_mb(num_scenes: int) -> float | None:
         return None
 
 
+def _rate(result: dict, num_scenes: int) -> dict:
+    """Adds agent-steps/s to a whole-environment result (unless it could not run)."""
+    if "unavailable" not in result:
+        result["agent_steps_per_s"] = num_scenes * result["agents"] / result["seconds_per_step"]
+    return result
+
+
 def run_bench(
     make_expert: Callable,
     batch_sizes: Sequence[int] = DEFAULT_SCENES,
@@ -199,9 +268,12 @@ def run_bench(
     peers: bool = True,
     memory: bool = True,
     progress: bool = False,
+    make_residual_env: Callable | None = None,
+    profile_scenes: int | None = 1024,
 ) -> dict:
     """Benchmark every batch size; returns a JSON-ready report (see the module docstring).
-    ``make_expert(spec, num_scenes)`` builds the expert of the closed loop."""
+    ``make_expert(spec, num_scenes)`` builds the expert of the closed loop,
+    ``make_residual_env(num_scenes)`` the residual environment (None: not measured)."""
     sizes = list(batch_sizes)
     bar = None
     if progress:
@@ -216,7 +288,6 @@ def run_bench(
         row: dict = {"num_scenes": B}
         phys = bench_physics(B, min_time)
         expert = bench_expert(B, make_expert, min_time)
-        vec = bench_vec_env(B, min_time)
         n = phys["vehicles"]
         row["physics"] = {
             **phys,
@@ -231,13 +302,12 @@ def run_bench(
             "physics_vehicle_steps_per_s": B * n / ps,
             "cost_over_physics": expert["seconds_per_step"] / ps - 1.0,
         }
-        row["vec_env"] = {**vec, "agent_steps_per_s": B * vec["agents"] / vec["seconds_per_step"]}
+        row["vec_env"] = _rate(bench_vec_env(B, min_time), B)
+        if make_residual_env is not None:
+            row["residual_env"] = _rate(bench_residual_env(B, make_residual_env, min_time), B)
         if peers:
             for name in ("navigation", "simple_spread"):
-                v = bench_vmas(name, B, min_time)
-                if v is not None:
-                    v["agent_steps_per_s"] = B * v["agents"] / v["seconds_per_step"]
-                row[f"vmas_{name}"] = v
+                row[f"vmas_{name}"] = _rate(bench_vmas(name, B, min_time), B)
         if memory:
             mb = peak_memory_mb(B)
             row["peak_rss_mib"] = mb
@@ -245,17 +315,15 @@ def run_bench(
         rows.append(row)
         if bar is not None:
             bar.update(1)
-    single = {"parallel_env": bench_parallel_env(min_time)}
-    single["parallel_env"]["agent_steps_per_s"] = (
-        single["parallel_env"]["agents"] / single["parallel_env"]["seconds_per_step"]
-    )
-    mpe = bench_mpe2(min_time) if peers else None
-    if mpe is not None:
-        mpe["agent_steps_per_s"] = mpe["agents"] / mpe["seconds_per_step"]
-    single["mpe2_simple_spread"] = mpe
+    single = {"parallel_env": _rate(bench_parallel_env(min_time), 1)}
+    single["mpe2_simple_spread"] = _rate(bench_mpe2(min_time), 1) if peers else {"unavailable": "--no-peers"}
     if bar is not None:
         bar.update(1)
         bar.close()
+    profile = None
+    if profile_scenes:
+        B = min(profile_scenes, max(sizes))
+        profile = {"num_scenes": B, "seconds_per_step": profile_step(B)}
     try:
         import torch
 
@@ -273,49 +341,66 @@ def run_bench(
         },
         "results": rows,
         "single_env": single,
+        "profile": profile,
     }
 
 
 def format_report(report: dict) -> str:
     m = report["machine"]
     torch_info = m.get("torch") or {}
+    nan = float("nan")
+
+    def rate(r: dict | None) -> float:
+        return nan if not r or "unavailable" in r else r["agent_steps_per_s"]
+
     lines = [
         f"escort_env benchmark — {m['platform']}, numpy {m['numpy']}, {m['cpus']} CPUs, BLAS {m['blas']}"
         + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else ""),
-        "one control step (10 ms) with all its physics; rates per second",
-        "physics: Sim.step in the expert's closed loop (spiral); random τ̄: held random torques, pitch at its envelope",
-        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'random τ̄':>11} {'loop ms':>9} {'(loop-phys)/phys':>16} "
-        f"{'vec_env ms':>10} {'VMAS nav':>10} {'VMAS spread':>11} {'÷nav':>5} {'÷spread':>7} {'RSS/scene':>10}",
+        "one control step (10 ms); rates per second. physics: Sim.step in the expert's closed loop (spiral);",
+        "env: the whole EscortVecEnv.step (static_obstacles: observations, rewards, resets); residual: the",
+        "residual environment's whole step (expert inside); ratios: our whole env step's agent-steps/s over the peer's",
+        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'expert/phys':>11} {'env ms':>8} {'env ag-st/s':>12} "
+        f"{'resid. ms':>9} {'VMAS nav':>10} {'VMAS spread':>11} {'env÷nav':>7} {'env÷spr':>7} {'resid÷nav':>9} "
+        f"{'RSS/scene':>10}",
     ]
     for r in report["results"]:
-        p, e, v = r["physics"], r["expert"], r["vec_env"]
-        nav, spread = r.get("vmas_navigation"), r.get("vmas_simple_spread")
-        nav_rate = nav["agent_steps_per_s"] if nav else None
-        ours = e["physics_vehicle_steps_per_s"]
-        spread_rate = spread["agent_steps_per_s"] if spread else None
-        nan = float("nan")
+        e, v = r["expert"], r["vec_env"]
+        res = r.get("residual_env")
+        nav, spread = rate(r.get("vmas_navigation")), rate(r.get("vmas_simple_spread"))
+        ours, resid = rate(v), rate(res)
         lines.append(
-            f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} {ours:>12,.0f} "
-            f"{p['vehicle_steps_per_s']:>11,.0f} "
-            f"{1e3 * e['seconds_per_step']:>9.3f} {e['cost_over_physics']:>16.2f} {1e3 * v['seconds_per_step']:>10.3f} "
-            f"{nav_rate if nav_rate else nan:>10,.0f} {spread_rate if spread_rate else nan:>11,.0f} "
-            f"{ours / nav_rate if nav_rate else nan:>5.1f} {ours / spread_rate if spread_rate else nan:>7.1f} "
+            f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} "
+            f"{e['physics_vehicle_steps_per_s']:>12,.0f} {e['cost_over_physics']:>11.2f} "
+            f"{1e3 * v['seconds_per_step']:>8.2f} {ours:>12,.0f} "
+            f"{1e3 * res['seconds_per_step'] if res else nan:>9.2f} {nav:>10,.0f} {spread:>11,.0f} "
+            f"{ours / nav:>7.2f} {ours / spread:>7.2f} {resid / nav:>9.2f} "
             f"{(r.get('rss_per_scene_kib') or nan):>6.0f} KiB"
         )
+    first = report["results"][0] if report["results"] else {}
+    for key in ("vmas_navigation", "vmas_simple_spread", "residual_env"):
+        if key in first and "unavailable" in first[key]:
+            lines.append(f"{key}: not measured: {first[key]['unavailable']}")
     s = report["single_env"]
     pe = s["parallel_env"]
     lines.append(
-        f"EscortParallelEnv.step (B = 1, {pe['agents']} agents): {1e6 * pe['seconds_per_step']:.0f} µs, "
+        f"EscortParallelEnv.step (B = 1, {pe['agents']} agents, spiral): {1e6 * pe['seconds_per_step']:.0f} µs, "
         f"{pe['agent_steps_per_s']:,.0f} agent-steps/s"
     )
-    mpe = s.get("mpe2_simple_spread")
-    if mpe:
-        best = max(r["expert"]["physics_vehicle_steps_per_s"] for r in report["results"])
+    mpe = s.get("mpe2_simple_spread") or {"unavailable": "not run"}
+    if "unavailable" in mpe:
+        lines.append(f"MPE2 simple_spread: not measured: {mpe['unavailable']}")
+    else:
         lines.append(
-            f"MPE2 simple_spread_v3.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
-            f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours (best B) per vehicle-step: "
-            f"{best / mpe['agent_steps_per_s']:.0f}× faster"
+            f"MPE2 {mpe['env']}.step ({mpe['agents']} agents): {1e6 * mpe['seconds_per_step']:.0f} µs, "
+            f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours per agent-step: "
+            f"{pe['agent_steps_per_s'] / mpe['agent_steps_per_s']:.2f}× MPE2's"
         )
+    prof = report.get("profile")
+    if prof:
+        whole = prof["seconds_per_step"]["whole step"]
+        lines.append(f"where EscortVecEnv.step's time goes (B = {prof['num_scenes']}, cProfile, ms per step):")
+        for label, sec in prof["seconds_per_step"].items():
+            lines.append(f"  {label:<28} {1e3 * sec:8.2f} ms  {100 * sec / whole:5.1f} %")
     return "\n".join(lines)
 
 
@@ -327,12 +412,21 @@ def main(
     memory: bool = True,
     *,
     make_expert: Callable,
+    make_residual_env: Callable | None = None,
 ) -> dict:
-    report = run_bench(make_expert, batch_sizes, min_time, peers=peers, memory=memory, progress=True)
+    report = run_bench(
+        make_expert,
+        batch_sizes,
+        min_time,
+        peers=peers,
+        memory=memory,
+        progress=True,
+        make_residual_env=make_residual_env,
+    )
     print(format_report(report))
     if json_path:
         path = Path(json_path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(report, indent=2))
+        path.write_text(json.dumps(report, indent=2, allow_nan=False))
         print(f"wrote {json_path}")
     return report

@@ -220,11 +220,33 @@ def expert(spec, num_scenes: int):
     return policy_factory("rg-sapf")[0](spec, num_scenes)
 
 
+def residual_env(num_scenes: int):
+    """The residual environment (``training.residual``) at one control tick per decision, on
+    ``static_obstacles``, as the benchmarks need it; None when the train extra is missing."""
+    residual = importlib.import_module("training.residual")
+    return residual.ResidualVecEnv(
+        residual.ResidualConfig(
+            num_scenes=num_scenes, scenario="static_obstacles", decision_period=1, record_metrics=False
+        )
+    )
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
+    try:
+        importlib.import_module("training.residual")
+        make_residual = residual_env
+    except ImportError:  # stable-baselines3 missing: the residual environment is not measured
+        make_residual = None
     bench_main(
-        args.scenes, args.min_time, args.json, peers=not args.no_peers, memory=not args.no_memory, make_expert=expert
+        args.scenes,
+        args.min_time,
+        args.json,
+        peers=not args.no_peers,
+        memory=not args.no_memory,
+        make_expert=expert,
+        make_residual_env=make_residual,
     )
     return 0
 

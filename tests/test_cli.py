@@ -27,6 +27,16 @@ def test_bench_reports_rates(tmp_path, capsys):
     assert report["single_env"]["parallel_env"]["seconds_per_step"] > 0 and report["machine"]["blas"]
     out = capsys.readouterr().out
     assert "veh-steps/s" in out and "EscortParallelEnv.step" in out
+    # like with like: our whole environment step, and the residual environment's, beside the peers'
+    for r in report["results"]:
+        assert r["vec_env"]["agent_steps_per_s"] > 0 and r["residual_env"]["agent_steps_per_s"] > 0
+        for peer in ("vmas_navigation", "vmas_simple_spread"):
+            assert "agent_steps_per_s" in r[peer] or "not installed" in r[peer]["unavailable"]  # never a silent gap
+    mpe = report["single_env"]["mpe2_simple_spread"]
+    assert "agent_steps_per_s" in mpe or "unavailable" in mpe
+    parts = report["profile"]["seconds_per_step"]
+    assert parts["whole step"] > 0 and 0 < parts["physics (Sim.step)"] < parts["whole step"]
+    assert "where EscortVecEnv.step's time goes" in out
 
 
 def test_console_script_entry_point():
