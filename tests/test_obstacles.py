@@ -82,3 +82,21 @@ def test_points_at_an_obstacle_centre_stay_finite():
 def test_bad_obstacles_raise(kwargs):
     with pytest.raises(ValueError, match="Obstacle|obstacle"):
         Obstacle(**kwargs)
+
+
+def test_distances_without_normals_are_the_same_numbers(rng):
+    """The distance-only path (contacts, guidance, observations) gives bit-identical distances."""
+    fields = [
+        [Obstacle(center=(0.0, 0.0, 0.0), radius=2.0), Obstacle(kind="cylinder", center=(5.0, 1.0, 0.0), radius=1.5)],
+        [Obstacle.circling(center=(3.0, -2.0, 1.0), radius=1.0)],
+        [],
+    ]
+    field = ObstacleField.build(fields, 3)
+    points = rng.normal(scale=6.0, size=(3, 50, 3))
+    points[0, 0] = (0.0, 0.0, 0.0)  # at a centre
+    points[0, 1] = (5.0, 1.0, 0.0)  # on a cylinder's axis
+    t = np.array([0.0, 3.7, 1.0])
+    with_normals, normal = field.signed_distance(points, t)
+    alone, none = field.signed_distance(points, t, normals=False)
+    np.testing.assert_array_equal(alone, with_normals)
+    assert none is None and normal.shape == alone.shape + (3,)

@@ -55,7 +55,7 @@ class Contacts:
         if not self.obstacles.num_slots:
             clearance = np.full(center.shape[:-1], FAR_DISTANCE)
             return np.zeros(clearance.shape, dtype=bool), clearance
-        distance, _ = self.obstacles.signed_distance(center, time)
+        distance, _ = self.obstacles.signed_distance(center, time, normals=False)
         clearance = distance.min(axis=-1) - self.params.collision_radius
         return clearance < 0.0, clearance
 

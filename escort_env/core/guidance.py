@@ -202,7 +202,7 @@ class Guidance:
     def _target_scale(self, obstacles: ObstacleField, time: Array) -> Array:
         if not self.reconfig.enabled or obstacles.num_slots == 0:
             return np.ones(self.num_scenes)
-        sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time)
+        sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time, normals=False)
         free = sdf[:, 0].min(axis=-1)
         target = (free - self.hull_radius - self.reconfig.clearance) / self.nominal_radius
         return np.clip(target, self.min_scale, 1.0)

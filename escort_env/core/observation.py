@@ -156,7 +156,7 @@ def observe(
     if K:
         obs_block = np.zeros((B, A, K, OBSTACLE_WIDTH))
         if obstacles.num_slots:
-            sdf, _ = obstacles.signed_distance(p_i, time)  # (B, A, S)
+            sdf, _ = obstacles.signed_distance(p_i, time, normals=False)  # (B, A, S)
             sdf = np.where(obstacles.active[:, None, :], sdf, np.inf)
             order = np.argsort(sdf, axis=-1)[..., :K]  # nearest first
             k = order.shape[-1]

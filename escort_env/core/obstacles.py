@@ -212,16 +212,17 @@ class ObstacleField:
         w = self.angular_frequency[..., None]
         return self.velocity + self.amplitude * w * np.cos(w * t + self.phase)
 
-    def signed_distance(self, points: Array, t: Array) -> tuple[Array, Array]:
+    def signed_distance(self, points: Array, t: Array, normals: bool = True) -> tuple[Array, Array | None]:
         """Signed distance from points to every obstacle's surface, and the outward normal.
 
         Args:
             points: (B, P, 3) [m].
             t: per-scene time (B,) [s].
+            normals: also compute the normals (most of the cost); without, the same distances.
 
         Returns:
             distance (B, P, K) [m], negative inside; ``FAR_DISTANCE`` for padding slots.
-            normal (B, P, K, 3), unit outward direction (the gradient of the distance).
+            normal (B, P, K, 3), unit outward direction (the gradient of the distance), or None.
         """
         points = np.asarray(points, dtype=float)
         q = points[:, :, None, :] - self.centers(t)[:, None, :, :]
@@ -229,6 +230,14 @@ class ObstacleField:
         # Sphere: ‖q‖ − r.
         sph_norm = np.sqrt(np.sum(q * q, axis=-1))
         sph_dist = sph_norm - radius
+        if not normals:
+            rho = np.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2)
+            dr = rho - radius
+            dz = np.abs(q[..., 2]) - self.half_height[:, None, :]
+            out_norm = np.sqrt(np.maximum(dr, 0.0) ** 2 + np.maximum(dz, 0.0) ** 2)
+            cyl_dist = np.minimum(np.maximum(dr, dz), 0.0) + out_norm
+            is_cyl = (self.kind == CYLINDER)[:, None, :]
+            return np.where(self.active[:, None, :], np.where(is_cyl, cyl_dist, sph_dist), FAR_DISTANCE), None
         up = np.array([0.0, 0.0, 1.0])
         sph_normal = np.where((sph_norm > 1e-12)[..., None], q / np.maximum(sph_norm, 1e-12)[..., None], up)
         # Vertical capped cylinder: radial and axial excess, combined as for a box in (ρ, z).
