@@ -29,7 +29,14 @@ from __future__ import annotations
 import numpy as np
 
 from escort_env.core.actuation import LagCompensator
-from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, pitch_guard, tracking_input
+from escort_env.core.adaptive import (
+    GAIN_PRESETS,
+    Gains,
+    ParameterEstimator,
+    adaptation_frozen,
+    pitch_guard,
+    tracking_input,
+)
 from escort_env.core.dynamics import VehicleParams, parameter_vector
 from escort_env.core.formation import Formation
 from escort_env.core.guidance import ExpertInput
@@ -138,9 +145,8 @@ class RGSAPFExpert:
         self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)
         self.last_beta = np.zeros((num_scenes, len(formation.edges)))
         self.cross_factor = gains.delay_weight(link_delay)
-        lag = actuator_lag if gains.lag_response is not None else 0.0
         self.compensator = LagCompensator(
-            (num_scenes, len(self.controlled)), lag, gains.lag_response or 1.0, control_dt, self.limits
+            (num_scenes, len(self.controlled)), actuator_lag, gains.lag_response, control_dt, self.limits
         )
 
     @property
@@ -202,16 +208,8 @@ class RGSAPFExpert:
         tau_bar = pitch_guard(
             tau_bar, pitch, obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping
         )
-        frozen = None
+        frozen = adaptation_frozen(g, tau_bar, pitch, self.limits, obs.message_age)
         if self.limits is not None:
-            clipped = np.clip(tau_bar, -self.limits, self.limits)
-            if g.adapt_freeze:
-                frozen = np.any(clipped != tau_bar, axis=-1)
-            tau_bar = clipped
-        if g.adapt_freeze:
-            guarded = np.abs(pitch) > g.guard_angle
-            frozen = guarded if frozen is None else frozen | guarded
-            if obs.message_age is not None:
-                frozen |= np.max(obs.message_age, axis=-1, keepdims=True) > g.stale_after
+            tau_bar = np.clip(tau_bar, -self.limits, self.limits)
         self.estimator.update(Y, v_err, self.control_dt, frozen)
         return self.compensator.command(tau_bar)

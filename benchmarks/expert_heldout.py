@@ -15,10 +15,9 @@ import argparse
 import json
 import time
 
-import numpy as np
-
 from baselines import make_expert
 from escort_env.episode import run_scenario
+from escort_env.robustness import summarize_episodes
 from escort_env.scenarios import make_scenario
 
 
@@ -28,21 +27,14 @@ def row(scenario: str, preset: str, seconds: float | None, seeds: list[int], gai
     world = base.with_overrides([f"disturbances={preset}", f"duration={length}"])
     start = time.perf_counter()
     metrics, _ = run_scenario(world, lambda spec, B: make_expert(spec, B, gains=gains), seeds, progress=False)
-    rmse = np.array([m["formation_rmse_m"] for m in metrics], dtype=float)
-    worst = max(m["formation_max_error_m"] for m in metrics)
-    collisions = [m["collisions"] for m in metrics]
+    summary = summarize_episodes(metrics)
     return {
         "scenario": scenario,
         "disturbances": preset,
         "seconds": length,
         "seeds": seeds,
         "gains": gains,
-        "formation_rmse_mean_m": float(rmse.mean()),
-        "formation_rmse_max_m": float(rmse.max()),
-        "worst_edge_error_m": float(worst),
-        "collisions": int(sum(collisions)),
-        "episodes_with_collisions": int(sum(c > 0 for c in collisions)),
-        "escort_ratio_min": float(min(m["escort_ratio"] for m in metrics)),
+        **summary,
         "wall_s": time.perf_counter() - start,
     }
 
@@ -50,8 +42,8 @@ def row(scenario: str, preset: str, seconds: float | None, seeds: list[int], gai
 def markdown(r: dict) -> str:
     coll = f"{r['collisions']}" + (f" ({r['episodes_with_collisions']} episodes)" if r["collisions"] else "")
     return (
-        f"| {r['scenario']} | {r['disturbances']} | {r['seconds']:g} s | {r['formation_rmse_mean_m']:.3g} "
-        f"({r['formation_rmse_max_m']:.3g}) | {r['worst_edge_error_m']:.2g} | {coll} | {r['escort_ratio_min']:.2f} |"
+        f"| {r['scenario']} | {r['disturbances']} | {r['seconds']:g} s | {r['formation_rmse_m']:.3g} "
+        f"({r['formation_rmse_max_m']:.3g}) | {r['formation_max_error_m']:.2g} | {coll} | {r['escort_ratio_min']:.2f} |"
     )
 
 

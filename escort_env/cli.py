@@ -222,7 +222,7 @@ def expert(spec, num_scenes: int):
 
 def residual_env(num_scenes: int):
     """The residual environment (``training.residual``) at one control tick per decision, on
-    ``static_obstacles``, as the benchmarks need it; None when the train extra is missing."""
+    ``static_obstacles``, as the benchmarks need it (needs the train extra)."""
     residual = importlib.import_module("training.residual")
     return residual.ResidualVecEnv(
         residual.ResidualConfig(

@@ -73,7 +73,7 @@ def run_scenario(
     steps = spec.max_cycles
     history = History()
     chunks: Sequence[int] = range(0, steps, 100)
-    if progress is None or progress:
+    if progress is not False:
         from tqdm import tqdm
 
         # disable=None: tqdm's own rule, off where stderr is not a terminal (logs, CI)

@@ -4,7 +4,7 @@
 scenario with only that disturbance set (as ``--set`` overrides), for every named policy factory
 (``(spec, B) -> policy``, e.g. ``baselines.make_expert`` with some gains), all seeds of a point as
 one batch. Each point reports the formation RMSE (mean and a 95 % bootstrap interval over the
-seeds, ``scipy.stats.bootstrap``), the worst edge error after settling, the escort ratio and
+seeds), the worst edge error after settling, the escort ratio and
 the collisions. ``plot`` draws the grid of curves. ``escort-env robustness`` is the command.
 """
 
@@ -16,10 +16,11 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from .core.metrics import confidence_interval
 from .episode import run_scenario
 from .scenarios import Scenario
 
-__all__ = ["AXES", "sweep", "plot", "write_json"]
+__all__ = ["AXES", "sweep", "summarize_episodes", "plot", "write_json"]
 
 #: axis → (label with unit, the overrides for a value, the values swept)
 AXES: dict[str, tuple[str, Callable[[float], list[str]], tuple[float, ...]]] = {
@@ -40,13 +41,27 @@ AXES: dict[str, tuple[str, Callable[[float], list[str]], tuple[float, ...]]] = {
 }
 
 
-def _interval(values: np.ndarray) -> tuple[float, float]:
-    from scipy.stats import bootstrap
-
-    if len(values) < 2 or np.ptp(values) == 0:
-        return float(values.mean()), float(values.mean())
-    res = bootstrap((values,), np.mean, confidence_level=0.95, n_resamples=999, random_state=0)
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+def summarize_episodes(metrics: Sequence[dict]) -> dict:
+    """One batch of episodes in a few numbers: formation RMSE mean, 95 % bootstrap interval
+    (``core.metrics.confidence_interval``) and largest episode, the worst edge error after
+    settling, collision onsets and the episodes that had any, the escort ratio's mean and least.
+    A metric that applies to no episode is None."""
+    rmse = [m["formation_rmse_m"] for m in metrics]
+    worst = [m["formation_max_error_m"] for m in metrics if m["formation_max_error_m"] is not None]
+    escort = [m["escort_ratio"] for m in metrics if m["escort_ratio"] is not None]
+    collisions = [m["collisions"] for m in metrics]
+    mean, low, high = confidence_interval(rmse)
+    known = [r for r in rmse if r is not None]
+    return {
+        "formation_rmse_m": mean if known else None,
+        "formation_rmse_ci": [low, high] if known else None,
+        "formation_rmse_max_m": max(known) if known else None,
+        "formation_max_error_m": float(max(worst)) if worst else None,
+        "escort_ratio": float(np.mean(escort)) if escort else None,
+        "escort_ratio_min": float(min(escort)) if escort else None,
+        "collisions": int(sum(collisions)),
+        "episodes_with_collisions": int(sum(c > 0 for c in collisions)),
+    }
 
 
 def sweep(
@@ -58,8 +73,7 @@ def sweep(
     progress: bool | None = None,
 ) -> dict:
     """The curves as a JSON-ready dict: ``{"axes": {axis: {"label", "values", "policies": {name:
-    [point, ...]}}}}``, a point holding ``formation_rmse_m`` (mean), ``formation_rmse_ci``,
-    ``formation_max_error_m`` (worst over the seeds), ``escort_ratio`` (mean) and ``collisions`` (sum)."""
+    [point, ...]}}}}``, a point holding its ``value`` and ``summarize_episodes`` of its seeds."""
     chosen = list(AXES) if axes is None else list(axes)
     unknown = [a for a in chosen if a not in AXES]
     if unknown:
@@ -73,19 +87,7 @@ def sweep(
             world = scenario.with_overrides(overrides(x))
             for name, make in policies.items():
                 metrics, _ = run_scenario(world, make, seeds, progress=progress)
-                rmse = np.array([np.nan if m["formation_rmse_m"] is None else m["formation_rmse_m"] for m in metrics])
-                worst = [m["formation_max_error_m"] for m in metrics if m["formation_max_error_m"] is not None]
-                finite = rmse[np.isfinite(rmse)]
-                curves[name].append(
-                    {
-                        "value": float(x),
-                        "formation_rmse_m": float(finite.mean()) if finite.size else None,
-                        "formation_rmse_ci": list(_interval(finite)) if finite.size else None,
-                        "formation_max_error_m": float(max(worst)) if worst else None,
-                        "escort_ratio": float(np.mean([m["escort_ratio"] for m in metrics])),
-                        "collisions": int(sum(m["collisions"] for m in metrics)),
-                    }
-                )
+                curves[name].append({"value": float(x), **summarize_episodes(metrics)})
         out["axes"][axis] = {"label": label, "values": list(map(float, xs)), "policies": curves}
     return out
 

@@ -16,9 +16,9 @@ import scipy.linalg
 import escort_env
 from baselines import make_expert
 from escort_env.core.actuation import LagCompensator
-from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, adaptive_tracking, tracking_input
+from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, adaptation_frozen, tracking_input
 from escort_env.core.disturbances import DISTURBANCE_PRESETS, AcousticLink, make_disturbances
-from escort_env.core.dynamics import VehicleParams, parameter_vector
+from escort_env.core.dynamics import VehicleParams, hand_jacobian, parameter_vector, regressor
 from escort_env.core.estimation import NavigationFilter, NavigationParams, steady_state_gain
 from escort_env.episode import run_policy
 from escort_env.scenarios import make_scenario
@@ -48,10 +48,20 @@ def test_the_paper_preset_is_eq_46d_as_printed():
     assert np.all(est.phi_hat == 0)
     est.phi_hat = rng.normal(scale=1e3, size=(4, 3, 12))  # far outside any box
     args = _random_tracking_args(rng)
-    tau_ref, phi_ref = adaptive_tracking(**args, phi_hat=est.phi_hat, k_a=g.k_a, gamma=g.gamma, dt=0.01)
+    # eq. 46a and 46d written out from the regressor and T (τ̄ = Tᵀ τ), independently of the module
+    a = args
+    v_err_ref = a["hand_velocity"] - a["v_ref"]
+    Y_ref = regressor(
+        a["pitch"], a["yaw"], a["body_velocity"][..., 1], a["body_velocity"][..., 2],
+        a["hand_velocity"], a["v_ref"], a["v_ref_dot"],
+    )  # fmt: skip
+    tau_hand = -g.k_a * v_err_ref + np.einsum("...ij,...j->...i", Y_ref, est.phi_hat)
+    T = hand_jacobian(a["pitch"], a["yaw"], a["hand_length"])
+    tau_ref = np.einsum("...ji,...j->...i", T, tau_hand)
+    phi_ref = est.phi_hat - g.gamma * 0.01 * np.einsum("...ji,...j->...i", Y_ref, v_err_ref)
     tau, Y, v_err = tracking_input(**args, phi_hat=est.phi_hat, k_a=g.k_a)
     est.update(Y, v_err, 0.01)
-    np.testing.assert_allclose(tau, tau_ref)
+    np.testing.assert_allclose(tau, tau_ref, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(est.phi_hat, phi_ref)
 
 
@@ -84,6 +94,17 @@ def test_sigma_modification_decays_to_nominal_in_closed_form_and_frozen_rows_kee
         est.update(zero_y, zero_v, 0.01, frozen=np.array([False, True]))
     np.testing.assert_allclose(est.phi_hat[0] - PHI0, (1 - g.gamma * g.adapt_sigma * 0.01) ** 50)  # forward Euler
     np.testing.assert_allclose(est.phi_hat[1], PHI0 + 1.0)
+
+
+def test_adaptation_freezes_exactly_where_the_input_saturates_the_guard_acts_or_the_view_is_stale():
+    g, limits = Gains(), np.array([200.0, 20.0, 5.0])
+    tau = np.array([[[10.0, 1.0, 1.0], [250.0, 1.0, 1.0], [10.0, 1.0, -5.5], [10.0, 1.0, 1.0]]])
+    pitch = np.array([[0.1, 0.1, 0.1, g.guard_angle + 0.01]])
+    frozen = adaptation_frozen(g, tau, pitch, limits)
+    np.testing.assert_array_equal(frozen, [[False, True, True, True]])
+    stale = adaptation_frozen(g, tau, pitch, limits, message_age=np.array([[0.2, g.stale_after + 0.1]]))
+    assert stale.all()
+    assert adaptation_frozen(GAIN_PRESETS["plain"], tau, pitch, limits) is None  # the printed law never freezes
 
 
 def test_the_formation_weight_is_scale_free():

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from escort_env.core.metrics import confidence_interval
 from escort_env.core.predicates import edge_errors
 
 from .envs import make_venv
@@ -147,20 +148,6 @@ def _summary(out: dict) -> dict:
     for k in METRICS:
         summary[k] = _mean([x[k] for x in out["metrics"]])
     return summary
-
-
-def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
-    """(mean, low, high): a percentile bootstrap of the mean (10 000 resamples, seeded)."""
-    x = np.asarray([v for v in values if v is not None], dtype=float)
-    if x.size == 0:
-        return (float("nan"),) * 3
-    mean = float(x.mean())
-    if x.size == 1 or np.all(x == x[0]):
-        return mean, mean, mean
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, (10_000, x.size))].mean(axis=1)
-    low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return mean, float(low), float(high)
 
 
 def _policy_config(folder: Path) -> dict:

@@ -34,22 +34,22 @@ class LagCompensator:
     Args:
         shape: leading shape of the inputs, e.g. (B, m).
         lag: the nominal thruster time constant T_a [s] (0: no lag, commands pass unchanged).
-        response_time: T_r [s], the time constant the compensated thrust should show.
+        response_time: T_r [s], the time constant the compensated thrust should show; None: no
+            compensation (commands pass unchanged), as ``Gains.lag_response = None`` asks.
         dt: control period Δt [s].
         limits: actuator limits (3,) the command is clipped to, or None.
     """
 
     def __init__(
-        self, shape: tuple[int, ...], lag: float, response_time: float, dt: float, limits: Array | None
+        self, shape: tuple[int, ...], lag: float, response_time: float | None, dt: float, limits: Array | None
     ) -> None:
         if not (np.isfinite(lag) and lag >= 0):
             raise ValueError(f"thruster lag must be a time constant >= 0 s, got {lag!r}")
-        if not (np.isfinite(response_time) and response_time > 0):
+        if response_time is not None and not (np.isfinite(response_time) and response_time > 0):
             raise ValueError(f"lag compensation response_time must be > 0 s, got {response_time!r}")
-        self.lag = float(lag)
-        self.decay = float(np.exp(-dt / lag)) if lag > 0 else 0.0
-        closing = 1.0 - np.exp(-dt / response_time)
-        self.lead = closing / (1.0 - self.decay) if lag > 0 else 1.0
+        self.lag = float(lag) if response_time is not None else 0.0
+        self.decay = float(np.exp(-dt / self.lag)) if self.lag > 0 else 0.0
+        self.lead = (1.0 - np.exp(-dt / response_time)) / (1.0 - self.decay) if self.lag > 0 else 1.0
         self.limits = None if limits is None else np.asarray(limits, dtype=float)
         self.applied = np.zeros(tuple(shape) + (3,))  # τ̂_a
 

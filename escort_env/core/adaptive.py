@@ -8,7 +8,8 @@ Given a reference hand velocity ``v_f`` and its rate ``v̇_f``, eq. 46a and 46d 
 
 and the body input is ``τ̄ = Tᵀ τ`` (τ = Jᵀτ̄, eq. 9). The formation expert (baselines) and the
 HOV autopilot (``target``) both call ``tracking_input`` and keep their ϕ̂ in a
-``ParameterEstimator``, advanced by one forward Euler step per control period.
+``ParameterEstimator``, advanced by one forward Euler step per control period; which of their
+vehicles adapt this tick is ``adaptation_frozen``'s to say.
 
 The paper's eq. 46d is a pure gradient law started at ϕ̂(0) = 0. Under disturbances that no
 parameter explains (a thruster lag, a current, noisy or delayed views, a clipped input) such a
@@ -45,7 +46,7 @@ Array = np.ndarray
 
 __all__ = [
     "tracking_input",
-    "adaptive_tracking",
+    "adaptation_frozen",
     "ParameterEstimator",
     "pitch_guard",
     "Gains",
@@ -87,30 +88,6 @@ def tracking_input(
     if extra is not None:
         tau = tau + extra
     return hand_force_to_body(pitch, yaw, tau, hand_length), Y, v_err
-
-
-def adaptive_tracking(
-    pitch: Array,
-    yaw: Array,
-    body_velocity: Array,
-    hand_velocity: Array,
-    hand_length: Array,
-    v_ref: Array,
-    v_ref_dot: Array,
-    phi_hat: Array,
-    k_a: float,
-    gamma: float,
-    dt: float,
-    extra: Array | None = None,
-) -> tuple[Array, Array]:
-    """One tick of eq. 46a/46d as printed (no projection): (τ̄ before saturation, ϕ̂ after ``dt``).
-
-    Arguments as ``tracking_input``; ``gamma`` is Γ (times identity), ``dt`` the control period [s].
-    """
-    tau_bar, Y, v_err = tracking_input(
-        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
-    )
-    return tau_bar, phi_hat - (gamma * dt) * np.einsum("...ji,...j->...i", Y, v_err)
 
 
 class ParameterEstimator:
@@ -156,6 +133,27 @@ class ParameterEstimator:
             step = np.where(np.asarray(frozen)[..., None], self.phi_hat, step)
         self.phi_hat = step
         return step
+
+
+def adaptation_frozen(
+    gains: "Gains",
+    tau_bar: Array,
+    pitch: Array,
+    limits: Array | None = None,
+    message_age: Array | None = None,
+) -> Array | None:
+    """Which vehicles do not adapt this tick (the freezing of the module docstring), (...,) bool,
+    or None when ``gains.adapt_freeze`` is off: τ̄ (..., 3) beyond the actuator ``limits`` (it will
+    be clipped), the pitch (...,) beyond the guard angle, or a view (``message_age`` (B, n) [s])
+    holding a message older than ``gains.stale_after``."""
+    if not gains.adapt_freeze:
+        return None
+    frozen = np.abs(pitch) > gains.guard_angle
+    if limits is not None:
+        frozen |= np.any(np.abs(tau_bar) > limits, axis=-1)
+    if message_age is not None:
+        frozen |= np.max(message_age, axis=-1, keepdims=True) > gains.stale_after
+    return frozen
 
 
 @dataclass(frozen=True)
@@ -262,31 +260,23 @@ class Gains:
 #: paper's random attitudes a small κ lets a vehicle that turns round late (through the pitch
 #: guard) bump the formation past 0.1 m after 4 s; κ = 0.5 settles all 24 seeds within 0.9 s
 #: (full law). Hence κ = 0.5 scheduled on the link's nominal delay τ as 0.5 / (1 + τ / 0.05 s).
+#: the fields that make eq. 46 the law as printed: ϕ̂(0) = 0, no projection, no freezing,
+#: κ = 1 unscaled and unscheduled, no lag compensation
+_AS_PRINTED = dict(
+    adapt_start="zero",
+    adapt_bound=None,
+    adapt_freeze=False,
+    cross_weight=1.0,
+    cross_length=None,
+    cross_delay=None,
+    lag_response=None,
+)
+
 GAIN_PRESETS: dict[str, Gains] = {
-    "paper": Gains(
-        k_a=5.0,
-        k_v=2.0,
-        k_t=0.5,
-        gamma=10.0,
-        adapt_start="zero",
-        adapt_bound=None,
-        adapt_freeze=False,
-        cross_weight=1.0,
-        cross_length=None,
-        cross_delay=None,
-        lag_response=None,
-    ),
+    "paper": Gains(k_a=5.0, k_v=2.0, k_t=0.5, gamma=10.0, **_AS_PRINTED),
     "default": Gains(),
     # the default's gains with eq. 46 as printed: the baseline the robustness curves compare against
-    "plain": Gains(
-        adapt_start="zero",
-        adapt_bound=None,
-        adapt_freeze=False,
-        cross_weight=1.0,
-        cross_length=None,
-        cross_delay=None,
-        lag_response=None,
-    ),
+    "plain": Gains(**_AS_PRINTED),
 }
 
 #: Control period [s] each preset is meant to run at.

@@ -12,8 +12,8 @@ and axis with the constant-velocity model
 
 at its steady-state gain K (the discrete algebraic Riccati equation, ``scipy.linalg``): the
 noise is the same every tick, so the gain is too, and one (2, 2) matrix serves every scene,
-vehicle and axis. With σ_p = 0.15 m, σ_v = 0.1 m/s, σ_a = 1 m/s² at 10 ms the position error
-falls from 0.15 m to about 0.03 m.
+vehicle and axis. With σ_p = 0.15 m, σ_v = 0.1 m/s and the default σ_a = 5 m/s² at 10 ms, the
+steady-state position error is 0.012 m per coordinate, against the sensor's 0.15 m.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ obstacles, no goal, too few escorts for the hull, never converged); NaN never ap
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from .predicates import edge_errors, goal_reached, hov_escorted, tracking_error
 
 Array = np.ndarray
 
-__all__ = ["MetricParams", "METRIC_KEYS", "episode_metrics"]
+__all__ = ["MetricParams", "METRIC_KEYS", "episode_metrics", "confidence_interval"]
 
 METRIC_KEYS = (
     "formation_rmse_m",
@@ -140,3 +141,18 @@ def episode_metrics(
             }
         )
     return out
+
+
+def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """(mean, low, high) of per-episode values (``None`` skipped): a percentile bootstrap of the
+    mean (10 000 resamples, seeded); NaN for all three when no value applies."""
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    if x.size == 0:
+        return (float("nan"),) * 3
+    mean = float(x.mean())
+    if x.size == 1 or np.all(x == x[0]):
+        return mean, mean, mean
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (10_000, x.size))].mean(axis=1)
+    low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return mean, float(low), float(high)

@@ -230,39 +230,32 @@ class ObstacleField:
         # Sphere: ‖q‖ − r.
         sph_norm = np.sqrt(np.sum(q * q, axis=-1))
         sph_dist = sph_norm - radius
-        if not normals:
-            rho = np.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2)
-            dr = rho - radius
-            dz = np.abs(q[..., 2]) - self.half_height[:, None, :]
-            out_norm = np.sqrt(np.maximum(dr, 0.0) ** 2 + np.maximum(dz, 0.0) ** 2)
-            cyl_dist = np.minimum(np.maximum(dr, dz), 0.0) + out_norm
-            is_cyl = (self.kind == CYLINDER)[:, None, :]
-            return np.where(self.active[:, None, :], np.where(is_cyl, cyl_dist, sph_dist), FAR_DISTANCE), None
-        up = np.array([0.0, 0.0, 1.0])
-        sph_normal = np.where((sph_norm > 1e-12)[..., None], q / np.maximum(sph_norm, 1e-12)[..., None], up)
         # Vertical capped cylinder: radial and axial excess, combined as for a box in (ρ, z).
         rho = np.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2)
-        radial_dir = np.where(
-            (rho > 1e-12)[..., None],
-            np.stack((q[..., 0], q[..., 1], np.zeros_like(rho)), axis=-1) / np.maximum(rho, 1e-12)[..., None],
-            np.array([1.0, 0.0, 0.0]),
-        )
-        axial_dir = np.where((q[..., 2] >= 0)[..., None], up, -up)
         dr = rho - radius
         dz = np.abs(q[..., 2]) - self.half_height[:, None, :]
         out_r = np.maximum(dr, 0.0)
         out_z = np.maximum(dz, 0.0)
         out_norm = np.sqrt(out_r**2 + out_z**2)
         cyl_dist = np.minimum(np.maximum(dr, dz), 0.0) + out_norm
+        is_cyl = (self.kind == CYLINDER)[:, None, :]
+        active = self.active[:, None, :]
+        distance = np.where(active, np.where(is_cyl, cyl_dist, sph_dist), FAR_DISTANCE)
+        if not normals:
+            return distance, None
+        up = np.array([0.0, 0.0, 1.0])
+        sph_normal = np.where((sph_norm > 1e-12)[..., None], q / np.maximum(sph_norm, 1e-12)[..., None], up)
+        radial_dir = np.where(
+            (rho > 1e-12)[..., None],
+            np.stack((q[..., 0], q[..., 1], np.zeros_like(rho)), axis=-1) / np.maximum(rho, 1e-12)[..., None],
+            np.array([1.0, 0.0, 0.0]),
+        )
+        axial_dir = np.where((q[..., 2] >= 0)[..., None], up, -up)
         corner = (dr > 0) & (dz > 0)
         corner_normal = (out_r[..., None] * radial_dir + out_z[..., None] * axial_dir) / np.maximum(out_norm, 1e-12)[
             ..., None
         ]
         face_normal = np.where((dr >= dz)[..., None], radial_dir, axial_dir)
         cyl_normal = np.where(corner[..., None], corner_normal, face_normal)
-
-        is_cyl = (self.kind == CYLINDER)[:, None, :]
-        active = self.active[:, None, :]
-        distance = np.where(active, np.where(is_cyl, cyl_dist, sph_dist), FAR_DISTANCE)
         normal = np.where(active[..., None], np.where(is_cyl[..., None], cyl_normal, sph_normal), 0.0)
         return distance, normal

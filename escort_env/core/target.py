@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .actuation import LagCompensator
-from .adaptive import Gains, ParameterEstimator, pitch_guard, tracking_input
+from .adaptive import Gains, ParameterEstimator, adaptation_frozen, pitch_guard, tracking_input
 
 Array = np.ndarray
 
@@ -58,8 +58,7 @@ class TargetAutopilot:
         self.control_dt = control_dt
         self.estimator = ParameterEstimator((num_scenes,), nominal, gains)
         self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
-        lag = actuator_lag if gains.lag_response is not None else 0.0
-        self.compensator = LagCompensator((num_scenes,), lag, gains.lag_response or 1.0, control_dt, self.limits)
+        self.compensator = LagCompensator((num_scenes,), actuator_lag, gains.lag_response, control_dt, self.limits)
 
     @property
     def phi_hat(self) -> Array:
@@ -92,10 +91,5 @@ class TargetAutopilot:
             pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.estimator.phi_hat, g.k_a
         )
         tau_bar = pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
-        frozen = None
-        if g.adapt_freeze:
-            frozen = np.abs(pitch) > g.guard_angle
-            if self.limits is not None:
-                frozen |= np.any(np.abs(tau_bar) > self.limits, axis=-1)
-        self.estimator.update(Y, v_err, self.control_dt, frozen)
+        self.estimator.update(Y, v_err, self.control_dt, adaptation_frozen(g, tau_bar, pitch, self.limits))
         return self.compensator.command(tau_bar)
