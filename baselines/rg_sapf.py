@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from escort_env.core import compiled
 from escort_env.core.actuation import LagCompensator
 from escort_env.core.adaptive import (
     GAIN_PRESETS,
@@ -78,6 +79,8 @@ def formation_reference(
     H = incidence_matrix(edges, n)
     Hc_t = H[:, controlled].T  # (m, l)
     S = H[:, controlled] @ Hc_t  # (l, l), H_c H_cᵀ
+    if compiled.enabled():
+        return compiled.formation_reference(p, p_dot, edges, Hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping)
     i, j = edges[:, 0], edges[:, 1]
     P = p[:, i] - p[:, j]  # p̃ (B, l, 3)
     Pd = p_dot[:, i] - p_dot[:, j]  # relative velocities

@@ -228,7 +228,7 @@ class World:
         sim.step(tau)
         self.guide = self.guidance.step(time, sim.obstacles)
         # The HOV's acceleration over the last period, as its IMU would report it.
-        velocity = sim.hand_velocity[:, hov]
+        velocity = sim.hand_velocity[:, hov].copy()
         self._hov_accel = (velocity - self._hov_velocity) / sim.params.control_dt
         self._hov_velocity = velocity
         self._sense()

@@ -39,6 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import tracking_input as tracking_input_compiled
 from .dynamics import hand_force_to_body, regressor
 from .validation import require_nonnegative, require_positive
 
@@ -82,6 +84,10 @@ def tracking_input(
     Returns:
         (τ̄ (..., 3) body input before saturation, the regressor Y (..., 3, 12), ṽ (..., 3)).
     """
+    if use_compiled():
+        return tracking_input_compiled(
+            pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+        )
     v_err = hand_velocity - v_ref
     Y = regressor(pitch, yaw, body_velocity[..., 1], body_velocity[..., 2], hand_velocity, v_ref, v_ref_dot)
     tau = -k_a * v_err + np.einsum("...ij,...j->...i", Y, phi_hat)

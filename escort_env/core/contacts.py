@@ -11,6 +11,8 @@ from typing import Callable
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import obstacle_clearance as obstacle_clearance_compiled
 from .obstacles import FAR_DISTANCE, ObstacleField
 from .state import SimParams
 
@@ -55,8 +57,13 @@ class Contacts:
         if not self.obstacles.num_slots:
             clearance = np.full(center.shape[:-1], FAR_DISTANCE)
             return np.zeros(clearance.shape, dtype=bool), clearance
-        distance, _ = self.obstacles.signed_distance(center, time, normals=False)
-        clearance = distance.min(axis=-1) - self.params.collision_radius
+        if use_compiled():
+            clearance = obstacle_clearance_compiled(
+                self.obstacles, center, time, FAR_DISTANCE, self.params.collision_radius
+            )
+        else:
+            distance, _ = self.obstacles.signed_distance(center, time, normals=False)
+            clearance = distance.min(axis=-1) - self.params.collision_radius
         return clearance < 0.0, clearance
 
     def vehicle_gaps(self, center: Array) -> tuple[Array, Array]:

@@ -14,12 +14,15 @@ apart.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import inside_hull as inside_hull_compiled
 from .rigidity import as_edges, minimally_rigid_edges
 
 Array = np.ndarray
@@ -218,6 +221,13 @@ def min_safe_scale(offsets: Array, d_safe: float) -> float:
     return float(d_safe / closest)
 
 
+@functools.lru_cache(maxsize=None)
+def _triples(k: int) -> Array:
+    tri = np.array(list(itertools.combinations(range(k), 3)), dtype=np.int64)
+    tri.setflags(write=False)
+    return tri
+
+
 def target_inside_hull(escorts: Array, target: Array, margin: float = 0.0) -> Array:
     """Whether the target lies strictly inside the escorts' convex hull (eq. 19).
 
@@ -240,7 +250,11 @@ def target_inside_hull(escorts: Array, target: Array, margin: float = 0.0) -> Ar
     batch = np.broadcast_shapes(escorts.shape[:-2], target.shape[:-1])
     if k < 4:
         return np.zeros(batch, dtype=bool)
-    tri = np.array(list(itertools.combinations(range(k), 3)))
+    tri = _triples(k)
+    if use_compiled():
+        flat_escorts = np.broadcast_to(escorts, batch + (k, 3)).reshape(-1, k, 3)
+        flat_target = np.broadcast_to(target, batch + (3,)).reshape(-1, 3)
+        return inside_hull_compiled(flat_escorts, flat_target, tri, margin).reshape(batch)
     a, b, c = (escorts[..., tri[:, m], :] for m in range(3))
     normal = np.cross(b - a, c - a)
     norm = np.linalg.norm(normal, axis=-1)

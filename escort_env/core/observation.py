@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import observe as observe_compiled
 from .messages import MessageField, Received
 from .obstacles import ObstacleField
 
@@ -114,6 +116,26 @@ def observe(
     whose message did not arrive keeps its last values and gets mask 0; one never heard from is
     all zeros.
     """
+    if use_compiled():
+        return observe_compiled(
+            agents,
+            pitch,
+            yaw,
+            body_velocity,
+            hand_position,
+            hand_velocity,
+            distance,
+            distance_rate,
+            tracking_error,
+            desired_velocity,
+            table,
+            obstacles,
+            time,
+            layout.size,
+            layout.num_obstacles,
+            sensor_range,
+            received,
+        )
     nbr, edge, mask = (t[agents] for t in table)  # (A, D)
     B, A = hand_position.shape[0], len(agents)
     p_i = hand_position[:, agents]  # (B, A, 3)

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import obstacle_distance as obstacle_distance_compiled
 from .validation import require_positive
 
 Array = np.ndarray
@@ -125,6 +127,8 @@ class ObstacleField:
             (self.angular_frequency != 0.0) & np.any(self.amplitude != 0.0, axis=-1)
         )
         self._static = not bool(np.any(moving & self.active))
+        #: (B, K) bool, where the slot holds a cylinder
+        self.is_cylinder = self.kind == CYLINDER
 
     @classmethod
     def build(cls, obstacles: Sequence[Obstacle] | Sequence[Sequence[Obstacle]], num_scenes: int) -> "ObstacleField":
@@ -225,6 +229,8 @@ class ObstacleField:
             normal (B, P, K, 3), unit outward direction (the gradient of the distance), or None.
         """
         points = np.asarray(points, dtype=float)
+        if not normals and use_compiled():
+            return obstacle_distance_compiled(self, points, t, FAR_DISTANCE), None
         q = points[:, :, None, :] - self.centers(t)[:, None, :, :]
         radius = self.radius[:, None, :]
         # Sphere: ‖q‖ − r.

@@ -27,7 +27,7 @@ episode from each scene's own generator.
 from __future__ import annotations
 
 from operator import attrgetter
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -120,6 +120,7 @@ class Sim:
         if len(per_vehicle) != n or not all(isinstance(v, VehicleParams) for v in per_vehicle):
             raise ValueError(f"vehicle must be a VehicleParams or a sequence of {n} of them")
         rows = self._mask(mask)
+        self._derived = {}
         self.hand_length[rows] = np.array([v.hand_length for v in per_vehicle])
         self.integrator.set_vehicle(
             rows, np.stack([v.inertia_diag for v in per_vehicle]), np.stack([v.damping_matrix for v in per_vehicle])
@@ -152,6 +153,7 @@ class Sim:
         if not np.all(np.isfinite(arr)) or np.abs(arr).max(initial=0.0) > MAX_RATE:
             raise ValueError(f"current must be finite and within ±{MAX_RATE:g} m/s, shape (B, 3) or (3,)")
         self.integrator.set_current(arr.copy())
+        self._derived = {}
 
     def set_obstacles(self, obstacles: Sequence[Obstacle] | Sequence[Sequence[Obstacle]]) -> None:
         """Replace the obstacles of every scene (one shared list, or one list per scene)."""
@@ -162,6 +164,7 @@ class Sim:
         if field is not None and not isinstance(field, CurrentField):
             raise ValueError(f"expected a CurrentField or None, got {type(field).__name__}")
         self.integrator.current_field = None if field is None or field == CurrentField() else field
+        self._derived = {}
 
     def set_actuator_lag(self, lag: float) -> None:
         """First-order thruster lag [s]: the applied τ̄ follows the command with this time constant."""
@@ -263,17 +266,42 @@ class Sim:
         self.state = s
 
     # ------------------------------------------------------------------ derived quantities
+    # The state is replaced, never changed in place, by every step and reset; what is derived
+    # from it is computed once per state (planner, sensors, rewards and metrics all read it)
+    # and handed out read-only.
+    @property
+    def state(self) -> SimState:
+        """The current ``SimState`` of every scene."""
+        return self._state
+
+    @state.setter
+    def state(self, value: SimState) -> None:
+        self._state = value
+        self._derived = {}
+
+    def _derive(self, name: str, compute: Callable[[], Array]) -> Array:
+        out = self._derived.get(name)
+        if out is None:
+            out = self._derived[name] = compute()
+            out.setflags(write=False)
+        return out
+
     @property
     def hand_position(self) -> Array:
-        """Hand points p = c + L u (eq. 5), (B, n, 3) [m]."""
+        """Hand points p = c + L u (eq. 5), (B, n, 3) [m], read-only."""
         s = self.state
-        return hand_position(s.center, s.pitch, s.yaw, self.hand_length)
+        return self._derive("hand_position", lambda: hand_position(s.center, s.pitch, s.yaw, self.hand_length))
 
     @property
     def hand_velocity(self) -> Array:
-        """ṗ = T η + current (eq. 6 plus the drift of the water), (B, n, 3) [m/s]."""
+        """ṗ = T η + current (eq. 6 plus the drift of the water), (B, n, 3) [m/s], read-only."""
         s = self.state
-        return hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.water_velocity(s.center, s.time)
+        return self._derive(
+            "hand_velocity",
+            lambda: (
+                hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.water_velocity(s.center, s.time)
+            ),
+        )
 
     def water_velocity(self, center: Array, time: Array) -> Array:
         """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""

@@ -1,0 +1,37 @@
+"""Compiled (numba) kernels for the loops that dominate an environment step.
+
+Each kernel computes what one numpy function of ``core`` (or ``baselines``) computes, named in
+its docstring; that numpy function stays the reference. It calls the kernel when ``enabled()``
+and its inputs have the shapes the kernel handles, and otherwise runs its own numpy code.
+``tests/test_compiled.py`` holds every kernel equal to its reference, from random and
+adversarial inputs.
+
+Why compiled code here: in these functions numpy builds many small temporaries per call,
+(B, n, K, 3) arrays for a handful of numbers per scene at large B, and at B = 1 it pays its
+per-call overhead (a few µs) hundreds of times per step. One loop over the scenes does the same
+arithmetic in the same order without either cost.
+
+The kernels are compiled on first use and cached on disk (``cache=True``). Set the environment
+variable ``ESCORT_ENV_COMPILED=0`` before import (or call ``set_enabled(False)``, or use
+``disabled()``) to run the numpy reference everywhere; without numba installed that is the
+only path.
+"""
+
+from __future__ import annotations
+
+from .control import formation_reference, tracking_input
+from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance
+from .switch import available, disabled, enabled, set_enabled
+
+__all__ = [
+    "available",
+    "enabled",
+    "set_enabled",
+    "disabled",
+    "inside_hull",
+    "obstacle_distance",
+    "obstacle_clearance",
+    "observe",
+    "formation_reference",
+    "tracking_input",
+]

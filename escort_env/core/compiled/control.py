@@ -1,0 +1,253 @@
+"""Kernels of the expert's law: eq. 46b's reference velocity with its rate, and eq. 46a's input
+with eq. 10's regressor (references: ``baselines.rg_sapf.formation_reference``,
+``adaptive.tracking_input``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .switch import jit as _jit
+
+Array = np.ndarray
+
+__all__ = ["formation_reference", "tracking_input"]
+
+
+# ---------------------------------------------------------------------------- eq. 46b and its rate
+@_jit
+def _lu_factor(G, piv):  # pragma: no cover - compiled
+    """In-place LU with partial pivoting (as LAPACK's getrf), row swaps in ``piv``."""
+    n = G.shape[0]
+    for c in range(n):
+        p = c
+        big = np.abs(G[c, c])
+        for r in range(c + 1, n):
+            v = np.abs(G[r, c])
+            if v > big:
+                big, p = v, r
+        piv[c] = p
+        if p != c:
+            for q in range(n):
+                G[c, q], G[p, q] = G[p, q], G[c, q]
+        inv = 1.0 / G[c, c]
+        for r in range(c + 1, n):
+            G[r, c] *= inv
+            f = G[r, c]
+            if f != 0.0:
+                for q in range(c + 1, n):
+                    G[r, q] -= f * G[c, q]
+
+
+@_jit
+def _lu_solve(LU, piv, x):  # pragma: no cover - compiled
+    n = LU.shape[0]
+    for c in range(n):
+        p = piv[c]
+        if p != c:
+            x[c], x[p] = x[p], x[c]
+    for r in range(n):
+        acc = x[r]
+        for q in range(r):
+            acc -= LU[r, q] * x[q]
+        x[r] = acc
+    for r in range(n - 1, -1, -1):
+        acc = x[r]
+        for q in range(r + 1, n):
+            acc -= LU[r, q] * x[q]
+        x[r] = acc / LU[r, r]
+
+
+@_jit
+def _formation_reference(
+    p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
+):  # pragma: no cover
+    B = p.shape[0]
+    l = edges.shape[0]
+    m = hc_t.shape[0]
+    P = np.empty((l, 3))
+    Pd = np.empty((l, 3))
+    G = np.empty((l, l))
+    Gd = np.empty((l, l))
+    g = np.empty(l)
+    g_dot = np.empty(l)
+    lam = np.empty(l)
+    piv = np.empty(l, dtype=np.int64)
+    ridge = damping * damping
+    for b in range(B):
+        for e in range(l):
+            i, j = edges[e, 0], edges[e, 1]
+            for c in range(3):
+                P[e, c] = p[b, i, c] - p[b, j, c]
+                Pd[e, c] = p_dot[b, i, c] - p_dot[b, j, c]
+            beta = P[e, 0] * P[e, 0] + P[e, 1] * P[e, 1] + P[e, 2] * P[e, 2] - d[b, e] * d[b, e]
+            dv = d[b, e] * d_dot[b, e]
+            beta_out[b, e] = beta
+            g[e] = -k_v * beta + dv
+            beta_dot = 2.0 * (P[e, 0] * Pd[e, 0] + P[e, 1] * Pd[e, 1] + P[e, 2] * Pd[e, 2] - dv)
+            g_dot[e] = -k_v * beta_dot + dv_dot[b, e]
+        for e in range(l):
+            for f in range(l):
+                s = S[e, f]
+                G[e, f] = s * (P[e, 0] * P[f, 0] + P[e, 1] * P[f, 1] + P[e, 2] * P[f, 2])
+                cross = Pd[e, 0] * P[f, 0] + Pd[e, 1] * P[f, 1] + Pd[e, 2] * P[f, 2]
+                cross_t = Pd[f, 0] * P[e, 0] + Pd[f, 1] * P[e, 1] + Pd[f, 2] * P[e, 2]
+                Gd[e, f] = s * (cross + cross_t)
+            G[e, e] += ridge
+        _lu_factor(G, piv)
+        for e in range(l):
+            lam[e] = g[e]
+        _lu_solve(G, piv, lam)
+        for e in range(l):
+            acc = 0.0
+            for f in range(l):
+                acc += Gd[e, f] * lam[f]
+            g_dot[e] -= acc
+        _lu_solve(G, piv, g_dot)  # now λ̇, with the same factorisation
+        for q in range(m):
+            for c in range(3):
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                for e in range(l):
+                    h = hc_t[q, e]
+                    if h != 0.0:
+                        a0 += h * (lam[e] * P[e, c])
+                        a1 += h * (g_dot[e] * P[e, c] + lam[e] * Pd[e, c])
+                        a2 += h * (beta_out[b, e] * P[e, c])
+                v_f[b, q, c] = a0 + w[b, c]
+                v_f_dot[b, q, c] = a1 + w_dot[b, c]
+                rt_beta[b, q, c] = a2
+
+
+def formation_reference(
+    p: Array,
+    p_dot: Array,
+    edges: Array,
+    hc_t: Array,
+    S: Array,
+    d: Array,
+    d_dot: Array,
+    dv_dot: Array,
+    w: Array,
+    w_dot: Array,
+    k_v: float,
+    damping: float,
+) -> tuple[Array, Array, Array, Array]:
+    """``baselines.rg_sapf.formation_reference`` with H_cᵀ (m, l) and S = H_c H_cᵀ (l, l) given:
+    one LU factorisation of G per scene serves both λ and λ̇."""
+    B, m = p.shape[0], hc_t.shape[0]
+    v_f, v_f_dot, rt_beta = (np.empty((B, m, 3)) for _ in range(3))
+    beta = np.empty((B, len(edges)))
+    c = np.ascontiguousarray
+    _formation_reference(
+        c(p, dtype=np.float64),
+        c(p_dot, dtype=np.float64),
+        c(edges, dtype=np.int64),
+        c(hc_t, dtype=np.float64),
+        c(S, dtype=np.float64),
+        c(np.broadcast_to(d, beta.shape), dtype=np.float64),
+        c(np.broadcast_to(d_dot, beta.shape), dtype=np.float64),
+        c(np.broadcast_to(dv_dot, beta.shape), dtype=np.float64),
+        c(np.broadcast_to(w, (B, 3)), dtype=np.float64),
+        c(np.broadcast_to(w_dot, (B, 3)), dtype=np.float64),
+        float(k_v),
+        float(damping),
+        v_f,
+        v_f_dot,
+        rt_beta,
+        beta,
+    )
+    return v_f, v_f_dot, rt_beta, beta
+
+
+# ---------------------------------------------------------------------------- eq. 46a with eq. 10's Y
+@_jit
+def _tracking_input(
+    ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
+):  # pragma: no cover
+    N = ct.shape[0]
+    rows = np.empty((3, 3))
+    rates = np.empty((3, 3))
+    tau = np.empty(3)
+    for r in range(N):
+        c_t, s_t, c_p, s_p = ct[r], st[r], cp[r], sp[r]
+        td, pd = eta[r, 1], eta[r, 2]
+        rows[0, 0], rows[0, 1], rows[0, 2] = c_t * c_p, c_t * s_p, s_t
+        rows[1, 0], rows[1, 1], rows[1, 2] = -s_t * c_p, -s_t * s_p, c_t
+        rows[2, 0], rows[2, 1], rows[2, 2] = -s_p / c_t, c_p / c_t, 0.0
+        rates[0, 0] = -td * s_t * c_p - pd * c_t * s_p
+        rates[0, 1] = -td * s_t * s_p + pd * c_t * c_p
+        rates[0, 2] = td * c_t
+        rates[1, 0] = -td * c_t * c_p + pd * s_t * s_p
+        rates[1, 1] = -td * c_t * s_p - pd * s_t * c_p
+        rates[1, 2] = -td * s_t
+        rates[2, 0] = -td * s_p * s_t / c_t**2 - pd * c_p / c_t
+        rates[2, 1] = td * c_p * s_t / c_t**2 - pd * s_p / c_t
+        rates[2, 2] = 0.0
+        for k in range(3):
+            along = rows[k, 0] * mu_dot[r, 0] + rows[k, 1] * mu_dot[r, 1] + rows[k, 2] * mu_dot[r, 2]
+            turn = rates[k, 0] * mu[r, 0] + rates[k, 1] * mu[r, 1] + rates[k, 2] * mu[r, 2]
+            for i in range(3):
+                Y[r, i, k] = rows[k, i] * (along + turn)
+        col = 3
+        for a in range(3):
+            for b in range(3):
+                proj = rows[b, 0] * p_dot[r, 0] + rows[b, 1] * p_dot[r, 1] + rows[b, 2] * p_dot[r, 2]
+                for i in range(3):
+                    Y[r, i, col] = rows[a, i] * proj
+                col += 1
+        for i in range(3):
+            v_err[r, i] = p_dot[r, i] - mu[r, i]
+            acc = 0.0
+            for q in range(12):
+                acc += Y[r, i, q] * phi_hat[r, q]
+            tau[i] = -k_a * v_err[r, i] + acc + extra[r, i]
+        length = L[r]
+        tx, ty, tz = tau[0], tau[1], tau[2]
+        tau_bar[r, 0] = c_t * c_p * tx + c_t * s_p * ty + s_t * tz
+        tau_bar[r, 1] = length * (-s_t * c_p * tx - s_t * s_p * ty + c_t * tz)
+        tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
+
+
+def tracking_input(
+    pitch: Array,
+    yaw: Array,
+    body_velocity: Array,
+    hand_velocity: Array,
+    hand_length: Array,
+    v_ref: Array,
+    v_ref_dot: Array,
+    phi_hat: Array,
+    k_a: float,
+    extra: Array | None,
+) -> tuple[Array, Array, Array]:
+    """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3)); the trigonometry is
+    numpy's, so that both paths start from the same cos and sin."""
+    shape = np.broadcast_shapes(np.shape(pitch), np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
+    N = int(np.prod(shape, dtype=np.int64))
+
+    def flat(x: Array, tail: tuple[int, ...] = ()) -> Array:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), shape + tail)).reshape((N,) + tail)
+
+    theta, phi = flat(pitch), flat(yaw)
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    tau_bar, v_err = np.empty((N, 3)), np.empty((N, 3))
+    Y = np.empty((N, 3, 12))
+    _tracking_input(
+        ct,
+        st,
+        cp,
+        sp,
+        flat(body_velocity, (3,)),
+        flat(hand_velocity, (3,)),
+        flat(hand_length),
+        flat(v_ref, (3,)),
+        flat(v_ref_dot, (3,)),
+        flat(phi_hat, (12,)),
+        float(k_a),
+        np.zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        tau_bar,
+        Y,
+        v_err,
+    )
+    return tau_bar.reshape(shape + (3,)), Y.reshape(shape + (3, 12)), v_err.reshape(shape + (3,))

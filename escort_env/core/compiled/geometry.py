@@ -1,0 +1,361 @@
+"""Kernels of the scene's geometry: the HOV-in-hull test, obstacle distances and the
+observation vector (references: ``formation.target_inside_hull``,
+``ObstacleField.signed_distance``, ``Contacts.obstacle_clearance``, ``observation.observe``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .switch import jit as _jit
+
+Array = np.ndarray
+
+__all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe"]
+
+
+# ---------------------------------------------------------------------------- convex hull (eq. 19)
+@_jit
+def _inside_hull(escorts, target, triples, margin, out):  # pragma: no cover - compiled
+    N, k = escorts.shape[0], escorts.shape[1]
+    depth = margin if margin > 0.0 else 0.0
+    for r in range(N):
+        span = 0.0
+        for c in range(3):
+            lo = escorts[r, 0, c]
+            hi = lo
+            for q in range(1, k):
+                v = escorts[r, q, c]
+                if v < lo:
+                    lo = v
+                if v > hi:
+                    hi = v
+            if hi - lo > span:
+                span = hi - lo
+        s = span if span > 1e-12 else 1e-12
+        tol = 1e-9 * s
+        flat = 1e-9 * (s * s)
+        inside = True
+        supported = False
+        tx, ty, tz = target[r, 0], target[r, 1], target[r, 2]
+        for m in range(triples.shape[0]):
+            ia, ib, ic = triples[m, 0], triples[m, 1], triples[m, 2]
+            ax, ay, az = escorts[r, ia, 0], escorts[r, ia, 1], escorts[r, ia, 2]
+            ux, uy, uz = escorts[r, ib, 0] - ax, escorts[r, ib, 1] - ay, escorts[r, ib, 2] - az
+            vx, vy, vz = escorts[r, ic, 0] - ax, escorts[r, ic, 1] - ay, escorts[r, ic, 2] - az
+            nx = uy * vz - uz * vy
+            ny = uz * vx - ux * vz
+            nz = ux * vy - uy * vx
+            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if not norm > flat:
+                continue  # a degenerate triple supports nothing
+            nx, ny, nz = nx / norm, ny / norm, nz / norm
+            offset = nx * ax + ny * ay + nz * az
+            below = True
+            above = True
+            for q in range(k):
+                side = nx * escorts[r, q, 0] + ny * escorts[r, q, 1] + nz * escorts[r, q, 2] - offset
+                if side > tol:
+                    below = False
+                if side < -tol:
+                    above = False
+            if below or above:
+                supported = True
+            t_side = nx * tx + ny * ty + nz * tz - offset
+            if (below and not t_side < -depth) or (above and not t_side > depth):
+                inside = False
+                break
+        out[r] = inside and supported
+
+
+def inside_hull(escorts: Array, target: Array, triples: Array, margin: float) -> Array:
+    """``formation.target_inside_hull`` for escorts (N, k, 3) and targets (N, 3): (N,) bool."""
+    out = np.empty(escorts.shape[0], dtype=np.bool_)
+    _inside_hull(np.ascontiguousarray(escorts), np.ascontiguousarray(target), triples, float(margin), out)
+    return out
+
+
+# ---------------------------------------------------------------------------- obstacle distances
+@_jit
+def _distance(px, py, pz, centers, radius, half_height, is_cylinder, b, k):  # pragma: no cover - compiled
+    qx = px - centers[b, k, 0]
+    qy = py - centers[b, k, 1]
+    qz = pz - centers[b, k, 2]
+    if is_cylinder[b, k]:
+        dr = np.sqrt(qx * qx + qy * qy) - radius[b, k]
+        dz = np.abs(qz) - half_height[b, k]
+        out_r = dr if dr > 0.0 else 0.0
+        out_z = dz if dz > 0.0 else 0.0
+        inner = dr if dr > dz else dz
+        return (inner if inner < 0.0 else 0.0) + np.sqrt(out_r * out_r + out_z * out_z)
+    return np.sqrt(qx * qx + qy * qy + qz * qz) - radius[b, k]
+
+
+@_jit
+def _obstacle_distance(points, centers, radius, half_height, is_cylinder, active, far, out):  # pragma: no cover
+    B, P, K = out.shape
+    for b in range(B):
+        for p in range(P):
+            for k in range(K):
+                if active[b, k]:
+                    out[b, p, k] = _distance(
+                        points[b, p, 0],
+                        points[b, p, 1],
+                        points[b, p, 2],
+                        centers,
+                        radius,
+                        half_height,
+                        is_cylinder,
+                        b,
+                        k,
+                    )
+                else:
+                    out[b, p, k] = far
+
+
+@_jit
+def _obstacle_clearance(
+    points, centers, radius, half_height, is_cylinder, active, far, inflate, out
+):  # pragma: no cover
+    B, P = out.shape
+    K = active.shape[1]
+    for b in range(B):
+        for p in range(P):
+            best = far
+            for k in range(K):
+                if active[b, k]:
+                    d = _distance(
+                        points[b, p, 0],
+                        points[b, p, 1],
+                        points[b, p, 2],
+                        centers,
+                        radius,
+                        half_height,
+                        is_cylinder,
+                        b,
+                        k,
+                    )
+                    if d < best:
+                        best = d
+            out[b, p] = best - inflate
+
+
+def _field_arrays(field, time: Array) -> tuple[Array, Array, Array, Array, Array]:
+    centers = np.ascontiguousarray(field.centers(time), dtype=np.float64)
+    return centers, field.radius, field.half_height, field.is_cylinder, field.active
+
+
+def obstacle_distance(field, points: Array, time: Array, far: float) -> Array:
+    """``ObstacleField.signed_distance(points, time, normals=False)[0]``: (B, P, K) [m]."""
+    B, P = points.shape[:2]
+    out = np.empty((B, P, field.num_slots))
+    _obstacle_distance(np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), out)
+    return out
+
+
+def obstacle_clearance(field, points: Array, time: Array, far: float, inflate: float) -> Array:
+    """The least signed distance over the obstacles minus ``inflate``, (B, P) [m]
+    (``Contacts.obstacle_clearance``'s minimum, without the (B, P, K) intermediate)."""
+    B, P = points.shape[:2]
+    out = np.empty((B, P))
+    _obstacle_clearance(
+        np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), float(inflate), out
+    )
+    return out
+
+
+@_jit
+def _nearest_obstacles(
+    px,
+    py,
+    pz,
+    b,
+    centers,
+    velocities,
+    radius,
+    half_height,
+    is_cylinder,
+    active,
+    sensor_range,
+    dist,
+    taken,
+    row,
+    start,
+    count,
+):  # pragma: no cover
+    """Write the ``count`` nearest obstacles of scene b to the point into row[start:], 8 each."""
+    S = active.shape[1]
+    for k in range(S):
+        taken[k] = False
+        if active[b, k]:
+            dist[k] = _distance(px, py, pz, centers, radius, half_height, is_cylinder, b, k)
+        else:
+            dist[k] = np.inf
+    for slot in range(count):
+        # the nearest slot not yet taken; ties go to the lower index (a stable sort)
+        best = -1
+        for k in range(S):
+            if not taken[k] and (best < 0 or dist[k] < dist[best]):
+                best = k
+        taken[best] = True
+        valid = 1.0 if dist[best] <= sensor_range else 0.0
+        o = start + 8 * slot
+        row[o + 0] = (centers[b, best, 0] - px) * valid
+        row[o + 1] = (centers[b, best, 1] - py) * valid
+        row[o + 2] = (centers[b, best, 2] - pz) * valid
+        row[o + 3] = velocities[b, best, 0] * valid
+        row[o + 4] = velocities[b, best, 1] * valid
+        row[o + 5] = velocities[b, best, 2] * valid
+        row[o + 6] = radius[b, best] * valid
+        row[o + 7] = valid
+
+
+@_jit
+def _observe(
+    agents,
+    trig,
+    eta,
+    pos,
+    vel,
+    dist,
+    rate,
+    broadcast,
+    nbr,
+    edge,
+    mask,
+    messages,
+    held,
+    arrived,
+    ever,
+    hov,
+    num_obstacles,
+    centers,
+    velocities,
+    radius,
+    half_height,
+    is_cylinder,
+    active,
+    sensor_range,
+    out,
+):  # pragma: no cover
+    # held's fields sit at MessageField's offsets: position 0:3, velocity 3:6, broadcast 6:12
+    B, A = out.shape[0], out.shape[1]
+    D = nbr.shape[1]
+    S = active.shape[1]
+    count = min(num_obstacles, S)
+    slot_dist = np.empty(S)
+    taken = np.empty(S, dtype=np.bool_)
+    for b in range(B):
+        for a in range(A):
+            i = agents[a]
+            row = out[b, a]
+            for c in range(4):
+                row[c] = trig[c, b, i]
+            for c in range(3):
+                row[4 + c] = eta[b, i, c]
+                row[7 + c] = vel[b, i, c]
+            base = 10
+            for s in range(D):
+                j, e = nbr[i, s], edge[i, s]
+                if messages:
+                    fresh = mask[i, s] and arrived[b, i, j]
+                    known = 1.0 if mask[i, s] and ever[b, i, j] else 0.0
+                    for c in range(3):
+                        row[base + c] = (held[b, i, j, c] - pos[b, i, c]) * known
+                        row[base + 3 + c] = (held[b, i, j, 3 + c] - vel[b, i, c]) * known
+                else:
+                    fresh = mask[i, s]
+                    known = 1.0 if fresh else 0.0
+                    for c in range(3):
+                        row[base + c] = (pos[b, j, c] - pos[b, i, c]) * known
+                        row[base + 3 + c] = (vel[b, j, c] - vel[b, i, c]) * known
+                row[base + 6] = dist[b, e] * known
+                row[base + 7] = rate[b, e] * known
+                row[base + 8] = 1.0 if fresh else 0.0
+                base += 9
+            for c in range(6):
+                row[base + c] = held[b, i, hov, 6 + c] if messages else broadcast[b, c]
+            base += 6
+            if count:
+                _nearest_obstacles(
+                    pos[b, i, 0],
+                    pos[b, i, 1],
+                    pos[b, i, 2],
+                    b,
+                    centers,
+                    velocities,
+                    radius,
+                    half_height,
+                    is_cylinder,
+                    active,
+                    sensor_range,
+                    slot_dist,
+                    taken,
+                    row,
+                    base,
+                    count,
+                )
+
+
+def observe(
+    agents: Array,
+    pitch: Array,
+    yaw: Array,
+    body_velocity: Array,
+    hand_position: Array,
+    hand_velocity: Array,
+    distance: Array,
+    distance_rate: Array,
+    tracking_error: Array,
+    desired_velocity: Array,
+    table: tuple[Array, Array, Array],
+    obstacles,
+    time: Array,
+    size: int,
+    num_obstacles: int,
+    sensor_range: float,
+    received,
+) -> Array:
+    """``observation.observe``: (B, A, size) float32, written in one pass; the trigonometry
+    is numpy's, so that both paths start from the same sines and cosines."""
+    B, n = hand_position.shape[:2]
+    c = np.ascontiguousarray
+    trig = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)))
+    out = np.zeros((B, len(agents), size), dtype=np.float32)
+    if received is None:
+        held = np.zeros((1, 1, 1, 12))
+        arrived = ever = np.zeros((1, 1, 1), dtype=np.bool_)
+        broadcast = np.concatenate((tracking_error, desired_velocity), axis=-1)
+    else:
+        held, arrived, ever = c(received.held, dtype=np.float64), c(received.arrived), c(received.ever)
+        broadcast = np.zeros((1, 6))
+    centers = c(obstacles.centers(time), dtype=np.float64)
+    velocities = c(obstacles.velocities(time), dtype=np.float64)
+    nbr, edge, mask = table
+    _observe(
+        c(agents, dtype=np.int64),
+        trig,
+        c(body_velocity, dtype=np.float64),
+        c(hand_position, dtype=np.float64),
+        c(hand_velocity, dtype=np.float64),
+        c(distance, dtype=np.float64),
+        c(distance_rate, dtype=np.float64),
+        c(broadcast, dtype=np.float64),
+        c(nbr, dtype=np.int64),
+        c(edge, dtype=np.int64),
+        c(mask, dtype=np.bool_),
+        received is not None,
+        held,
+        arrived,
+        ever,
+        n - 1,
+        int(num_obstacles),
+        centers,
+        velocities,
+        obstacles.radius,
+        obstacles.half_height,
+        obstacles.is_cylinder,
+        obstacles.active,
+        float(sensor_range),
+        out,
+    )
+    return out

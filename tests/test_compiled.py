@@ -1,0 +1,213 @@
+"""The compiled kernels (``core.compiled``) against their numpy references, one test per kernel.
+
+Each reference is called with the kernels off (``compiled.disabled()``); the two must agree to
+rounding (1e-12 relative; exactly for booleans and for what is computed in the same order).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from baselines.rg_sapf import formation_reference
+from escort_env.core import compiled
+from escort_env.core.adaptive import tracking_input
+from escort_env.core.contacts import Contacts
+from escort_env.core.formation import target_inside_hull
+from escort_env.core.messages import MESSAGE_SIZE, MessageField, Received
+from escort_env.core.observation import ObservationLayout, neighbour_table, observe
+from escort_env.core.obstacles import Obstacle, ObstacleField
+from escort_env.core.rigidity import minimally_rigid_edges
+from escort_env.core.state import SimParams
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
+
+
+def both(fn, *args, **kwargs):
+    """(reference, compiled) results of one call."""
+    with compiled.disabled():
+        ref = fn(*args, **kwargs)
+    compiled.set_enabled(True)
+    try:
+        return ref, fn(*args, **kwargs)
+    finally:
+        compiled.set_enabled(compiled.available())
+
+
+def assert_close(ref, fast, rtol=1e-12, atol=1e-12):
+    for r, f in zip(ref, fast):
+        assert r.shape == f.shape and r.dtype == f.dtype
+        np.testing.assert_allclose(f, r, rtol=rtol, atol=atol)
+
+
+def test_switch_restores_state():
+    before = compiled.enabled()
+    with compiled.disabled():
+        assert not compiled.enabled()
+    assert compiled.enabled() == before
+
+
+def plane_gap(escorts, target) -> float:
+    """Least distance [m] from the target to a plane through three escorts."""
+    best = np.inf
+    for a, b, c in itertools.combinations(range(len(escorts)), 3):
+        normal = np.cross(escorts[b] - escorts[a], escorts[c] - escorts[a])
+        if np.linalg.norm(normal) > 0:
+            best = min(best, abs(normal @ (target - escorts[a])) / np.linalg.norm(normal))
+    return best
+
+
+def test_inside_hull_equals_reference_random_and_degenerate():
+    rng = np.random.default_rng(0)
+    escorts = rng.normal(size=(4000, 8, 3)) * rng.uniform(0.01, 50.0, size=(4000, 1, 1))
+    target = rng.normal(size=(4000, 3)) * 0.7 * escorts.std(axis=1)
+    escorts[:200, :, 2] = 0.0  # flat hulls contain nothing
+    escorts[200:300] = escorts[200:300, :1]  # all escorts at one point
+    target[300:400] = escorts[300:400, 0]  # the target on a vertex
+    target[400:500] = escorts[400:500, :3].mean(axis=1)  # on a face of three escorts
+    escorts[500:510] = np.nan
+    for margin in (0.0, 0.3):
+        ref, fast = both(target_inside_hull, escorts, target, margin)
+        # A target on a face (to rounding) is decided by the last bit of a dot product, which
+        # numpy's einsum and the kernel may round differently; everywhere else they agree.
+        for r in np.flatnonzero(fast != ref):
+            assert abs(plane_gap(escorts[r], target[r]) - margin) < 1e-9 * np.ptp(escorts[r], axis=0).max()
+        assert np.mean(fast != ref) < 0.01
+        assert 0.2 < ref[300:].mean() < 0.9  # both outcomes are exercised
+    # broadcasting: one target against many hulls, and a batch of batches
+    ref, fast = both(target_inside_hull, escorts.reshape(40, 100, 8, 3), np.zeros(3))
+    np.testing.assert_array_equal(fast, ref)
+    assert fast.shape == (40, 100)
+
+
+def _field(B: int, rng) -> ObstacleField:
+    scenes = []
+    for _ in range(B):
+        obstacles = [
+            Obstacle(
+                kind=("sphere", "cylinder")[k % 2],
+                center=tuple(rng.uniform(-20, 20, 3)),
+                radius=float(rng.uniform(0.5, 5)),
+                height=float(rng.uniform(1, 30)),
+                velocity=tuple(rng.normal(size=3) * (k == 2)),
+                amplitude=(1.0, 2.0, 0.5),
+                angular_frequency=0.7 * (k == 3),
+            )
+            for k in range(int(rng.integers(1, 6)))
+        ]
+        scenes.append(obstacles)
+    return ObstacleField.build(scenes, B)
+
+
+def test_obstacle_distances_and_clearance_equal_reference():
+    rng = np.random.default_rng(1)
+    field = _field(64, rng)
+    points = rng.uniform(-30, 30, size=(64, 9, 3))
+    points[0, 0] = field.center0[0, 0]  # at a centre: inside, on the axis
+    time = rng.uniform(0, 100, 64)
+    ref, fast = both(field.signed_distance, points, time, normals=False)
+    np.testing.assert_array_equal(fast[0], ref[0])
+    assert fast[1] is None
+    contacts = Contacts(field, 9, SimParams())
+    ref, fast = both(contacts.obstacle_clearance, points, time)
+    np.testing.assert_array_equal(fast[1], ref[1])
+    np.testing.assert_array_equal(fast[0], ref[0])
+    assert ref[0].any() and not ref[0].all()
+
+
+def test_observation_obstacle_block_equals_reference():
+    rng = np.random.default_rng(2)
+    B, n = 32, 9
+    field = _field(B, rng)
+    edges = minimally_rigid_edges(rng.normal(size=(n, 3)))
+    table = neighbour_table(edges, n)
+    agents = np.arange(n - 1)
+    l = len(edges)
+    for num_obstacles, sensor_range in ((3, 15.0), (8, 60.0), (1, 1e9)):
+        layout = ObservationLayout(max_degree=table[0].shape[1], num_obstacles=num_obstacles)
+        args = (
+            agents,
+            rng.uniform(-1, 1, (B, n)),
+            rng.uniform(-3, 3, (B, n)),
+            rng.normal(size=(B, n, 3)),
+            rng.uniform(-25, 25, (B, n, 3)),
+            rng.normal(size=(B, n, 3)),
+            rng.uniform(1, 5, (B, l)),
+            rng.normal(size=(B, l)),
+            rng.normal(size=(B, 3)),
+            rng.normal(size=(B, 3)),
+            table,
+            field,
+            rng.uniform(0, 50, B),
+            layout,
+            sensor_range,
+        )
+        ref, fast = both(observe, *args)
+        np.testing.assert_array_equal(fast, ref)
+        # behind the acoustic link: held, stale and never-heard neighbours (the kernel reads
+        # the message fields at these offsets)
+        assert (MessageField.POSITION, MessageField.VELOCITY) == (slice(0, 3), slice(3, 6))
+        assert MessageField.BROADCAST == slice(6, 12)
+        received = Received(
+            held=rng.normal(size=(B, n, n, MESSAGE_SIZE)),
+            arrived=rng.uniform(size=(B, n, n)) < 0.5,
+            ever=rng.uniform(size=(B, n, n)) < 0.8,
+            age=np.zeros((B, n, n)),
+        )
+        ref, fast = both(observe, *args, received)
+        np.testing.assert_array_equal(fast, ref)
+    # no obstacles at all
+    empty = ObstacleField.build([], B)
+    ref, fast = both(observe, *args[:11], empty, *args[12:])
+    np.testing.assert_array_equal(fast, ref)
+
+
+def test_formation_reference_equals_reference():
+    rng = np.random.default_rng(3)
+    B, n = 50, 9
+    nominal = rng.normal(size=(n, 3)) * 4
+    edges = minimally_rigid_edges(nominal)
+    l = len(edges)
+    p = nominal + rng.normal(size=(B, n, 3)) * 0.3
+    for controlled in (np.arange(n - 1), np.arange(n)):
+        args = (
+            p,
+            rng.normal(size=(B, n, 3)),
+            edges,
+            controlled,
+            np.linalg.norm(nominal[edges[:, 0]] - nominal[edges[:, 1]], axis=-1) * rng.uniform(0.9, 1.1, (B, 1)),
+            rng.normal(size=(B, l)) * 0.1,
+            rng.normal(size=(B, l)) * 0.1,
+            rng.normal(size=(B, 3)),
+            rng.normal(size=(B, 3)),
+            0.4,
+            0.05,
+        )
+        ref, fast = both(formation_reference, *args)
+        assert_close(ref, fast, rtol=1e-9, atol=1e-9)
+
+
+def test_tracking_input_equals_reference():
+    rng = np.random.default_rng(4)
+    shape = (40, 8)
+    args = dict(
+        pitch=rng.uniform(-1.3, 1.3, shape),
+        yaw=rng.uniform(-4, 4, shape),
+        body_velocity=rng.normal(size=shape + (3,)),
+        hand_velocity=rng.normal(size=shape + (3,)),
+        hand_length=rng.uniform(0.5, 2.0, shape),
+        v_ref=rng.normal(size=shape + (3,)),
+        v_ref_dot=rng.normal(size=shape + (3,)),
+        phi_hat=rng.normal(size=shape + (12,)) * 50,
+        k_a=30.0,
+    )
+    ref, fast = both(tracking_input, **args, extra=rng.normal(size=shape + (3,)))
+    assert_close(ref, fast)
+    ref, fast = both(tracking_input, **args)
+    assert_close(ref, fast)
+    # one vehicle per scene, as the HOV's autopilot calls it
+    one = {k: (v[:, 0] if isinstance(v, np.ndarray) else v) for k, v in args.items()}
+    ref, fast = both(tracking_input, **one)
+    assert_close(ref, fast)
