@@ -138,18 +138,27 @@ class EscortParallelEnv(ParallelEnv):
         for agent in actions:
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r} in actions; the agents are {self.possible_agents}")
-        normalised = np.zeros((1, len(self.possible_agents), 3))
         for agent in self.agents:
             if agent not in actions:
                 raise ValueError(f"no action for agent {agent!r}; every live agent acts each step: {self.agents}")
-            a = np.asarray(actions[agent], dtype=float)
-            if a.shape != (3,):
-                raise ValueError(
-                    f"action of {agent!r} must have shape (3,) (surge, pitch, yaw in [-1, 1]), got {a.shape}"
-                )
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
-            normalised[0, self._index[agent]] = np.clip(a, -1.0, 1.0)
+        # one array for all agents (a per-agent loop of numpy calls is most of a B = 1 step's
+        # overhead); the per-agent checks run only to name the culprit
+        try:
+            stacked = np.array([actions[agent] for agent in self.agents], dtype=float)
+        except (TypeError, ValueError):
+            stacked = None
+        if stacked is None or stacked.shape != (len(self.agents), 3) or not np.isfinite(stacked).all():
+            for agent in self.agents:
+                a = np.asarray(actions[agent], dtype=float)
+                if a.shape != (3,):
+                    raise ValueError(
+                        f"action of {agent!r} must have shape (3,) (surge, pitch, yaw in [-1, 1]), got {a.shape}"
+                    )
+                if not np.all(np.isfinite(a)):
+                    raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
+            stacked = np.stack([np.asarray(actions[agent], dtype=float) for agent in self.agents])
+        normalised = np.zeros((1, len(self.possible_agents), 3))
+        normalised[0, [self._index[agent] for agent in self.agents]] = np.clip(stacked, -1.0, 1.0)
         return normalised
 
     def step(self, actions: Mapping[str, Any]):

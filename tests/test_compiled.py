@@ -211,3 +211,39 @@ def test_tracking_input_equals_reference():
     one = {k: (v[:, 0] if isinstance(v, np.ndarray) else v) for k, v in args.items()}
     ref, fast = both(tracking_input, **one)
     assert_close(ref, fast)
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.3])
+@pytest.mark.parametrize("current", [False, True])
+def test_exact_period_equals_reference(lag, current):
+    from escort_env.core.dynamics import VehicleParams
+    from escort_env.core.sim import InitialConditions, Sim
+
+    rng = np.random.default_rng(5)
+    B, n = 16, 5
+    initial = InitialConditions(hand_positions=tuple(map(tuple, rng.normal(size=(n, 3)) * 5)))
+    vehicles = [
+        VehicleParams(mass=float(rng.uniform(50, 150)), hand_length=float(rng.uniform(0.5, 2))) for _ in range(n)
+    ]
+    sims = [Sim(B, initial, SimParams(), vehicles) for _ in range(2)]
+    center = np.arange(n)[None, :, None] * 3.0 + rng.normal(size=(B, n, 3))
+    pitch, yaw = rng.uniform(-1.2, 1.2, (B, n)), rng.uniform(-3, 3, (B, n))
+    eta = rng.normal(size=(B, n, 3)) * 0.3
+    water = rng.normal(size=(B, 3)) * 0.3 if current else np.zeros((B, 3))
+    for sim in sims:
+        sim.set_actuator_lag(lag)
+        sim.set_current(water)
+        sim.set_state(center, pitch, yaw, eta)
+    taus = rng.uniform(-1, 1, size=(30, B, n, 3)) * np.array(SimParams().actuator_limits)
+    with compiled.disabled():
+        for tau in taus:
+            sims[0].step(tau)
+    compiled.set_enabled(True)
+    try:
+        for tau in taus:
+            sims[1].step(tau)
+    finally:
+        compiled.set_enabled(compiled.available())
+    a, b = sims[0].state, sims[1].state
+    for name in ("center", "pitch", "yaw", "body_velocity", "applied_input", "obstacle_clearance", "pitch_limited"):
+        np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)

@@ -181,12 +181,25 @@ class Guidance:
         self.scale = np.ones(num_scenes)
         self.scale_rate = np.zeros(num_scenes)
         self.scale_accel = np.zeros(num_scenes)
+        self._last_reference: tuple[Array, tuple[Array, Array, Array]] | None = None
+
+    def reference(self, time: Array) -> tuple[Array, Array, Array]:
+        """The route's reference at ``time`` (B,), read-only; a step asks for the instant the
+        previous step's output did, so the last answer is kept."""
+        last = self._last_reference
+        if last is not None and np.array_equal(last[0], time):
+            return last[1]
+        out = self.route.reference(time)
+        for a in out:
+            a.setflags(write=False)
+        self._last_reference = (np.array(time, dtype=float), out)
+        return out
 
     def reset(self, position: Array, time: Array, mask: Array | None = None) -> GuidanceOutput:
         """Put the waypoint at ``position`` (B, 3) at rest (on a spiral: on the reference, moving)."""
         rows = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
         if self.route.kind == "spiral":
-            p, v, _ = self.route.reference(time)
+            p, v, _ = self.reference(time)
         else:
             p, v = np.asarray(position, dtype=float), np.zeros((self.num_scenes, 3))
         self.planner.reset(p, v, rows)
@@ -211,7 +224,7 @@ class Guidance:
         """Advance waypoint and scale by one control period; ``time`` is the current time (B,)."""
         dt = self.control_dt
         rows = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
-        goal, ref_v, _ = self.route.reference(time)
+        goal, ref_v, _ = self.reference(time)
         self.planner.step(goal, ref_v, obstacles, time, self.envelope(), dt, rows)
         target = self._target_scale(obstacles, time + dt)
         w = self.reconfig.bandwidth
@@ -232,7 +245,7 @@ class Guidance:
         d0 = self.nominal_distances
         s, sd, sdd = self.scale[:, None], self.scale_rate[:, None], self.scale_accel[:, None]
         # d = s d°, ḋ = ṡ d°, d/dt(d ḋ) = (ṡ² + s s̈) d°²  (A = s I, docs/equations.md §4)
-        goal, _, _ = self.route.reference(time)
+        goal, _, _ = self.reference(time)
         return GuidanceOutput(
             waypoint=ps.position.copy(),
             waypoint_velocity=ps.velocity.copy(),

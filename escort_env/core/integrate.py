@@ -17,6 +17,8 @@ from typing import Callable
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import exact_period as exact_period_compiled
 from .contacts import path_length
 from .disturbances import CurrentField
 from .dynamics import heading
@@ -183,14 +185,31 @@ class Integrator:
         """``advance`` in closed form (where ``exact_applicable``), piecewise near the pitch envelope."""
         T = self.params.control_dt
         K = self.params.substeps
-        center, pitch, yaw, eta = _empty_like(s)
         limited = np.zeros_like(s.pitch_limited)
         a_c, a_0 = tau / self.inertia_diag, applied0 / self.inertia_diag
-        bound = self._rate_bound(a_c, a_0, s.body_velocity)
         coeffs, weights = self._exact_coefficients(T, QUADRATURE)
-        center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
-            coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
-        )
+        if use_compiled() and self.current_field is None:
+            uniform = self.current[:, None, :] if self.has_current else None
+            center, pitch, yaw, eta, bound = exact_period_compiled(
+                coeffs,
+                weights,
+                s.center,
+                s.pitch,
+                s.yaw,
+                s.body_velocity,
+                a_c,
+                a_0,
+                uniform,
+                T,
+                self._damping_rate_diag,
+            )
+            field = None
+        else:
+            center, pitch, yaw, eta = _empty_like(s)
+            bound = self._rate_bound(a_c, a_0, s.body_velocity)
+            center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
+                coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
+            )
         speed = np.sqrt(np.sum(self.current**2, axis=-1))[:, None] if self.has_current else 0.0
         if field is not None:
             speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from .control import formation_reference, tracking_input
 from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance
+from .physics import exact_period
 from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
@@ -34,4 +35,5 @@ __all__ = [
     "observe",
     "formation_reference",
     "tracking_input",
+    "exact_period",
 ]

@@ -227,7 +227,10 @@ def tracking_input(
     N = int(np.prod(shape, dtype=np.int64))
 
     def flat(x: Array, tail: tuple[int, ...] = ()) -> Array:
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), shape + tail)).reshape((N,) + tail)
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != shape + tail:
+            x = np.broadcast_to(x, shape + tail)
+        return np.ascontiguousarray(x).reshape((N,) + tail)
 
     theta, phi = flat(pitch), flat(yaw)
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)

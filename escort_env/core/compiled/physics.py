@@ -1,0 +1,139 @@
+"""Kernel of the exact integrator's control period: the closed-form velocities and attitudes
+with the Gauss-Legendre position integral and the per-channel rate bound (references:
+``integrate.exact_rates``, ``integrate.kinematics`` and ``Integrator._rate_bound`` as
+``Integrator._exact_interval`` combines them without a current field)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .switch import jit as _jit
+
+Array = np.ndarray
+
+__all__ = ["exact_period"]
+
+
+@_jit
+def _exact_period(
+    decay,
+    p1,
+    p2,
+    r,
+    big_r,
+    lagged,
+    weights,
+    center,
+    pitch,
+    yaw,
+    eta0,
+    a_c,
+    a_0,
+    uniform,
+    has_uniform,
+    length,
+    rate,
+    out_center,
+    out_pitch,
+    out_yaw,
+    out_eta,
+    bound,
+):  # pragma: no cover - compiled
+    B, n = pitch.shape
+    G = weights.shape[0]
+    eta = np.empty((3, G + 1))
+    angle = np.empty((2, G + 1))
+    for b in range(B):
+        for i in range(n):
+            for ch in range(3):
+                gap = a_0[b, i, ch] - a_c[b, i, ch]
+                for g in range(G + 1):
+                    e = eta0[b, i, ch] * decay[b, i, ch, g] + a_c[b, i, ch] * p1[b, i, ch, g]
+                    if lagged:
+                        e = e + gap * r[b, i, ch, g]
+                    eta[ch, g] = e
+                    if ch > 0:
+                        a = eta0[b, i, ch] * p1[b, i, ch, g] + a_c[b, i, ch] * p2[b, i, ch, g]
+                        if lagged:
+                            a = a + gap * big_r[b, i, ch, g]
+                        angle[ch - 1, g] = a
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            for g in range(G):
+                th = pitch[b, i] + angle[0, g]
+                ps = yaw[b, i] + angle[1, g]
+                ws = eta[0, g] * weights[g]
+                horizontal = ws * np.cos(th)
+                if g == 0:
+                    sx, sy, sz = horizontal * np.cos(ps), horizontal * np.sin(ps), ws * np.sin(th)
+                else:
+                    sx += horizontal * np.cos(ps)
+                    sy += horizontal * np.sin(ps)
+                    sz += ws * np.sin(th)
+            cx = center[b, i, 0] + sx
+            cy = center[b, i, 1] + sy
+            cz = center[b, i, 2] + sz
+            if has_uniform:
+                cx = cx + uniform[b, 0] * length
+                cy = cy + uniform[b, 1] * length
+                cz = cz + uniform[b, 2] * length
+            out_center[b, i, 0], out_center[b, i, 1], out_center[b, i, 2] = cx, cy, cz
+            out_pitch[b, i] = pitch[b, i] + angle[0, G]
+            out_yaw[b, i] = yaw[b, i] + angle[1, G]
+            for ch in range(3):
+                out_eta[b, i, ch] = eta[ch, G]
+                # max |η| over the period: within the hull of η₀ and a/d, and |η₀| + T|a|
+                d = rate[b, i, ch]
+                demand = max(np.abs(a_c[b, i, ch]), np.abs(a_0[b, i, ch]))
+                start = np.abs(eta0[b, i, ch])
+                drift = start + length * demand
+                if d > 0:
+                    hull = max(start, demand / d)
+                    bound[b, i, ch] = min(hull, drift)
+                else:
+                    bound[b, i, ch] = min(np.inf, drift)
+
+
+def exact_period(
+    coeffs,
+    weights: Array,
+    center: Array,
+    pitch: Array,
+    yaw: Array,
+    eta0: Array,
+    a_c: Array,
+    a_0: Array,
+    uniform: Array | None,
+    length: float,
+    rate: Array,
+) -> tuple[Array, ...]:
+    """One control period of ``length`` [s] in closed form for every vehicle, no current field:
+    (center (B, n, 3), pitch, yaw (B, n), η (B, n, 3), rate bound (B, n, 3)). ``coeffs`` holds
+    the closed form's coefficients at the G nodes and the end (``exact.ResponseCoefficients``),
+    ``rate`` the damping rates (B, n, 3) [1/s], ``uniform`` the current (B, 1, 3) or None."""
+    c = np.ascontiguousarray
+    lagged = coeffs.r is not None
+    dummy = np.zeros((1, 1, 1, 1))
+    out = (np.empty_like(center), np.empty_like(pitch), np.empty_like(yaw), np.empty_like(eta0), np.empty_like(eta0))
+    _exact_period(
+        c(np.broadcast_to(coeffs.decay, eta0.shape + coeffs.decay.shape[-1:])),
+        c(np.broadcast_to(coeffs.p1, eta0.shape + coeffs.p1.shape[-1:])),
+        c(np.broadcast_to(coeffs.p2, eta0.shape + coeffs.p2.shape[-1:])),
+        c(np.broadcast_to(coeffs.r, eta0.shape + coeffs.r.shape[-1:])) if lagged else dummy,
+        c(np.broadcast_to(coeffs.big_r, eta0.shape + coeffs.big_r.shape[-1:])) if lagged else dummy,
+        lagged,
+        c(weights, dtype=np.float64),
+        c(center),
+        c(pitch),
+        c(yaw),
+        c(eta0),
+        c(a_c),
+        c(a_0),
+        np.zeros((1, 3)) if uniform is None else c(uniform.reshape(-1, 3)),
+        uniform is not None,
+        float(length),
+        c(np.broadcast_to(rate, eta0.shape)),
+        *out,
+    )
+    return out
