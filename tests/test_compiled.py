@@ -247,3 +247,54 @@ def test_exact_period_equals_reference(lag, current):
     a, b = sims[0].state, sims[1].state
     for name in ("center", "pitch", "yaw", "body_velocity", "applied_input", "obstacle_clearance", "pitch_limited"):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+
+
+@pytest.mark.parametrize("method", ["sapf", "apf"])
+@pytest.mark.parametrize("exponent", [2.0, 1.5])
+def test_planner_step_equals_reference(method, exponent):
+    from escort_env.core.planner import Planner, PlannerParams
+
+    rng = np.random.default_rng(6)
+    B = 64
+    field = _field(B, rng)
+    params = PlannerParams(method=method, goal_exponent=exponent)
+    planners = [Planner(params, B) for _ in range(2)]
+    start = rng.uniform(-30, 30, (B, 3))
+    start[:4] = field.center0[:4, 0]  # inside an obstacle, at its centre
+    goal = rng.uniform(-30, 30, (B, 3))
+    goal[4:8] = start[4:8]  # at the goal
+    for planner in planners:
+        planner.reset(start, np.full((B, 3), 0.1))
+        planner.state.escaping[::3] = True
+        planner.state.stall_timer[::5] = 2.99
+    mask = rng.uniform(size=B) < 0.8
+    ref_v = np.where(rng.uniform(size=(B, 1)) < 0.5, 0.0, rng.normal(size=(B, 3)))
+    envelope = rng.uniform(1, 6, B)
+    for step in range(40):
+        time = np.full(B, 0.1 * step)
+        with compiled.disabled():
+            planners[0].step(goal, ref_v, field, time, envelope, 0.1, mask)
+        compiled.set_enabled(True)
+        try:
+            planners[1].step(goal, ref_v, field, time, envelope, 0.1, mask)
+        finally:
+            compiled.set_enabled(compiled.available())
+        for name, value in planners[0].state.__dict__.items():
+            fast = getattr(planners[1].state, name)
+            assert fast.dtype == value.dtype, name
+            if exponent == 2.0:
+                np.testing.assert_array_equal(fast, value, err_msg=f"{name} at step {step}")
+            else:  # numpy's power and libm's round a fractional exponent differently
+                np.testing.assert_allclose(fast, value, rtol=1e-12, atol=1e-12, err_msg=f"{name} at step {step}")
+    assert planners[0].state.escaping.any() and (planners[0].state.k_rep != params.k_rep_init).any()
+    # no obstacles at all
+    empty = ObstacleField.build([], B)
+    ref, fast = (Planner(params, B) for _ in range(2))
+    with compiled.disabled():
+        ref.step(goal, ref_v, empty, time, envelope, 0.1)
+    compiled.set_enabled(True)
+    try:
+        fast.step(goal, ref_v, empty, time, envelope, 0.1)
+    finally:
+        compiled.set_enabled(compiled.available())
+    np.testing.assert_array_equal(fast.state.velocity, ref.state.velocity)

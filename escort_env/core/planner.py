@@ -51,6 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import planner_step as planner_step_compiled
 from .obstacles import ObstacleField
 from .validation import require_nonnegative, require_positive
 
@@ -319,6 +321,13 @@ class Planner:
             envelope: formation envelope radius per scene (B,) [m].
             dt: control period [s].
         """
+        if use_compiled():
+            self.state = PlannerState(
+                **planner_step_compiled(
+                    self.params, self.state, goal, reference_velocity, obstacles, time, envelope, dt, mask
+                )
+            )
+            return self.state
         p = self.params
         s = self.state
         v_cmd, d_min = self.field(s.position, goal, reference_velocity, obstacles, time, envelope, s.velocity)

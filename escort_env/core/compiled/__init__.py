@@ -22,6 +22,7 @@ from __future__ import annotations
 from .control import formation_reference, tracking_input
 from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance
 from .physics import exact_period
+from .planning import planner_step
 from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
@@ -36,4 +37,5 @@ __all__ = [
     "formation_reference",
     "tracking_input",
     "exact_period",
+    "planner_step",
 ]
