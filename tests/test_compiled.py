@@ -298,3 +298,30 @@ def test_planner_step_equals_reference(method, exponent):
     finally:
         compiled.set_enabled(compiled.available())
     np.testing.assert_array_equal(fast.state.velocity, ref.state.velocity)
+
+
+def test_threads_split_rows_without_changing_results(monkeypatch):
+    from escort_env.core.compiled import switch
+
+    rng = np.random.default_rng(7)
+    N = 3 * switch.PARALLEL_ROWS + 1
+    escorts = rng.normal(size=(N, 8, 3))
+    target = rng.normal(size=(N, 3)) * 0.5
+    args = dict(
+        pitch=rng.uniform(-1.3, 1.3, (N, 8)),
+        yaw=rng.uniform(-4, 4, (N, 8)),
+        body_velocity=rng.normal(size=(N, 8, 3)),
+        hand_velocity=rng.normal(size=(N, 8, 3)),
+        hand_length=np.ones((N, 8)),
+        v_ref=rng.normal(size=(N, 8, 3)),
+        v_ref_dot=rng.normal(size=(N, 8, 3)),
+        phi_hat=rng.normal(size=(N, 8, 12)),
+        k_a=30.0,
+    )
+    results = []
+    for threads in (1, 3):
+        monkeypatch.setattr(switch, "THREADS", threads)
+        results.append((target_inside_hull(escorts, target), *tracking_input(**args)))
+    for one, split in zip(*results):
+        np.testing.assert_array_equal(split, one)
+    assert results[0][0].any() and not results[0][0].all()

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .switch import jit as _jit
+from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
@@ -57,11 +58,10 @@ def _lu_solve(LU, piv, x):  # pragma: no cover - compiled
         x[r] = acc / LU[r, r]
 
 
-@_jit
+@_rows
 def _formation_reference(
-    p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
+    lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
 ):  # pragma: no cover
-    B = p.shape[0]
     l = edges.shape[0]
     m = hc_t.shape[0]
     P = np.empty((l, 3))
@@ -73,7 +73,7 @@ def _formation_reference(
     lam = np.empty(l)
     piv = np.empty(l, dtype=np.int64)
     ridge = damping * damping
-    for b in range(B):
+    for b in range(lo, hi):
         for e in range(l):
             i, j = edges[e, 0], edges[e, 1]
             for c in range(3):
@@ -140,6 +140,7 @@ def formation_reference(
     beta = np.empty((B, len(edges)))
     c = np.ascontiguousarray
     _formation_reference(
+        B,
         c(p, dtype=np.float64),
         c(p_dot, dtype=np.float64),
         c(edges, dtype=np.int64),
@@ -161,15 +162,14 @@ def formation_reference(
 
 
 # ---------------------------------------------------------------------------- eq. 46a with eq. 10's Y
-@_jit
+@_rows
 def _tracking_input(
-    ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
+    lo, hi, ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
 ):  # pragma: no cover
-    N = ct.shape[0]
     rows = np.empty((3, 3))
     rates = np.empty((3, 3))
     tau = np.empty(3)
-    for r in range(N):
+    for r in range(lo, hi):
         c_t, s_t, c_p, s_p = ct[r], st[r], cp[r], sp[r]
         td, pd = eta[r, 1], eta[r, 2]
         rows[0, 0], rows[0, 1], rows[0, 2] = c_t * c_p, c_t * s_p, s_t
@@ -237,6 +237,7 @@ def tracking_input(
     tau_bar, v_err = np.empty((N, 3)), np.empty((N, 3))
     Y = np.empty((N, 3, 12))
     _tracking_input(
+        N,
         ct,
         st,
         cp,

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .switch import jit as _jit
+from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
@@ -14,11 +15,11 @@ __all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe"]
 
 
 # ---------------------------------------------------------------------------- convex hull (eq. 19)
-@_jit
-def _inside_hull(escorts, target, triples, margin, out):  # pragma: no cover - compiled
-    N, k = escorts.shape[0], escorts.shape[1]
+@_rows
+def _inside_hull(lo, hi, escorts, target, triples, margin, out):  # pragma: no cover - compiled
+    k = escorts.shape[1]
     depth = margin if margin > 0.0 else 0.0
-    for r in range(N):
+    for r in range(lo, hi):
         span = 0.0
         for c in range(3):
             lo = escorts[r, 0, c]
@@ -70,7 +71,7 @@ def _inside_hull(escorts, target, triples, margin, out):  # pragma: no cover - c
 def inside_hull(escorts: Array, target: Array, triples: Array, margin: float) -> Array:
     """``formation.target_inside_hull`` for escorts (N, k, 3) and targets (N, 3): (N,) bool."""
     out = np.empty(escorts.shape[0], dtype=np.bool_)
-    _inside_hull(np.ascontiguousarray(escorts), np.ascontiguousarray(target), triples, float(margin), out)
+    _inside_hull(len(out), np.ascontiguousarray(escorts), np.ascontiguousarray(target), triples, float(margin), out)
     return out
 
 
@@ -90,10 +91,10 @@ def _distance(px, py, pz, centers, radius, half_height, is_cylinder, b, k):  # p
     return np.sqrt(qx * qx + qy * qy + qz * qz) - radius[b, k]
 
 
-@_jit
-def _obstacle_distance(points, centers, radius, half_height, is_cylinder, active, far, out):  # pragma: no cover
-    B, P, K = out.shape
-    for b in range(B):
+@_rows
+def _obstacle_distance(lo, hi, points, centers, radius, half_height, is_cylinder, active, far, out):  # pragma: no cover
+    P, K = out.shape[1], out.shape[2]
+    for b in range(lo, hi):
         for p in range(P):
             for k in range(K):
                 if active[b, k]:
@@ -112,13 +113,13 @@ def _obstacle_distance(points, centers, radius, half_height, is_cylinder, active
                     out[b, p, k] = far
 
 
-@_jit
+@_rows
 def _obstacle_clearance(
-    points, centers, radius, half_height, is_cylinder, active, far, inflate, out
+    lo, hi, points, centers, radius, half_height, is_cylinder, active, far, inflate, out
 ):  # pragma: no cover
-    B, P = out.shape
+    P = out.shape[1]
     K = active.shape[1]
-    for b in range(B):
+    for b in range(lo, hi):
         for p in range(P):
             best = far
             for k in range(K):
@@ -148,7 +149,7 @@ def obstacle_distance(field, points: Array, time: Array, far: float) -> Array:
     """``ObstacleField.signed_distance(points, time, normals=False)[0]``: (B, P, K) [m]."""
     B, P = points.shape[:2]
     out = np.empty((B, P, field.num_slots))
-    _obstacle_distance(np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), out)
+    _obstacle_distance(B, np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), out)
     return out
 
 
@@ -158,7 +159,7 @@ def obstacle_clearance(field, points: Array, time: Array, far: float, inflate: f
     B, P = points.shape[:2]
     out = np.empty((B, P))
     _obstacle_clearance(
-        np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), float(inflate), out
+        B, np.ascontiguousarray(points, dtype=np.float64), *_field_arrays(field, time), float(far), float(inflate), out
     )
     return out
 
@@ -209,8 +210,10 @@ def _nearest_obstacles(
         row[o + 7] = valid
 
 
-@_jit
+@_rows
 def _observe(
+    lo,
+    hi,
     agents,
     trig,
     eta,
@@ -238,13 +241,13 @@ def _observe(
     out,
 ):  # pragma: no cover
     # held's fields sit at MessageField's offsets: position 0:3, velocity 3:6, broadcast 6:12
-    B, A = out.shape[0], out.shape[1]
+    A = out.shape[1]
     D = nbr.shape[1]
     S = active.shape[1]
     count = min(num_obstacles, S)
     slot_dist = np.empty(S)
     taken = np.empty(S, dtype=np.bool_)
-    for b in range(B):
+    for b in range(lo, hi):
         for a in range(A):
             i = agents[a]
             row = out[b, a]
@@ -332,6 +335,7 @@ def observe(
     velocities = c(obstacles.velocities(time), dtype=np.float64)
     nbr, edge, mask = table
     _observe(
+        B,
         c(agents, dtype=np.int64),
         trig,
         c(body_velocity, dtype=np.float64),

@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import jit as _jit
+from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
 __all__ = ["exact_period"]
 
 
-@_jit
+@_rows
 def _exact_period(
+    lo,
+    hi,
     decay,
     p1,
     p2,
@@ -39,11 +41,11 @@ def _exact_period(
     out_eta,
     bound,
 ):  # pragma: no cover - compiled
-    B, n = pitch.shape
+    n = pitch.shape[1]
     G = weights.shape[0]
     eta = np.empty((3, G + 1))
     angle = np.empty((2, G + 1))
-    for b in range(B):
+    for b in range(lo, hi):
         for i in range(n):
             for ch in range(3):
                 gap = a_0[b, i, ch] - a_c[b, i, ch]
@@ -117,6 +119,7 @@ def exact_period(
     dummy = np.zeros((1, 1, 1, 1))
     out = (np.empty_like(center), np.empty_like(pitch), np.empty_like(yaw), np.empty_like(eta0), np.empty_like(eta0))
     _exact_period(
+        pitch.shape[0],
         c(np.broadcast_to(coeffs.decay, eta0.shape + coeffs.decay.shape[-1:])),
         c(np.broadcast_to(coeffs.p1, eta0.shape + coeffs.p1.shape[-1:])),
         c(np.broadcast_to(coeffs.p2, eta0.shape + coeffs.p2.shape[-1:])),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .switch import jit as _jit
+from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
@@ -109,8 +110,10 @@ def _numpy_sum(values, count):  # pragma: no cover - compiled
     return total
 
 
-@_jit
+@_rows
 def _planner_step(
+    lo,
+    hi,
     position,
     velocity,
     acceleration,
@@ -140,26 +143,23 @@ def _planner_step(
     out_stalls,
     out_escaping,
 ):  # pragma: no cover - compiled
-    (
-        k_att,
-        goal_radius,
-        max_speed,
-        lookahead,
-        min_distance,
-        influence,
-        escape_gain,
-        response_time,
-        accel_limit,
-        safe_distance,
-        learning_rate,
-        reverse_speed,
-        forward_speed,
-        band,
-        arrival_radius,
-        stall_speed,
-        stall_time,
-    ) = params
-    B = position.shape[0]
+    k_att = params[0]
+    goal_radius = params[1]
+    max_speed = params[2]
+    lookahead = params[3]
+    min_distance = params[4]
+    influence = params[5]
+    escape_gain = params[6]
+    response_time = params[7]
+    accel_limit = params[8]
+    safe_distance = params[9]
+    learning_rate = params[10]
+    reverse_speed = params[11]
+    forward_speed = params[12]
+    band = params[13]
+    arrival_radius = params[14]
+    stall_speed = params[15]
+    stall_time = params[16]
     K = active.shape[1]
     sdf = np.empty(K)
     normal = np.empty((K, 3))
@@ -169,7 +169,7 @@ def _planner_step(
     v_cmd = np.empty(3)
     v_new = np.empty(3)
     acc = np.empty(3)
-    for b in range(B):
+    for b in range(lo, hi):
         px, py, pz = position[b, 0], position[b, 1], position[b, 2]
         tx, ty, tz = goal[b, 0] - px, goal[b, 1] - py, goal[b, 2] - pz
         d_g = np.sqrt(tx * tx + ty * ty + tz * tz)
@@ -358,6 +358,7 @@ def planner_step(
         "escaping": np.empty(B, dtype=np.bool_),
     }
     _planner_step(
+        B,
         c(state.position),
         c(state.velocity),
         c(state.acceleration),
@@ -375,7 +376,7 @@ def planner_step(
         obstacles.half_height,
         obstacles.is_cylinder,
         obstacles.active,
-        tuple(float(v) for v in values),
+        np.array(values, dtype=np.float64),
         params.method == "sapf",
         float(params.exponent),
         float(dt),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Iterator
 
 try:
@@ -12,7 +13,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; the reference path still works
     numba = None
 
-__all__ = ["available", "enabled", "set_enabled", "disabled", "jit"]
+__all__ = ["available", "enabled", "set_enabled", "disabled", "jit", "rows_kernel", "PARALLEL_ROWS"]
 
 _ENABLED = numba is not None and os.environ.get("ESCORT_ENV_COMPILED", "1") != "0"
 
@@ -51,3 +52,60 @@ def jit(fn):
     if numba is None:
         return fn
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+#: Below this many rows a kernel runs on the calling thread alone: handing work to other
+#: threads costs tens of µs, more than a small batch's whole kernel (B = 1 is all overhead).
+PARALLEL_ROWS = 256
+
+
+def _default_threads() -> int:
+    env = os.environ.get("ESCORT_ENV_THREADS")
+    if env is not None:
+        return max(1, int(env))
+    try:
+        return max(1, min(len(os.sched_getaffinity(0)), 8))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, min(os.cpu_count() or 1, 8))
+
+
+#: Threads a large batch is split over (``ESCORT_ENV_THREADS``; default: the usable cores, at most 8).
+THREADS = _default_threads()
+
+_pool: ThreadPoolExecutor | None = None
+_pool_pid: int | None = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    # one pool per process: a forked child (SB3's subprocess environments, process pools)
+    # inherits the parent's pool object but not its threads, so it makes its own
+    global _pool, _pool_pid
+    if _pool is None or _pool_pid != os.getpid():
+        _pool, _pool_pid = ThreadPoolExecutor(max_workers=THREADS - 1, thread_name_prefix="escort-env"), os.getpid()
+    return _pool
+
+
+def rows_kernel(fn):
+    """Compile ``fn(lo, hi, *args)``, a kernel over the rows [lo, hi) of its arrays (scenes or
+    vehicles, independent of each other), and return ``run(rows, *args)``: all rows in one call
+    when they are few, else split evenly over ``THREADS`` threads (the kernels release the GIL).
+    The rows do not interact, so the split changes no result.
+
+    Python threads rather than numba's ``parallel=True``: its fork-safe threading layer
+    (workqueue) was slower than one thread here, and the fast one (GNU OpenMP) aborts a process
+    that forks after using it."""
+    serial = jit(fn)
+
+    def run(rows: int, *args) -> None:
+        if rows < PARALLEL_ROWS or THREADS == 1:
+            serial(0, rows, *args)
+            return
+        bounds = [rows * c // THREADS for c in range(THREADS + 1)]
+        pool = _executor()
+        others = [pool.submit(serial, bounds[c], bounds[c + 1], *args) for c in range(1, THREADS)]
+        serial(bounds[0], bounds[1], *args)
+        for future in others:
+            future.result()
+
+    run.serial = serial
+    return run
