@@ -325,3 +325,39 @@ def test_threads_split_rows_without_changing_results(monkeypatch):
     for one, split in zip(*results):
         np.testing.assert_array_equal(split, one)
     assert results[0][0].any() and not results[0][0].all()
+
+
+@pytest.mark.parametrize("water", ["none", "uniform", "field"])
+def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
+    from escort_env.core.disturbances import CurrentField
+    from escort_env.core.sim import InitialConditions, Sim
+
+    rng = np.random.default_rng(8)
+    B, n = 12, 6
+    initial = InitialConditions(hand_positions=tuple(map(tuple, rng.normal(size=(n, 3)) * 2)))
+    sim = Sim(B, initial, SimParams())
+    if water == "uniform":
+        sim.set_current(rng.normal(size=(B, 3)) * 0.3)
+    if water == "field":
+        sim.set_current_field(CurrentField(gust=(0.2, 0.1, 0.0), gust_frequency=0.3, shear=0.01, vortex_strength=2.0))
+    sim.set_state(
+        rng.normal(size=(B, n, 3)) * 2,
+        rng.uniform(-1.2, 1.2, (B, n)),
+        rng.uniform(-3, 3, (B, n)),
+        rng.normal(size=(B, n, 3)),
+        time=rng.uniform(0, 10, B),
+    )
+
+    def kinematics():
+        sim.state = sim.state  # drop what was derived from it
+        return sim.hand_position, sim.hand_velocity
+
+    ref, fast = both(kinematics)
+    for r, f in zip(ref, fast):
+        np.testing.assert_array_equal(f, r)
+        assert not f.flags.writeable
+    contacts = sim.contacts
+    ref, fast = both(contacts.vehicle_gaps, sim.state.center)
+    np.testing.assert_array_equal(fast[1], ref[1])
+    np.testing.assert_array_equal(fast[0], ref[0])
+    assert ref[0].any() and not ref[0].all()

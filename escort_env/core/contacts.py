@@ -13,6 +13,7 @@ import numpy as np
 
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_clearance as obstacle_clearance_compiled
+from .compiled import vehicle_gaps as vehicle_gaps_compiled
 from .obstacles import FAR_DISTANCE, ObstacleField
 from .state import SimParams
 
@@ -40,7 +41,7 @@ class Contacts:
     def __init__(self, obstacles: ObstacleField, num_vehicles: int, params: SimParams) -> None:
         self.obstacles = obstacles
         self.params = params
-        self._pairs = np.triu_indices(num_vehicles, k=1)
+        self._pairs = tuple(np.ascontiguousarray(a, dtype=np.int64) for a in np.triu_indices(num_vehicles, k=1))
         # [m/s] per scene (B,): how fast any obstacle surface can approach a vehicle
         self._obstacle_speed_bound = obstacles.speed_bound()
 
@@ -72,6 +73,8 @@ class Contacts:
         hit = np.zeros(center.shape[:-1], dtype=bool)
         if not len(i):
             return hit, np.zeros((center.shape[0], 0))
+        if use_compiled():
+            return vehicle_gaps_compiled(center, i, j, 2.0 * self.params.collision_radius)
         d = center[:, i, :] - center[:, j, :]
         gap = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2) - 2.0 * self.params.collision_radius
         close = gap < 0.0

@@ -27,10 +27,12 @@ episode from each scene's own generator.
 from __future__ import annotations
 
 from operator import attrgetter
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import hand_kinematics as hand_kinematics_compiled
 from .contacts import Contacts
 from .disturbances import CurrentField
 from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
@@ -279,29 +281,31 @@ class Sim:
         self._state = value
         self._derived = {}
 
-    def _derive(self, name: str, compute: Callable[[], Array]) -> Array:
-        out = self._derived.get(name)
-        if out is None:
-            out = self._derived[name] = compute()
-            out.setflags(write=False)
-        return out
+    def _hand_kinematics(self) -> None:
+        s = self.state
+        water = self.water_velocity(s.center, s.time)
+        if use_compiled():
+            p, v = hand_kinematics_compiled(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
+        else:
+            p = hand_position(s.center, s.pitch, s.yaw, self.hand_length)
+            v = hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + water
+        for name, value in (("hand_position", p), ("hand_velocity", v)):
+            value.setflags(write=False)
+            self._derived[name] = value
 
     @property
     def hand_position(self) -> Array:
         """Hand points p = c + L u (eq. 5), (B, n, 3) [m], read-only."""
-        s = self.state
-        return self._derive("hand_position", lambda: hand_position(s.center, s.pitch, s.yaw, self.hand_length))
+        if "hand_position" not in self._derived:
+            self._hand_kinematics()
+        return self._derived["hand_position"]
 
     @property
     def hand_velocity(self) -> Array:
         """ṗ = T η + current (eq. 6 plus the drift of the water), (B, n, 3) [m/s], read-only."""
-        s = self.state
-        return self._derive(
-            "hand_velocity",
-            lambda: (
-                hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + self.water_velocity(s.center, s.time)
-            ),
-        )
+        if "hand_velocity" not in self._derived:
+            self._hand_kinematics()
+        return self._derived["hand_velocity"]
 
     def water_velocity(self, center: Array, time: Array) -> Array:
         """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""

@@ -20,8 +20,8 @@ only path.
 from __future__ import annotations
 
 from .control import formation_reference, tracking_input
-from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance
-from .physics import exact_period
+from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance, vehicle_gaps
+from .physics import exact_period, hand_kinematics
 from .planning import planner_step
 from .switch import available, disabled, enabled, set_enabled
 
@@ -34,8 +34,10 @@ __all__ = [
     "obstacle_distance",
     "obstacle_clearance",
     "observe",
+    "vehicle_gaps",
     "formation_reference",
     "tracking_input",
     "exact_period",
+    "hand_kinematics",
     "planner_step",
 ]

@@ -11,7 +11,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe"]
+__all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps"]
 
 
 # ---------------------------------------------------------------------------- convex hull (eq. 19)
@@ -55,10 +55,12 @@ def _inside_hull(lo, hi, escorts, target, triples, margin, out):  # pragma: no c
             above = True
             for q in range(k):
                 side = nx * escorts[r, q, 0] + ny * escorts[r, q, 1] + nz * escorts[r, q, 2] - offset
-                if side > tol:
+                if not side <= tol:
                     below = False
-                if side < -tol:
+                if not side >= -tol:
                     above = False
+                if not (below or above):
+                    break  # escorts on both sides: not a supporting plane, whatever the rest
             if below or above:
                 supported = True
             t_side = nx * tx + ny * ty + nz * tz - offset
@@ -297,6 +299,8 @@ def _observe(
                     base,
                     count,
                 )
+            for q in range(base + 8 * count, row.shape[0]):
+                row[q] = 0.0  # slots beyond the field's obstacles
 
 
 def observe(
@@ -323,7 +327,7 @@ def observe(
     B, n = hand_position.shape[:2]
     c = np.ascontiguousarray
     trig = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)))
-    out = np.zeros((B, len(agents), size), dtype=np.float32)
+    out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
     if received is None:
         held = np.zeros((1, 1, 1, 12))
         arrived = ever = np.zeros((1, 1, 1), dtype=np.bool_)
@@ -363,3 +367,28 @@ def observe(
         out,
     )
     return out
+
+
+@_rows
+def _vehicle_gaps(lo, hi, center, first, second, inflate, hit, gap):  # pragma: no cover - compiled
+    for b in range(lo, hi):
+        for q in range(first.shape[0]):
+            i, j = first[q], second[q]
+            dx = center[b, i, 0] - center[b, j, 0]
+            dy = center[b, i, 1] - center[b, j, 1]
+            dz = center[b, i, 2] - center[b, j, 2]
+            g = np.sqrt(dx**2 + dy**2 + dz**2) - inflate
+            gap[b, q] = g
+            if g < 0.0:
+                hit[b, i] = True
+                hit[b, j] = True
+
+
+def vehicle_gaps(center: Array, first: Array, second: Array, inflate: float) -> tuple[Array, Array]:
+    """``Contacts.vehicle_gaps``: contact flags (B, n) and the gap of every pair (i, j) of
+    ``first``, ``second`` (P,) [m], hull to hull (``inflate``: twice the hull radius)."""
+    B, n = center.shape[:2]
+    hit = np.zeros((B, n), dtype=np.bool_)
+    gap = np.empty((B, len(first)))
+    _vehicle_gaps(B, np.ascontiguousarray(center), first, second, float(inflate), hit, gap)
+    return hit, gap

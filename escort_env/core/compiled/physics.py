@@ -11,7 +11,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["exact_period"]
+__all__ = ["exact_period", "hand_kinematics"]
 
 
 @_rows
@@ -140,3 +140,30 @@ def exact_period(
         *out,
     )
     return out
+
+
+@_rows
+def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, velocity):  # pragma: no cover
+    n = pitch.shape[1]
+    for b in range(lo, hi):
+        for i in range(n):
+            ct, st = np.cos(pitch[b, i]), np.sin(pitch[b, i])
+            cp, sp = np.cos(yaw[b, i]), np.sin(yaw[b, i])
+            length = L[b, i]
+            position[b, i, 0] = center[b, i, 0] + length * (ct * cp)
+            position[b, i, 1] = center[b, i, 1] + length * (ct * sp)
+            position[b, i, 2] = center[b, i, 2] + length * st
+            v, wt, wp = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
+            velocity[b, i, 0] = (ct * cp * v - length * st * cp * wt - length * ct * sp * wp) + water[b, i, 0]
+            velocity[b, i, 1] = (ct * sp * v - length * st * sp * wt + length * ct * cp * wp) + water[b, i, 1]
+            velocity[b, i, 2] = (st * v + length * ct * wt + 0.0 * wp) + water[b, i, 2]
+
+
+def hand_kinematics(center: Array, pitch: Array, yaw: Array, eta: Array, L: Array, water: Array) -> tuple[Array, Array]:
+    """Hand positions p = c + L u (eq. 5) and velocities ṗ = T η + water (eq. 6 plus the current
+    at the centres, (B, n, 3)), each (B, n, 3) (references: ``dynamics.hand_position``, and
+    ``dynamics.hand_velocity`` plus the water's velocity)."""
+    c = np.ascontiguousarray
+    position, velocity = np.empty_like(center), np.empty_like(center)
+    _hand_kinematics(pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), c(water), position, velocity)
+    return position, velocity
