@@ -16,6 +16,21 @@ It records
 ``--compare`` re-runs everything and reports each number that moved by more than 1e-9
 (relative to max(1, |value|)); ``wall_time_s`` is never compared. Exit status 1 if anything
 moved.
+
+Some closed loops amplify rounding: the paper's gains at 10 ms (outside their stability
+region) and the 200 s spiral behind noise and the acoustic link move when only the order of a
+floating-point sum changes. For them "unchanged" can only mean "within the spread that
+rounding alone gives":
+
+    python benchmarks/behaviour.py --record-band benchmarks/results/behaviour_band.json
+    python benchmarks/behaviour.py --compare benchmarks/results/behaviour_before.json \
+        --band benchmarks/results/behaviour_band.json
+
+``--record-band`` re-records the numpy reference (``ESCORT_ENV_COMPILED=0``) twice more, in
+subprocesses whose arithmetic is rounded differently: OpenBLAS's Haswell kernels instead of
+this CPU's, and numpy without its AVX-512 loops (what another machine would run). A number
+then passes ``--compare --band`` when it is within 1e-9 or within three times the largest
+distance of those re-recordings from the snapshot; the report says which.
 """
 
 from __future__ import annotations
@@ -25,6 +40,8 @@ import contextlib
 import io
 import json
 import math
+import os
+import subprocess
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -186,13 +203,64 @@ def differences(before: object, after: object, path: str = "") -> list[str]:
     return [] if before == after else [f"{path}: {before!r} -> {after!r}"]
 
 
+def rounding_variants() -> dict[str, dict[str, str]]:
+    """Environments that round the reference's arithmetic differently (module docstring)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    wide = [f for f in __cpu_dispatch__ if __cpu_features__.get(f) and (f.startswith("AVX512") or f == "X86_V4")]
+    variants = {"openblas-haswell": {"OPENBLAS_CORETYPE": "Haswell"}}
+    if wide:
+        variants["numpy-without-avx512"] = {"NPY_DISABLE_CPU_FEATURES": " ".join(wide)}
+    return variants
+
+
+def record_band(path: Path, workers: int) -> None:
+    """Re-record the numpy reference under every ``rounding_variants`` environment."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, extra in rounding_variants().items():
+            target = Path(tmp) / f"{name}.json"
+            env = {**os.environ, **extra, "ESCORT_ENV_COMPILED": "0"}
+            cmd = [sys.executable, __file__, "--record", str(target), "--workers", str(workers)]
+            subprocess.run(cmd, env=env, check=True)
+            out[name] = {"environment": extra, "snapshot": json.loads(target.read_text())}
+            print(f"recorded the reference with {extra}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
+
+
+def _leaf(tree: dict, path: str) -> object:
+    """The number at a ``differences`` path, e.g. ``/run/spiral/realistic[0]/control_energy``
+    (case names are kind/scenario/condition)."""
+    parts = path.strip("/").split("/")
+    first, *indices = parts[2].split("[")
+    node = tree["/".join(parts[:2] + [first])]
+    for part in [f"[{'['.join(indices)}"] * bool(indices) + parts[3:]:
+        name, *idx = part.split("[")
+        node = node[name] if name else node
+        for index in idx:
+            node = node[int(index.rstrip("]"))]
+    return node
+
+
+def spread(before: dict, band: dict, leaf: str) -> float:
+    """The largest distance of the band's re-recordings from ``before`` at one number."""
+    reference = _leaf(before, leaf)
+    return max(abs(_leaf(v["snapshot"], leaf) - reference) for v in band.values())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--record", help="write the snapshot here")
     group.add_argument("--compare", help="compare against this snapshot")
+    group.add_argument("--record-band", help="write the reference's rounding spread here (module docstring)")
+    parser.add_argument("--band", help="with --compare: the rounding spread (--record-band) to allow")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
+    if args.record_band:
+        record_band(Path(args.record_band), args.workers)
+        return 0
     now = snapshot(args.workers)
     if args.record:
         Path(args.record).parent.mkdir(parents=True, exist_ok=True)
@@ -201,14 +269,34 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     before = json.loads(Path(args.compare).read_text())
     moved = differences(before, now)
-    changed_cases = sorted(
-        {m.split("/")[1] + "/" + m.split("/")[2] + "/" + m.split("/")[3].split(":")[0] for m in moved}
-    )
+    band = json.loads(Path(args.band).read_text()) if args.band else None
+    within = []
+    if band is not None:
+        rest = []
+        for m in moved:
+            leaf = m.split(":")[0]
+            try:
+                allowed = 3.0 * spread(before, band, leaf)
+                change = abs(_leaf(now, leaf) - _leaf(before, leaf))
+            except (KeyError, IndexError, TypeError, ValueError):
+                rest.append(m)
+                continue
+            (within if change <= allowed + TOLERANCE * max(1.0, abs(_leaf(before, leaf))) else rest).append(
+                f"{m}  (rounding alone moves it by up to {allowed / 3:.3g})"
+            )
+        moved = rest
+
+    def cases_of(lines: list[str]) -> str:
+        return ", ".join(sorted({"/".join(m.split("/")[1:4]).split("[")[0] for m in lines}))
+
+    for m in within:
+        print("within the rounding band:", m)
     for m in moved:
-        print(m)
+        print("moved:", m)
     print(
         f"{len(now)} cases, {len(moved)} numbers moved by more than {TOLERANCE:g}"
-        + (f" in {', '.join(changed_cases)}" if moved else "")
+        + (f" in {cases_of(moved)}" if moved else "")
+        + (f"; {len(within)} more within the reference's rounding band, in {cases_of(within)}" if within else "")
     )
     return 1 if moved else 0
 

@@ -361,3 +361,23 @@ def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
     np.testing.assert_array_equal(fast[1], ref[1])
     np.testing.assert_array_equal(fast[0], ref[0])
     assert ref[0].any() and not ref[0].all()
+
+
+def test_cholesky_and_lu_fallback_solve_like_numpy():
+    from escort_env.core.compiled import control
+
+    rng = np.random.default_rng(9)
+    A = rng.normal(size=(21, 21))
+    spd = A @ A.T + 1e-4 * np.eye(21)
+    rhs = rng.normal(size=21)
+    L = spd.copy()
+    assert control._cholesky(L)
+    x = rhs.copy()
+    control._cholesky_solve(L, x)
+    np.testing.assert_allclose(x, np.linalg.solve(spd, rhs), rtol=1e-8)
+    assert not control._cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]))  # indefinite: the LU path
+    LU, piv = A.copy(), np.empty(21, dtype=np.int64)
+    control._lu_factor(LU, piv)
+    x = rhs.copy()
+    control._lu_solve(LU, piv, x)
+    np.testing.assert_allclose(x, np.linalg.solve(A, rhs), rtol=1e-9)

@@ -58,6 +58,42 @@ def _lu_solve(LU, piv, x):  # pragma: no cover - compiled
         x[r] = acc / LU[r, r]
 
 
+@_jit
+def _cholesky(G):  # pragma: no cover - compiled
+    """G ← its lower Cholesky factor in place (the upper triangle is left as it was); False
+    where a pivot is not positive."""
+    n = G.shape[0]
+    for j in range(n):
+        acc = G[j, j]
+        for k in range(j):
+            acc -= G[j, k] * G[j, k]
+        if not acc > 0.0:
+            return False
+        root = np.sqrt(acc)
+        G[j, j] = root
+        for i in range(j + 1, n):
+            acc = G[i, j]
+            for k in range(j):
+                acc -= G[i, k] * G[j, k]
+            G[i, j] = acc / root
+    return True
+
+
+@_jit
+def _cholesky_solve(L, x):  # pragma: no cover - compiled
+    n = L.shape[0]
+    for r in range(n):
+        acc = x[r]
+        for q in range(r):
+            acc -= L[r, q] * x[q]
+        x[r] = acc / L[r, r]
+    for r in range(n - 1, -1, -1):
+        acc = x[r]
+        for q in range(r + 1, n):
+            acc -= L[q, r] * x[q]
+        x[r] = acc / L[r, r]
+
+
 @_rows
 def _formation_reference(
     lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
@@ -85,24 +121,42 @@ def _formation_reference(
             g[e] = -k_v * beta + dv
             beta_dot = 2.0 * (P[e, 0] * Pd[e, 0] + P[e, 1] * Pd[e, 1] + P[e, 2] * Pd[e, 2] - dv)
             g_dot[e] = -k_v * beta_dot + dv_dot[b, e]
+        # G and Ġ are symmetric and zero where two edges share no controlled vehicle (S = 0)
         for e in range(l):
-            for f in range(l):
+            for f in range(e, l):
                 s = S[e, f]
-                G[e, f] = s * (P[e, 0] * P[f, 0] + P[e, 1] * P[f, 1] + P[e, 2] * P[f, 2])
+                if s == 0.0:
+                    G[e, f] = G[f, e] = Gd[e, f] = Gd[f, e] = 0.0
+                    continue
+                G[e, f] = G[f, e] = s * (P[e, 0] * P[f, 0] + P[e, 1] * P[f, 1] + P[e, 2] * P[f, 2])
                 cross = Pd[e, 0] * P[f, 0] + Pd[e, 1] * P[f, 1] + Pd[e, 2] * P[f, 2]
                 cross_t = Pd[f, 0] * P[e, 0] + Pd[f, 1] * P[e, 1] + Pd[f, 2] * P[e, 2]
-                Gd[e, f] = s * (cross + cross_t)
+                Gd[e, f] = Gd[f, e] = s * (cross + cross_t)
             G[e, e] += ridge
-        _lu_factor(G, piv)
+        # G = S ⊙ P̃P̃ᵀ + λ_d² I is positive definite (Schur's product theorem): Cholesky, with
+        # LU on a rebuilt G should rounding make a pivot non-positive
+        cholesky = _cholesky(G)
+        if not cholesky:
+            for e in range(l):
+                for f in range(l):
+                    G[e, f] = S[e, f] * (P[e, 0] * P[f, 0] + P[e, 1] * P[f, 1] + P[e, 2] * P[f, 2])
+                G[e, e] += ridge
+            _lu_factor(G, piv)
         for e in range(l):
             lam[e] = g[e]
-        _lu_solve(G, piv, lam)
+        if cholesky:
+            _cholesky_solve(G, lam)
+        else:
+            _lu_solve(G, piv, lam)
         for e in range(l):
             acc = 0.0
             for f in range(l):
                 acc += Gd[e, f] * lam[f]
             g_dot[e] -= acc
-        _lu_solve(G, piv, g_dot)  # now λ̇, with the same factorisation
+        if cholesky:  # now λ̇, with the same factorisation
+            _cholesky_solve(G, g_dot)
+        else:
+            _lu_solve(G, piv, g_dot)
         for q in range(m):
             for c in range(3):
                 a0 = 0.0
