@@ -30,14 +30,7 @@ import numpy as np
 
 from escort_env.core import compiled
 from escort_env.core.actuation import LagCompensator
-from escort_env.core.adaptive import (
-    GAIN_PRESETS,
-    Gains,
-    ParameterEstimator,
-    adaptation_frozen,
-    pitch_guard,
-    tracking_input,
-)
+from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator
 from escort_env.core.dynamics import VehicleParams, parameter_vector
 from escort_env.core.formation import Formation
 from escort_env.core.guidance import ExpertInput
@@ -47,6 +40,26 @@ from escort_env.core.target import desired_velocity
 Array = np.ndarray
 
 __all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
+
+
+_incidence_seen: dict[tuple, tuple[Array, Array]] = {}
+
+
+def _controlled_incidence(edges: Array, controlled: Array, n: int) -> tuple[Array, Array]:
+    """H_cᵀ (m, l), the incidence matrix's controlled columns transposed, and S = H_c H_cᵀ (l, l);
+    kept per graph, since a formation's graph is fixed and the law asks every control tick."""
+    key = (edges.tobytes(), edges.shape, controlled.tobytes(), n)
+    seen = _incidence_seen.get(key)
+    if seen is None:
+        H = incidence_matrix(edges, n)
+        Hc_t = np.ascontiguousarray(H[:, controlled].T)
+        seen = (Hc_t, H[:, controlled] @ Hc_t)
+        for a in seen:
+            a.setflags(write=False)
+        if len(_incidence_seen) > 64:
+            _incidence_seen.clear()
+        _incidence_seen[key] = seen
+    return seen
 
 
 def formation_reference(
@@ -75,10 +88,7 @@ def formation_reference(
     Returns:
         v_f (B, m, 3), v̇_f (B, m, 3), R_cᵀβ (B, m, 3), β (B, l).
     """
-    n = p.shape[-2]
-    H = incidence_matrix(edges, n)
-    Hc_t = H[:, controlled].T  # (m, l)
-    S = H[:, controlled] @ Hc_t  # (l, l), H_c H_cᵀ
+    Hc_t, S = _controlled_incidence(np.asarray(edges), np.asarray(controlled), p.shape[-2])
     if compiled.enabled():
         return compiled.formation_reference(p, p_dot, edges, Hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping)
     i, j = edges[:, 0], edges[:, 1]
@@ -195,7 +205,7 @@ class RGSAPFExpert:
         self.last_beta = beta
         c = self.controlled
         kappa = self.cross_factor * g.cross_scale(obs.distance)[:, None, None]
-        tau_bar, Y, v_err = tracking_input(
+        tau_bar = self.estimator.tick(
             obs.pitch[:, c],
             obs.yaw[:, c],
             obs.body_velocity[:, c],
@@ -203,16 +213,11 @@ class RGSAPFExpert:
             obs.hand_length[:, c],
             v_f,
             v_f_dot,
-            self.estimator.phi_hat,
-            g.k_a,
+            self.control_dt,
             extra=-kappa * rt_beta,
+            limits=self.limits,
+            message_age=obs.message_age,
         )
-        pitch = obs.pitch[:, c]
-        tau_bar = pitch_guard(
-            tau_bar, pitch, obs.body_velocity[:, c, 1], g.guard_angle, g.guard_stiffness, g.guard_damping
-        )
-        frozen = adaptation_frozen(g, tau_bar, pitch, self.limits, obs.message_age)
         if self.limits is not None:
             tau_bar = np.clip(tau_bar, -self.limits, self.limits)
-        self.estimator.update(Y, v_err, self.control_dt, frozen)
         return self.compensator.command(tau_bar)

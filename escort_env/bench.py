@@ -20,10 +20,13 @@ and, at B = 1, one ``EscortParallelEnv.step``. In the same run, when installed (
 extra), the peers a user would otherwise pick: PettingZoo MPE2 ``simple_spread`` (one
 environment, continuous actions) and VMAS ``navigation`` and ``simple_spread`` on the CPU at the
 same B, each a whole environment step. A peer that cannot run is reported as such, with why.
-``profile_step`` splits our environment step into its parts (cProfile, cumulative time).
-Rates are control steps per second (scene-steps/s) and vehicle- or agent-steps/s. Peak
-memory per scene comes from a fresh subprocess per B (its peak RSS). A benchmark, not a test:
-the machines are shared and noisy, so compare the ratios measured in one run.
+``profile_step`` splits our environment step, and the residual environment's, into their parts
+(cProfile, cumulative time; the rest is the fronts' bookkeeping). Rates are control steps per
+second (scene-steps/s) and vehicle- or agent-steps/s. Memory comes from a fresh subprocess per B
+(its peak RSS); per scene it is the marginal cost, (RSS(B) − RSS(1)) / (B − 1), the process's
+own footprint being the B = 1 run's. The report names whether the compiled kernels ran
+(``escort_env.core.compiled``) and on how many threads. A benchmark, not a test: the machines
+are shared and noisy, so compare the ratios measured in one run.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+
+from .core.compiled import enabled as kernels_enabled
+from .core.compiled import switch as kernel_switch
 
 Array = np.ndarray
 
@@ -152,19 +158,26 @@ def bench_residual_env(num_scenes: int, make_residual_env: Callable, min_time: f
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.num_envs // num_scenes}
 
 
-def profile_step(num_scenes: int, steps: int = 20, scenario: str = "static_obstacles") -> dict[str, float]:
-    """Where one ``EscortVecEnv.step`` spends its time: seconds per step of each part (cumulative
-    cProfile time of the functions that do it), plus the whole step. Profiling slows Python
-    calls a little; read the shares, not the absolute values."""
+def profile_step(
+    num_scenes: int, steps: int = 20, scenario: str = "static_obstacles", make_env: Callable | None = None
+) -> dict[str, float]:
+    """Where one ``EscortVecEnv.step`` (or, with ``make_env(num_scenes)``, that environment's
+    step, e.g. the residual one with the expert inside) spends its time: seconds per step of
+    each part (cumulative cProfile time of the functions that do it), the rest (bookkeeping:
+    the fronts, resets, infos) and the whole step. Profiling slows Python calls a little; read
+    the shares, not the absolute values."""
     import cProfile
     import pstats
 
     from .vector import EscortVecEnv
 
-    venv = EscortVecEnv(num_scenes=num_scenes, scenario=scenario, record_metrics=False)
+    if make_env is None:
+        venv = EscortVecEnv(num_scenes=num_scenes, scenario=scenario, record_metrics=False)
+    else:
+        venv = make_env(num_scenes)
     venv.seed(0)
     venv.reset()
-    actions = np.zeros((venv.num_envs, 3))
+    actions = np.zeros((venv.num_envs,) + venv.action_space.shape, dtype=np.float32)
     venv.step(actions)
     profiler = cProfile.Profile()
     profiler.enable()
@@ -181,12 +194,18 @@ def profile_step(num_scenes: int, steps: int = 20, scenario: str = "static_obsta
         "observations": ("task.py", "observe"),
         "HOV-in-hull test": ("core/predicates.py", "hov_escorted"),
         "rewards": ("core/reward.py", "agent_rewards"),
-        "whole step": ("vector.py", "step_wait"),
+        "expert (RG-SAPF act)": ("baselines/rg_sapf.py", "act"),
+        "whole step": ("", "step_wait"),
     }
     out = {}
     for label, (file, name) in parts.items():
         total = sum(v[3] for (f, _, fn), v in stats.items() if f.endswith(file) and fn == name)
         out[label] = total / steps
+    if not out["expert (RG-SAPF act)"]:
+        del out["expert (RG-SAPF act)"]
+    top = [v for k, v in out.items() if not k.startswith(" ") and k != "whole step"]
+    out["the rest (fronts, resets, infos)"] = max(out["whole step"] - sum(top), 0.0)
+    out["whole step"] = out.pop("whole step")
     return out
 
 
@@ -311,7 +330,11 @@ def run_bench(
         if memory:
             mb = peak_memory_mb(B)
             row["peak_rss_mib"] = mb
-            row["rss_per_scene_kib"] = None if mb is None else 1024.0 * mb / B
+            # what one more scene costs: the process's own footprint (interpreter, numpy, torch,
+            # compiled kernels) is the B = 1 run's
+            base = rows[0].get("peak_rss_mib") if rows and rows[0]["num_scenes"] == 1 else None
+            marginal = None if mb is None or base is None or B == 1 else 1024.0 * (mb - base) / (B - 1)
+            row["rss_per_scene_kib"] = marginal
         rows.append(row)
         if bar is not None:
             bar.update(1)
@@ -320,10 +343,12 @@ def run_bench(
     if bar is not None:
         bar.update(1)
         bar.close()
-    profile = None
+    profile = residual_profile = None
     if profile_scenes:
         B = min(profile_scenes, max(sizes))
         profile = {"num_scenes": B, "seconds_per_step": profile_step(B)}
+        if make_residual_env is not None:
+            residual_profile = {"num_scenes": B, "seconds_per_step": profile_step(B, make_env=make_residual_env)}
     try:
         import torch
 
@@ -338,10 +363,13 @@ def run_bench(
             "cpus": os.cpu_count(),
             "blas": _blas_info(),
             "torch": torch_info,
+            "compiled_kernels": kernels_enabled(),
+            "kernel_threads": kernel_switch.THREADS,
         },
         "results": rows,
         "single_env": single,
         "profile": profile,
+        "residual_profile": residual_profile,
     }
 
 
@@ -355,7 +383,8 @@ def format_report(report: dict) -> str:
 
     lines = [
         f"escort_env benchmark — {m['platform']}, numpy {m['numpy']}, {m['cpus']} CPUs, BLAS {m['blas']}"
-        + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else ""),
+        + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else "")
+        + (f", compiled kernels {'on' if m.get('compiled_kernels') else 'off'} ({m.get('kernel_threads')} threads)"),
         "one control step (10 ms); rates per second. physics: Sim.step in the expert's closed loop (spiral);",
         "env: the whole EscortVecEnv.step (static_obstacles: observations, rewards, resets); residual: the",
         "residual environment's whole step (expert inside); ratios: our whole env step's agent-steps/s over the peer's",
@@ -374,7 +403,7 @@ def format_report(report: dict) -> str:
             f"{1e3 * v['seconds_per_step']:>8.2f} {ours:>12,.0f} "
             f"{1e3 * res['seconds_per_step'] if res else nan:>9.2f} {nav:>10,.0f} {spread:>11,.0f} "
             f"{ours / nav:>7.2f} {ours / spread:>7.2f} {resid / nav:>9.2f} "
-            f"{(r.get('rss_per_scene_kib') or nan):>6.0f} KiB"
+            f"{(r.get('rss_per_scene_kib') or nan):>6.1f} KiB"
         )
     first = report["results"][0] if report["results"] else {}
     for key in ("vmas_navigation", "vmas_simple_spread", "residual_env"):
@@ -395,12 +424,13 @@ def format_report(report: dict) -> str:
             f"{mpe['agent_steps_per_s']:,.0f} agent-steps/s; ours per agent-step: "
             f"{pe['agent_steps_per_s'] / mpe['agent_steps_per_s']:.2f}× MPE2's"
         )
-    prof = report.get("profile")
-    if prof:
-        whole = prof["seconds_per_step"]["whole step"]
-        lines.append(f"where EscortVecEnv.step's time goes (B = {prof['num_scenes']}, cProfile, ms per step):")
-        for label, sec in prof["seconds_per_step"].items():
-            lines.append(f"  {label:<28} {1e3 * sec:8.2f} ms  {100 * sec / whole:5.1f} %")
+    for key, what in (("profile", "EscortVecEnv.step"), ("residual_profile", "the residual environment's step")):
+        prof = report.get(key)
+        if prof:
+            whole = prof["seconds_per_step"]["whole step"]
+            lines.append(f"where {what}'s time goes (B = {prof['num_scenes']}, cProfile, ms per step):")
+            for label, sec in prof["seconds_per_step"].items():
+                lines.append(f"  {label:<34} {1e3 * sec:8.2f} ms  {100 * sec / whole:5.1f} %")
     return "\n".join(lines)
 
 

@@ -37,6 +37,10 @@ def test_bench_reports_rates(tmp_path, capsys):
     parts = report["profile"]["seconds_per_step"]
     assert parts["whole step"] > 0 and 0 < parts["physics (Sim.step)"] < parts["whole step"]
     assert "where EscortVecEnv.step's time goes" in out
+    expert = report["residual_profile"]["seconds_per_step"]
+    assert 0 < expert["expert (RG-SAPF act)"] < expert["whole step"] and "the rest (fronts, resets, infos)" in expert
+    assert "where the residual environment's step's time goes" in out
+    assert isinstance(report["machine"]["compiled_kernels"], bool) and report["machine"]["kernel_threads"] >= 1
 
 
 def test_console_script_entry_point():

@@ -381,3 +381,40 @@ def test_cholesky_and_lu_fallback_solve_like_numpy():
     x = rhs.copy()
     control._lu_solve(LU, piv, x)
     np.testing.assert_allclose(x, np.linalg.solve(A, rhs), rtol=1e-9)
+
+
+@pytest.mark.parametrize("preset", ["default", "paper", "plain"])
+def test_adaptive_tick_equals_reference(preset):
+    from escort_env.core.adaptive import GAIN_PRESETS, ParameterEstimator
+    from escort_env.core.dynamics import VehicleParams, parameter_vector
+
+    rng = np.random.default_rng(10)
+    shape = (30, 8)
+    gains = GAIN_PRESETS[preset]
+    estimators = [ParameterEstimator(shape, parameter_vector(VehicleParams()), gains) for _ in range(2)]
+    limits = np.array(SimParams().actuator_limits)
+    for step in range(5):
+        args = dict(
+            pitch=rng.uniform(-1.4, 1.4, shape),
+            yaw=rng.uniform(-4, 4, shape),
+            body_velocity=rng.normal(size=shape + (3,)),
+            hand_velocity=rng.normal(size=shape + (3,)),
+            hand_length=np.full(shape, 1.0),
+            v_ref=rng.normal(size=shape + (3,)),
+            v_ref_dot=rng.normal(size=shape + (3,)) * 3,
+            dt=0.01,
+            extra=rng.normal(size=shape + (3,)) * 50,
+            limits=limits if step % 2 else None,
+            message_age=rng.uniform(0, 2, (shape[0], 9)) if step > 2 else None,
+        )
+        with compiled.disabled():
+            ref = estimators[0].tick(**args)
+        compiled.set_enabled(True)
+        try:
+            fast = estimators[1].tick(**args)
+        finally:
+            compiled.set_enabled(compiled.available())
+        np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(estimators[1].phi_hat, estimators[0].phi_hat, rtol=1e-12, atol=1e-12)
+    moved = estimators[0].phi_hat != estimators[0].start
+    assert moved.any() and (not gains.adapt_freeze or not moved.all())

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import adaptive_tick as adaptive_tick_compiled
 from .compiled import enabled as use_compiled
 from .compiled import tracking_input as tracking_input_compiled
 from .dynamics import hand_force_to_body, regressor
@@ -124,6 +125,58 @@ class ParameterEstimator:
             self.phi_hat[:] = self.start
         else:
             self.phi_hat[np.asarray(mask)] = self.start
+
+    def tick(
+        self,
+        pitch: Array,
+        yaw: Array,
+        body_velocity: Array,
+        hand_velocity: Array,
+        hand_length: Array,
+        v_ref: Array,
+        v_ref_dot: Array,
+        dt: float,
+        extra: Array | None = None,
+        limits: Array | None = None,
+        message_age: Array | None = None,
+    ) -> Array:
+        """One control tick of a set of vehicles: τ̄ of eq. 46a (``tracking_input``; arguments as
+        there) through the ``pitch_guard``, then ϕ̂ adapted over ``dt`` [s] by eq. 46d unless
+        ``adaptation_frozen`` (``limits``, ``message_age`` as there). Returns τ̄ (..., 3) before
+        saturation. The escorts' law and the HOV's autopilot both run this."""
+        g = self.gains
+        if use_compiled():
+            stale = None
+            if g.adapt_freeze and message_age is not None:
+                stale = np.max(message_age, axis=-1, keepdims=True) > g.stale_after
+            tau_bar, self.phi_hat = adaptive_tick_compiled(
+                pitch,
+                yaw,
+                body_velocity,
+                hand_velocity,
+                hand_length,
+                v_ref,
+                v_ref_dot,
+                self.phi_hat,
+                g.k_a,
+                extra,
+                (g.guard_angle, g.guard_stiffness, g.guard_damping),
+                g.adapt_freeze,
+                limits,
+                stale,
+                g.gamma * dt,
+                g.adapt_sigma,
+                self.nominal,
+                self.lower,
+                self.upper,
+            )
+            return tau_bar
+        tau_bar, Y, v_err = tracking_input(
+            pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, self.phi_hat, g.k_a, extra
+        )
+        tau_bar = pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
+        self.update(Y, v_err, dt, adaptation_frozen(g, tau_bar, pitch, limits, message_age))
+        return tau_bar
 
     def update(self, Y: Array, v_err: Array, dt: float, frozen: Array | None = None) -> Array:
         """One step of ``dt`` [s] of ϕ̂̇ = −Γ (Yᵀṽ + σ (ϕ̂ − ϕ₀)), projected onto Π; rows where

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .actuation import LagCompensator
-from .adaptive import Gains, ParameterEstimator, adaptation_frozen, pitch_guard, tracking_input
+from .adaptive import Gains, ParameterEstimator
 
 Array = np.ndarray
 
@@ -87,9 +87,7 @@ class TargetAutopilot:
         v_d, v_d_dot = desired_velocity(
             waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, g.k_t
         )
-        tau_bar, Y, v_err = tracking_input(
-            pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.estimator.phi_hat, g.k_a
+        tau_bar = self.estimator.tick(
+            pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.control_dt, limits=self.limits
         )
-        tau_bar = pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
-        self.estimator.update(Y, v_err, self.control_dt, adaptation_frozen(g, tau_bar, pitch, self.limits))
         return self.compensator.command(tau_bar)

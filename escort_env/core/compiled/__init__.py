@@ -19,7 +19,7 @@ only path.
 
 from __future__ import annotations
 
-from .control import formation_reference, tracking_input
+from .control import adaptive_tick, formation_reference, tracking_input
 from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance, vehicle_gaps
 from .physics import exact_period, hand_kinematics
 from .planning import planner_step
@@ -37,6 +37,7 @@ __all__ = [
     "vehicle_gaps",
     "formation_reference",
     "tracking_input",
+    "adaptive_tick",
     "exact_period",
     "hand_kinematics",
     "planner_step",

@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .switch import as_rows
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["formation_reference", "tracking_input"]
+__all__ = ["formation_reference", "tracking_input", "adaptive_tick"]
 
 
 # ---------------------------------------------------------------------------- eq. 46b and its rate
@@ -200,11 +201,11 @@ def formation_reference(
         c(edges, dtype=np.int64),
         c(hc_t, dtype=np.float64),
         c(S, dtype=np.float64),
-        c(np.broadcast_to(d, beta.shape), dtype=np.float64),
-        c(np.broadcast_to(d_dot, beta.shape), dtype=np.float64),
-        c(np.broadcast_to(dv_dot, beta.shape), dtype=np.float64),
-        c(np.broadcast_to(w, (B, 3)), dtype=np.float64),
-        c(np.broadcast_to(w_dot, (B, 3)), dtype=np.float64),
+        as_rows(d, beta.shape),
+        as_rows(d_dot, beta.shape),
+        as_rows(dv_dot, beta.shape),
+        as_rows(w, (B, 3)),
+        as_rows(w_dot, (B, 3)),
         float(k_v),
         float(damping),
         v_f,
@@ -216,8 +217,8 @@ def formation_reference(
 
 
 # ---------------------------------------------------------------------------- eq. 46a with eq. 10's Y
-@_rows
-def _tracking_input(
+@_jit
+def _tracking_rows(
     lo, hi, ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
 ):  # pragma: no cover
     rows = np.empty((3, 3))
@@ -263,6 +264,9 @@ def _tracking_input(
         tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
 
 
+_tracking_input = _rows(_tracking_rows)
+
+
 def tracking_input(
     pitch: Array,
     yaw: Array,
@@ -281,10 +285,7 @@ def tracking_input(
     N = int(np.prod(shape, dtype=np.int64))
 
     def flat(x: Array, tail: tuple[int, ...] = ()) -> Array:
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != shape + tail:
-            x = np.broadcast_to(x, shape + tail)
-        return np.ascontiguousarray(x).reshape((N,) + tail)
+        return as_rows(x, shape + tail).reshape((N,) + tail)
 
     theta, phi = flat(pitch), flat(yaw)
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
@@ -309,3 +310,134 @@ def tracking_input(
         v_err,
     )
     return tau_bar.reshape(shape + (3,)), Y.reshape(shape + (3, 12)), v_err.reshape(shape + (3,))
+
+
+@_rows
+def _adaptive_tick(
+    lo,
+    hi,
+    pitch_,
+    ct,
+    st,
+    cp,
+    sp,
+    eta,
+    p_dot,
+    L,
+    mu,
+    mu_dot,
+    phi_hat,
+    k_a,
+    extra,
+    guard,
+    freeze,
+    limits,
+    has_limits,
+    stale,
+    gamma_dt,
+    sigma,
+    nominal,
+    lower,
+    upper,
+    bounded,
+    tau_bar,
+    Y,
+    v_err,
+    phi_next,
+):  # pragma: no cover - compiled
+    guard_angle, stiffness, damping = guard[0], guard[1], guard[2]
+    _tracking_rows(lo, hi, ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err)
+    for r in range(lo, hi):
+        # the pitch guard (adaptive.pitch_guard)
+        pitch = pitch_[r]
+        rate = eta[r, 1]
+        excess = pitch - min(max(pitch, -guard_angle), guard_angle)
+        correction = -stiffness * excess - damping * (rate if excess * rate > 0 else 0.0)
+        tau_bar[r, 1] = (0.0 if excess * tau_bar[r, 1] > 0 else tau_bar[r, 1]) + correction
+        # freezing (adaptive.adaptation_frozen), then eq. 46d (ParameterEstimator.update)
+        frozen = False
+        if freeze:
+            frozen = np.abs(pitch) > guard_angle or stale[r]
+            if has_limits:
+                for c in range(3):
+                    if np.abs(tau_bar[r, c]) > limits[c]:
+                        frozen = True
+        for q in range(12):
+            if frozen:
+                phi_next[r, q] = phi_hat[r, q]
+                continue
+            change = Y[r, 0, q] * v_err[r, 0] + Y[r, 1, q] * v_err[r, 1] + Y[r, 2, q] * v_err[r, 2]
+            if sigma != 0.0:
+                change = change + sigma * (phi_hat[r, q] - nominal[q])
+            value = phi_hat[r, q] - gamma_dt * change
+            if bounded:
+                value = min(max(value, lower[q]), upper[q])
+            phi_next[r, q] = value
+
+
+def adaptive_tick(
+    pitch: Array,
+    yaw: Array,
+    body_velocity: Array,
+    hand_velocity: Array,
+    hand_length: Array,
+    v_ref: Array,
+    v_ref_dot: Array,
+    phi_hat: Array,
+    k_a: float,
+    extra: Array | None,
+    guard: tuple[float, float, float],
+    freeze: bool,
+    limits: Array | None,
+    stale: Array | None,
+    gamma_dt: float,
+    sigma: float,
+    nominal: Array,
+    lower: Array | None,
+    upper: Array | None,
+) -> tuple[Array, Array]:
+    """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
+    ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d)."""
+    shape = np.broadcast_shapes(np.shape(pitch), np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
+    N = int(np.prod(shape, dtype=np.int64))
+
+    def flat(x: Array, tail: tuple[int, ...] = (), dtype=np.float64) -> Array:
+        return as_rows(x, shape + tail, dtype).reshape((N,) + tail)
+
+    theta, phi = flat(pitch), flat(yaw)
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))
+    Y = np.empty((N, 3, 12))
+    zeros12 = np.zeros(12)
+    _adaptive_tick(
+        N,
+        theta,
+        ct,
+        st,
+        cp,
+        sp,
+        flat(body_velocity, (3,)),
+        flat(hand_velocity, (3,)),
+        flat(hand_length),
+        flat(v_ref, (3,)),
+        flat(v_ref_dot, (3,)),
+        flat(phi_hat, (12,)),
+        float(k_a),
+        np.zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        np.array(guard, dtype=np.float64),
+        bool(freeze),
+        np.zeros(3) if limits is None else as_rows(limits, (3,)),
+        limits is not None,
+        np.zeros(N, dtype=np.bool_) if stale is None else flat(stale, (), np.bool_),
+        float(gamma_dt),
+        float(sigma),
+        as_rows(nominal, (12,)),
+        zeros12 if lower is None else as_rows(lower, (12,)),
+        zeros12 if upper is None else as_rows(upper, (12,)),
+        lower is not None,
+        tau_bar,
+        Y,
+        v_err,
+        phi_next,
+    )
+    return tau_bar.reshape(shape + (3,)), phi_next.reshape(shape + (12,))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .switch import as_rows
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -97,6 +98,25 @@ def _exact_period(
                     bound[b, i, ch] = min(np.inf, drift)
 
 
+_DUMMY = np.zeros((1, 1, 1, 1))
+_coefficients_seen: dict[int, tuple] = {}
+
+
+def _coefficient_rows(coeffs, shape: tuple[int, ...]) -> tuple[Array, ...]:
+    """The closed form's coefficient arrays as the kernel reads them, (B, n, 3, G + 1) each.
+    The integrator keeps one coefficient set per parameter set, so they are laid out once."""
+    key = id(coeffs)
+    seen = _coefficients_seen.get(key)
+    if seen is None or seen[0] is not coeffs or seen[1] != shape:
+        names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
+        rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
+        rows = rows + (_DUMMY,) * (5 - len(rows))
+        if len(_coefficients_seen) > 64:
+            _coefficients_seen.clear()
+        _coefficients_seen[key] = seen = (coeffs, shape, rows)
+    return seen[2]
+
+
 def exact_period(
     coeffs,
     weights: Array,
@@ -116,15 +136,10 @@ def exact_period(
     ``rate`` the damping rates (B, n, 3) [1/s], ``uniform`` the current (B, 1, 3) or None."""
     c = np.ascontiguousarray
     lagged = coeffs.r is not None
-    dummy = np.zeros((1, 1, 1, 1))
     out = (np.empty_like(center), np.empty_like(pitch), np.empty_like(yaw), np.empty_like(eta0), np.empty_like(eta0))
     _exact_period(
         pitch.shape[0],
-        c(np.broadcast_to(coeffs.decay, eta0.shape + coeffs.decay.shape[-1:])),
-        c(np.broadcast_to(coeffs.p1, eta0.shape + coeffs.p1.shape[-1:])),
-        c(np.broadcast_to(coeffs.p2, eta0.shape + coeffs.p2.shape[-1:])),
-        c(np.broadcast_to(coeffs.r, eta0.shape + coeffs.r.shape[-1:])) if lagged else dummy,
-        c(np.broadcast_to(coeffs.big_r, eta0.shape + coeffs.big_r.shape[-1:])) if lagged else dummy,
+        *_coefficient_rows(coeffs, eta0.shape),
         lagged,
         c(weights, dtype=np.float64),
         c(center),
@@ -136,7 +151,7 @@ def exact_period(
         np.zeros((1, 3)) if uniform is None else c(uniform.reshape(-1, 3)),
         uniform is not None,
         float(length),
-        c(np.broadcast_to(rate, eta0.shape)),
+        as_rows(rate, eta0.shape),
         *out,
     )
     return out

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .switch import as_rows
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
@@ -366,9 +367,9 @@ def planner_step(
         c(state.stall_timer),
         c(state.stalls, dtype=np.int64),
         c(state.escaping, dtype=np.bool_),
-        c(np.broadcast_to(goal, (B, 3)), dtype=np.float64),
-        c(np.broadcast_to(reference_velocity, (B, 3)), dtype=np.float64),
-        c(np.broadcast_to(envelope, (B,)), dtype=np.float64),
+        as_rows(goal, (B, 3)),
+        as_rows(reference_velocity, (B, 3)),
+        as_rows(envelope, (B,)),
         np.ones(B, dtype=np.bool_) if mask is None else c(mask, dtype=np.bool_),
         c(obstacles.centers(time), dtype=np.float64),
         c(obstacles.velocities(time), dtype=np.float64),

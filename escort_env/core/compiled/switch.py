@@ -8,12 +8,14 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Iterator
 
+import numpy as np
+
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a dependency; the reference path still works
     numba = None
 
-__all__ = ["available", "enabled", "set_enabled", "disabled", "jit", "rows_kernel", "PARALLEL_ROWS"]
+__all__ = ["available", "enabled", "set_enabled", "disabled", "jit", "rows_kernel", "PARALLEL_ROWS", "as_rows"]
 
 _ENABLED = numba is not None and os.environ.get("ESCORT_ENV_COMPILED", "1") != "0"
 
@@ -94,7 +96,7 @@ def rows_kernel(fn):
     Python threads rather than numba's ``parallel=True``: its fork-safe threading layer
     (workqueue) was slower than one thread here, and the fast one (GNU OpenMP) aborts a process
     that forks after using it."""
-    serial = jit(fn)
+    serial = fn if hasattr(fn, "py_func") else jit(fn)  # a numba dispatcher already, or to compile
 
     def run(rows: int, *args) -> None:
         if rows < PARALLEL_ROWS or THREADS == 1:
@@ -109,3 +111,12 @@ def rows_kernel(fn):
 
     run.serial = serial
     return run
+
+
+def as_rows(x, shape: tuple[int, ...], dtype=np.float64):
+    """``x`` as a C-contiguous array of ``shape`` and ``dtype`` for a kernel: itself when it is
+    one already (the common case: no copy, no broadcast), else broadcast and copied."""
+    a = np.asarray(x, dtype=dtype)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a)
