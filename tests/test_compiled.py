@@ -418,3 +418,16 @@ def test_adaptive_tick_equals_reference(preset):
         np.testing.assert_allclose(estimators[1].phi_hat, estimators[0].phi_hat, rtol=1e-12, atol=1e-12)
     moved = estimators[0].phi_hat != estimators[0].start
     assert moved.any() and (not gains.adapt_freeze or not moved.all())
+
+
+def test_edge_deviation_equals_reference():
+    from escort_env.core.predicates import edge_deviation
+
+    rng = np.random.default_rng(11)
+    p = rng.normal(size=(40, 9, 3)) * 5
+    edges = minimally_rigid_edges(rng.normal(size=(9, 3)))
+    distance = rng.uniform(1, 8, (40, len(edges)))
+    ref, fast = both(edge_deviation, p, distance, edges)
+    np.testing.assert_array_equal(fast, ref)
+    ref, fast = both(edge_deviation, p, distance[0], edges)  # one set of distances for every scene
+    np.testing.assert_array_equal(fast, ref)

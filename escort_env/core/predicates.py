@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import edge_deviation as edge_deviation_compiled
+from .compiled import enabled as use_compiled
 from .formation import target_inside_hull
 
 Array = np.ndarray
@@ -30,6 +32,8 @@ def edge_deviation(hand_position: Array, distance: Array, edges: Array) -> Array
     """Signed ‖p_i − p_j‖ − d_ij of every edge, (..., l) [m], for (..., n, 3) positions and
     (..., l) desired distances; positive where the pair is too far apart."""
     e = np.asarray(edges)
+    if use_compiled() and np.ndim(hand_position) == 3:
+        return edge_deviation_compiled(hand_position, e, distance)
     gap = hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :]
     return np.linalg.norm(gap, axis=-1) - distance
 

@@ -20,7 +20,7 @@ only path.
 from __future__ import annotations
 
 from .control import adaptive_tick, formation_reference, tracking_input
-from .geometry import inside_hull, observe, obstacle_clearance, obstacle_distance, vehicle_gaps
+from .geometry import edge_deviation, inside_hull, observe, obstacle_clearance, obstacle_distance, vehicle_gaps
 from .physics import exact_period, hand_kinematics
 from .planning import planner_step
 from .switch import available, disabled, enabled, set_enabled
@@ -35,6 +35,7 @@ __all__ = [
     "obstacle_clearance",
     "observe",
     "vehicle_gaps",
+    "edge_deviation",
     "formation_reference",
     "tracking_input",
     "adaptive_tick",

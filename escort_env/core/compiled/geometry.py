@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .switch import as_rows
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps"]
+__all__ = ["inside_hull", "obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps", "edge_deviation"]
 
 
 # ---------------------------------------------------------------------------- convex hull (eq. 19)
@@ -392,3 +393,30 @@ def vehicle_gaps(center: Array, first: Array, second: Array, inflate: float) -> 
     gap = np.empty((B, len(first)))
     _vehicle_gaps(B, np.ascontiguousarray(center), first, second, float(inflate), hit, gap)
     return hit, gap
+
+
+@_rows
+def _edge_deviation(lo, hi, position, first, second, distance, out):  # pragma: no cover - compiled
+    for b in range(lo, hi):
+        for e in range(first.shape[0]):
+            i, j = first[e], second[e]
+            dx = position[b, i, 0] - position[b, j, 0]
+            dy = position[b, i, 1] - position[b, j, 1]
+            dz = position[b, i, 2] - position[b, j, 2]
+            out[b, e] = np.sqrt(dx * dx + dy * dy + dz * dz) - distance[b, e]
+
+
+def edge_deviation(position: Array, edges: Array, distance: Array) -> Array:
+    """``predicates.edge_deviation`` for (B, n, 3) positions, (l, 2) edges, (B, l) distances."""
+    B = position.shape[0]
+    out = np.empty((B, len(edges)))
+    e = np.asarray(edges, dtype=np.int64)
+    _edge_deviation(
+        B,
+        np.ascontiguousarray(position, dtype=np.float64),
+        np.ascontiguousarray(e[:, 0]),
+        np.ascontiguousarray(e[:, 1]),
+        as_rows(distance, out.shape),
+        out,
+    )
+    return out
