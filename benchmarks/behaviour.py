@@ -26,9 +26,10 @@ rounding alone gives":
     python benchmarks/behaviour.py --compare benchmarks/results/behaviour_before.json \
         --band benchmarks/results/behaviour_band.json
 
-``--record-band`` re-records the numpy reference (``ESCORT_ENV_COMPILED=0``) twice more, in
-subprocesses whose arithmetic is rounded differently: OpenBLAS's Haswell kernels instead of
-this CPU's, and numpy without its AVX-512 loops (what another machine would run). A number
+``--record-band`` re-records the numpy reference (``ESCORT_ENV_COMPILED=0``) in subprocesses
+whose arithmetic is rounded differently, as on other machines: OpenBLAS's Haswell and Sandy
+Bridge kernels instead of this CPU's, numpy without its AVX-512 loops, and numpy's baseline
+loops alone (no AVX2, no FMA). A number
 then passes ``--compare --band`` when it is within 1e-9 or within three times the largest
 distance of those re-recordings from the snapshot; the report says which.
 """
@@ -207,26 +208,35 @@ def rounding_variants() -> dict[str, dict[str, str]]:
     """Environments that round the reference's arithmetic differently (module docstring)."""
     from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-    wide = [f for f in __cpu_dispatch__ if __cpu_features__.get(f) and (f.startswith("AVX512") or f == "X86_V4")]
-    variants = {"openblas-haswell": {"OPENBLAS_CORETYPE": "Haswell"}}
+    on = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    wide = [f for f in on if f.startswith("AVX512") or f == "X86_V4"]
+    variants = {
+        "openblas-haswell": {"OPENBLAS_CORETYPE": "Haswell"},
+        "openblas-sandybridge": {"OPENBLAS_CORETYPE": "Sandybridge"},
+    }
     if wide:
         variants["numpy-without-avx512"] = {"NPY_DISABLE_CPU_FEATURES": " ".join(wide)}
+    if "X86_V3" in on:  # numpy's baseline loops only: no AVX2, no FMA
+        variants["numpy-baseline"] = {"NPY_DISABLE_CPU_FEATURES": " ".join(wide + ["X86_V3"])}
     return variants
 
 
 def record_band(path: Path, workers: int) -> None:
-    """Re-record the numpy reference under every ``rounding_variants`` environment."""
-    out = {}
+    """Re-record the numpy reference under every ``rounding_variants`` environment (those the file
+    at ``path`` holds already are kept: delete it to record afresh)."""
+    out = json.loads(path.read_text()) if path.exists() else {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, extra in rounding_variants().items():
+            if name in out and out[name]["environment"] == extra:
+                continue
             target = Path(tmp) / f"{name}.json"
             env = {**os.environ, **extra, "ESCORT_ENV_COMPILED": "0"}
             cmd = [sys.executable, __file__, "--record", str(target), "--workers", str(workers)]
             subprocess.run(cmd, env=env, check=True)
             out[name] = {"environment": extra, "snapshot": json.loads(target.read_text())}
             print(f"recorded the reference with {extra}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(out, indent=1))
 
 
 def _leaf(tree: dict, path: str) -> object:

@@ -10,7 +10,7 @@ For each batch size B it times one control step (10 ms, all physics inside it) o
   (``episode.step_policy``), in the ``spiral`` scenario; the expert is built by the caller's
   ``make_expert`` (the CLI loads ``baselines.make_expert`` by name);
 * ``vec_env``: the whole ``EscortVecEnv.step`` (physics, guidance, the HOV's autopilot,
-  observations, rewards, autoreset) on ``static_obstacles`` with random actions — what a
+  observations, rewards, autoreset) on ``static_obstacles`` with zero actions — what a
   learner waits for, and what the peers' ratios compare;
 * ``residual_env``: the whole step of the residual environment (the expert inside, one control
   tick per decision), built by the caller's ``make_residual_env`` (the CLI loads
@@ -23,8 +23,8 @@ same B, each a whole environment step. A peer that cannot run is reported as suc
 ``profile_step`` splits our environment step, and the residual environment's, into their parts
 (cProfile, cumulative time; the rest is the fronts' bookkeeping). Rates are control steps per
 second (scene-steps/s) and vehicle- or agent-steps/s. Memory comes from a fresh subprocess per B
-(its peak RSS); per scene it is the marginal cost, (RSS(B) − RSS(1)) / (B − 1), the process's
-own footprint being the B = 1 run's. The report names whether the compiled kernels ran
+(its peak RSS); per scene it is the marginal cost, the slope (RSS(B) − RSS(B')) / (B − B') from
+the previous batch size B' (at small B the JIT's own memory swamps it). The report names whether the compiled kernels ran
 (``escort_env.core.compiled``) and on how many threads. A benchmark, not a test: the machines
 are shared and noisy, so compare the ratios measured in one run.
 """
@@ -142,7 +142,9 @@ def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0, scenari
     venv = EscortVecEnv(num_scenes=num_scenes, scenario=scenario, record_metrics=False)
     venv.seed(seed)
     venv.reset()
-    actions = np.random.default_rng(seed).uniform(-0.1, 0.1, (venv.num_envs, 3))
+    # zero actions, as a user's first trial: held random torques would pitch every vehicle to
+    # its envelope, where the integrator goes substep by substep (the physics-alone worst case)
+    actions = np.zeros((venv.num_envs, 3))
     seconds, steps = _time(lambda: venv.step(actions), min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene, "scenario": scenario}
 
@@ -214,8 +216,14 @@ def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
 
     env = EscortParallelEnv(scenario="spiral", max_cycles=10**9)
     env.reset(seed=seed)
-    actions = {a: np.full(3, 0.05, dtype=np.float32) for a in env.possible_agents}
-    seconds, steps = _time(lambda: env.step(actions), min_time)
+    actions = {a: np.zeros(3, dtype=np.float32) for a in env.possible_agents}
+
+    def step() -> None:
+        if not env.agents:  # an episode ended (the formation broke up): a user's loop resets
+            env.reset()
+        env.step(actions)
+
+    seconds, steps = _time(step, min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
 
 
@@ -330,10 +338,11 @@ def run_bench(
         if memory:
             mb = peak_memory_mb(B)
             row["peak_rss_mib"] = mb
-            # what one more scene costs: the process's own footprint (interpreter, numpy, torch,
-            # compiled kernels) is the B = 1 run's
-            base = rows[0].get("peak_rss_mib") if rows and rows[0]["num_scenes"] == 1 else None
-            marginal = None if mb is None or base is None or B == 1 else 1024.0 * (mb - base) / (B - 1)
+            # what one more scene costs: the slope from the previous batch size (the process's
+            # own footprint — interpreter, numpy, torch, the compiled kernels — cancels out)
+            prev = rows[-1] if rows else None
+            base = None if prev is None else prev.get("peak_rss_mib")
+            marginal = None if mb is None or base is None else 1024.0 * (mb - base) / (B - prev["num_scenes"])
             row["rss_per_scene_kib"] = marginal
         rows.append(row)
         if bar is not None:

@@ -203,8 +203,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         a, b = rows["rg-apf"][key], rows["rg-sapf"][key]
         print(f"{key:<24} {_cell(a):>10} {_cell(b):>10} {'':>10} {'':>10}")
     print(
-        "episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy, 10 ms control,\n"
-        "exact integrator, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF, not the values"
+        "episodes end when the HOV reaches the goal; wall_time_s is this machine's (numpy and numba kernels,\n"
+        "10 ms control, exact integrator, 9 vehicles), the paper's is MATLAB's: compare the ratio APF/SAPF"
     )
     if args.json:
         Path(args.json).write_text(

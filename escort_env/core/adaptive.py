@@ -118,6 +118,7 @@ class ParameterEstimator:
             half = gains.adapt_bound * np.abs(self.nominal) + gains.adapt_floor
             self.lower, self.upper = self.nominal - half, self.nominal + half
         self.phi_hat = np.broadcast_to(self.start, tuple(shape) + (12,)).copy()
+        self._guard = np.array([gains.guard_angle, gains.guard_stiffness, gains.guard_damping])
 
     def reset(self, mask: Array | None = None) -> None:
         """ϕ̂ ← its start (ϕ₀, or 0 for the paper's law) in the rows of the boolean ``mask``."""
@@ -160,7 +161,7 @@ class ParameterEstimator:
                 self.phi_hat,
                 g.k_a,
                 extra,
-                (g.guard_angle, g.guard_stiffness, g.guard_damping),
+                self._guard,
                 g.adapt_freeze,
                 limits,
                 stale,

@@ -375,6 +375,21 @@ def _adaptive_tick(
             phi_next[r, q] = value
 
 
+_zero_arrays: dict[tuple, Array] = {}
+
+
+def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
+    """A read-only array of zeros, kept per shape: the kernels' stand-in for an absent input."""
+    key = (shape, np.dtype(dtype).str)
+    out = _zero_arrays.get(key)
+    if out is None:
+        if len(_zero_arrays) > 256:
+            _zero_arrays.clear()
+        out = _zero_arrays[key] = np.zeros(shape, dtype=dtype)
+        out.setflags(write=False)
+    return out
+
+
 def adaptive_tick(
     pitch: Array,
     yaw: Array,
@@ -398,7 +413,9 @@ def adaptive_tick(
 ) -> tuple[Array, Array]:
     """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
     ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d)."""
-    shape = np.broadcast_shapes(np.shape(pitch), np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
+    shape = np.shape(pitch)
+    if np.shape(yaw) != shape or np.shape(hand_length) != shape or np.shape(v_ref)[:-1] != shape:
+        shape = np.broadcast_shapes(shape, np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
     N = int(np.prod(shape, dtype=np.int64))
 
     def flat(x: Array, tail: tuple[int, ...] = (), dtype=np.float64) -> Array:
@@ -408,7 +425,6 @@ def adaptive_tick(
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
     tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))
     Y = np.empty((N, 3, 12))
-    zeros12 = np.zeros(12)
     _adaptive_tick(
         N,
         theta,
@@ -423,17 +439,17 @@ def adaptive_tick(
         flat(v_ref_dot, (3,)),
         flat(phi_hat, (12,)),
         float(k_a),
-        np.zeros((N, 3)) if extra is None else flat(extra, (3,)),
-        np.array(guard, dtype=np.float64),
+        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        as_rows(guard, (3,)),
         bool(freeze),
-        np.zeros(3) if limits is None else as_rows(limits, (3,)),
+        _zeros((3,)) if limits is None else as_rows(limits, (3,)),
         limits is not None,
-        np.zeros(N, dtype=np.bool_) if stale is None else flat(stale, (), np.bool_),
+        _zeros((N,), np.bool_) if stale is None else flat(stale, (), np.bool_),
         float(gamma_dt),
         float(sigma),
         as_rows(nominal, (12,)),
-        zeros12 if lower is None else as_rows(lower, (12,)),
-        zeros12 if upper is None else as_rows(upper, (12,)),
+        _zeros((12,)) if lower is None else as_rows(lower, (12,)),
+        _zeros((12,)) if upper is None else as_rows(upper, (12,)),
         lower is not None,
         tau_bar,
         Y,

@@ -116,6 +116,8 @@ def rows_kernel(fn):
 def as_rows(x, shape: tuple[int, ...], dtype=np.float64):
     """``x`` as a C-contiguous array of ``shape`` and ``dtype`` for a kernel: itself when it is
     one already (the common case: no copy, no broadcast), else broadcast and copied."""
+    if type(x) is np.ndarray and x.dtype == dtype and x.shape == shape and x.flags.c_contiguous:
+        return x
     a = np.asarray(x, dtype=dtype)
     if a.shape != shape:
         a = np.broadcast_to(a, shape)
