@@ -25,8 +25,9 @@ same B, each a whole environment step. A peer that cannot run is reported as suc
 second (scene-steps/s) and vehicle- or agent-steps/s. Memory comes from a fresh subprocess per B
 (its peak RSS); per scene it is the marginal cost, the slope (RSS(B) − RSS(B')) / (B − B') from
 the previous batch size B' (at small B the JIT's own memory swamps it). The report names
-whether the compiled kernels ran (``escort_env.core.compiled``) and on how many threads. A benchmark, not a test: the machines
-are shared and noisy, so compare the ratios measured in one run.
+whether the compiled kernels ran (``escort_env.core.compiled``) and on how many threads. A
+benchmark, not a test: the machines are shared and noisy, so compare the ratios measured in
+one run.
 """
 
 from __future__ import annotations
