@@ -431,3 +431,26 @@ def test_edge_deviation_equals_reference():
     np.testing.assert_array_equal(fast, ref)
     ref, fast = both(edge_deviation, p, distance[0], edges)  # one set of distances for every scene
     np.testing.assert_array_equal(fast, ref)
+
+
+@pytest.mark.parametrize(
+    "name, overrides",
+    [("static_obstacles", []), ("dynamic_obstacles", []), ("spiral", ["disturbances=realistic"])],
+)
+def test_closed_loop_metrics_equal_with_kernels_on_and_off(name, overrides):
+    """The whole closed loop (world, expert, metrics) over 5 s: the kernels change nothing beyond
+    rounding (the expert's kernels sum in another order; everything else is bit-identical)."""
+    from baselines import make_expert
+    from escort_env.episode import run_scenario
+    from escort_env.scenarios import make_scenario
+
+    scenario = make_scenario(name).replace(duration=5.0).with_overrides(overrides)
+    ref, fast = both(lambda: run_scenario(scenario, make_expert, [0, 1], progress=False)[0])
+    for r, f in zip(ref, fast):
+        for key, value in r.items():
+            if key == "wall_time_s":
+                continue
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                assert f[key] == value, key
+                continue
+            assert f[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
