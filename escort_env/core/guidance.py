@@ -187,7 +187,10 @@ class Guidance:
         """The route's reference at ``time`` (B,), read-only; a step asks for the instant the
         previous step's output did, so the last answer is kept."""
         last = self._last_reference
-        if last is not None and np.array_equal(last[0], time):
+        if last is not None and (
+            # a goal route's reference does not depend on time
+            np.array_equal(last[0], time) or (self.route.kind == "goal" and last[0].shape == np.shape(time))
+        ):
             return last[1]
         out = self.route.reference(time)
         for a in out:
