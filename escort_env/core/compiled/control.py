@@ -264,6 +264,35 @@ def _tracking_rows(
         tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
 
 
+_zero_arrays: dict[tuple, Array] = {}
+
+
+def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
+    """A read-only array of zeros, kept per shape: the kernels' stand-in for an absent input."""
+    key = (shape, np.dtype(dtype).str)
+    out = _zero_arrays.get(key)
+    if out is None:
+        if len(_zero_arrays) > 256:
+            _zero_arrays.clear()
+        out = _zero_arrays[key] = np.zeros(shape, dtype=dtype)
+        out.setflags(write=False)
+    return out
+
+
+def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
+    """(leading shape, its row count N, ``flat``) of a set of vehicles' inputs: ``flat(x, tail,
+    dtype)`` lays ``x`` out as the kernels read it, (N, *tail) C-contiguous (no copy when it is)."""
+    shape = np.shape(pitch)
+    if np.shape(yaw) != shape or np.shape(hand_length) != shape or np.shape(v_ref)[:-1] != shape:
+        shape = np.broadcast_shapes(shape, np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
+    N = int(np.prod(shape, dtype=np.int64))
+
+    def flat(x: Array, tail: tuple[int, ...] = (), dtype=np.float64) -> Array:
+        return as_rows(x, shape + tail, dtype).reshape((N,) + tail)
+
+    return shape, N, flat
+
+
 _tracking_input = _rows(_tracking_rows)
 
 
@@ -281,12 +310,7 @@ def tracking_input(
 ) -> tuple[Array, Array, Array]:
     """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3)); the trigonometry is
     numpy's, so that both paths start from the same cos and sin."""
-    shape = np.broadcast_shapes(np.shape(pitch), np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
-    N = int(np.prod(shape, dtype=np.int64))
-
-    def flat(x: Array, tail: tuple[int, ...] = ()) -> Array:
-        return as_rows(x, shape + tail).reshape((N,) + tail)
-
+    shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
     theta, phi = flat(pitch), flat(yaw)
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
     tau_bar, v_err = np.empty((N, 3)), np.empty((N, 3))
@@ -304,7 +328,7 @@ def tracking_input(
         flat(v_ref_dot, (3,)),
         flat(phi_hat, (12,)),
         float(k_a),
-        np.zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
         tau_bar,
         Y,
         v_err,
@@ -375,21 +399,6 @@ def _adaptive_tick(
             phi_next[r, q] = value
 
 
-_zero_arrays: dict[tuple, Array] = {}
-
-
-def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
-    """A read-only array of zeros, kept per shape: the kernels' stand-in for an absent input."""
-    key = (shape, np.dtype(dtype).str)
-    out = _zero_arrays.get(key)
-    if out is None:
-        if len(_zero_arrays) > 256:
-            _zero_arrays.clear()
-        out = _zero_arrays[key] = np.zeros(shape, dtype=dtype)
-        out.setflags(write=False)
-    return out
-
-
 def adaptive_tick(
     pitch: Array,
     yaw: Array,
@@ -413,14 +422,7 @@ def adaptive_tick(
 ) -> tuple[Array, Array]:
     """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
     ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d)."""
-    shape = np.shape(pitch)
-    if np.shape(yaw) != shape or np.shape(hand_length) != shape or np.shape(v_ref)[:-1] != shape:
-        shape = np.broadcast_shapes(shape, np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
-    N = int(np.prod(shape, dtype=np.int64))
-
-    def flat(x: Array, tail: tuple[int, ...] = (), dtype=np.float64) -> Array:
-        return as_rows(x, shape + tail, dtype).reshape((N,) + tail)
-
+    shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
     theta, phi = flat(pitch), flat(yaw)
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
     tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))

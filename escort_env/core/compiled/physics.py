@@ -99,22 +99,14 @@ def _exact_period(
 
 
 _DUMMY = np.zeros((1, 1, 1, 1))
-_coefficients_seen: dict[int, tuple] = {}
 
 
 def _coefficient_rows(coeffs, shape: tuple[int, ...]) -> tuple[Array, ...]:
-    """The closed form's coefficient arrays as the kernel reads them, (B, n, 3, G + 1) each.
-    The integrator keeps one coefficient set per parameter set, so they are laid out once."""
-    key = id(coeffs)
-    seen = _coefficients_seen.get(key)
-    if seen is None or seen[0] is not coeffs or seen[1] != shape:
-        names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
-        rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
-        rows = rows + (_DUMMY,) * (5 - len(rows))
-        if len(_coefficients_seen) > 64:
-            _coefficients_seen.clear()
-        _coefficients_seen[key] = seen = (coeffs, shape, rows)
-    return seen[2]
+    """The closed form's five coefficient arrays as the kernel reads them, (B, n, 3, G + 1) each
+    (the integrator lays them out so already: no copy), the lag's two a placeholder without lag."""
+    names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
+    rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
+    return rows + (_DUMMY,) * (5 - len(rows))
 
 
 def exact_period(

@@ -109,7 +109,6 @@ def rows_kernel(fn):
         for future in others:
             future.result()
 
-    run.serial = serial
     return run
 
 
