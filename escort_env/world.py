@@ -131,8 +131,7 @@ class World:
         """Read the sensors (and run each vehicle's navigation filter on them; ``restart``: the
         scenes whose filters start afresh), then exchange this tick's messages."""
         sim = self.sim
-        rngs = [sim.rng(b) for b in range(sim.num_scenes)]
-        reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, rngs)
+        reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, sim.rngs)
         if self.navigation is not None:
             if restart is not None:
                 self.navigation.reset(*reading, mask=restart)
@@ -147,7 +146,7 @@ class World:
             g = self.guide
             scale = np.stack([g.scale, g.scale_rate, g.scale_accel], axis=-1)
             message = compose_messages(position, velocity, self.hov, e_t, v_d, self._hov_accel, scale)
-            self.received = self.channel.transmit(message, [sim.rng(b) for b in range(sim.num_scenes)])
+            self.received = self.channel.transmit(message, sim.rngs)
 
     def broadcast(self) -> tuple[Array, Array]:
         """The HOV's broadcast from its own navigation solution: tracking error e_t = p_t − p_n and

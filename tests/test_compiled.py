@@ -319,6 +319,7 @@ def test_threads_split_rows_without_changing_results(monkeypatch):
         k_a=30.0,
     )
     results = []
+    monkeypatch.setattr(switch, "LIGHT_PARALLEL_ROWS", switch.PARALLEL_ROWS)  # split the light kernels too
     for threads in (1, 3):
         monkeypatch.setattr(switch, "THREADS", threads)
         results.append((target_inside_hull(escorts, target), *tracking_input(**args)))

@@ -174,6 +174,11 @@ class Sim:
             raise ValueError(f"actuator lag must be a finite number of seconds >= 0, got {lag!r}")
         self.integrator.actuator_lag = float(lag)
 
+    @property
+    def rngs(self) -> Sequence[np.random.Generator]:
+        """Every scene's generator, scene b's at [b] (the sim's own list: read, do not modify)."""
+        return self._rngs
+
     def rng(self, b: int) -> np.random.Generator:
         """Scene b's generator (reseeded by ``reset(seed=...)``); other modules draw from it."""
         return self._rngs[b]

@@ -293,7 +293,7 @@ def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
     return shape, N, flat
 
 
-_tracking_input = _rows(_tracking_rows)
+_tracking_input = _rows(_tracking_rows, light=True)
 
 
 def tracking_input(
@@ -336,7 +336,7 @@ def tracking_input(
     return tau_bar.reshape(shape + (3,)), Y.reshape(shape + (3, 12)), v_err.reshape(shape + (3,))
 
 
-@_rows
+@_rows(light=True)
 def _adaptive_tick(
     lo,
     hi,

@@ -94,7 +94,7 @@ def _distance(px, py, pz, centers, radius, half_height, is_cylinder, b, k):  # p
     return np.sqrt(qx * qx + qy * qy + qz * qz) - radius[b, k]
 
 
-@_rows
+@_rows(light=True)
 def _obstacle_distance(lo, hi, points, centers, radius, half_height, is_cylinder, active, far, out):  # pragma: no cover
     P, K = out.shape[1], out.shape[2]
     for b in range(lo, hi):
@@ -116,7 +116,7 @@ def _obstacle_distance(lo, hi, points, centers, radius, half_height, is_cylinder
                     out[b, p, k] = far
 
 
-@_rows
+@_rows(light=True)
 def _obstacle_clearance(
     lo, hi, points, centers, radius, half_height, is_cylinder, active, far, inflate, out
 ):  # pragma: no cover
@@ -370,7 +370,7 @@ def observe(
     return out
 
 
-@_rows
+@_rows(light=True)
 def _vehicle_gaps(lo, hi, center, first, second, inflate, hit, gap):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for q in range(first.shape[0]):
@@ -395,7 +395,7 @@ def vehicle_gaps(center: Array, first: Array, second: Array, inflate: float) -> 
     return hit, gap
 
 
-@_rows
+@_rows(light=True)
 def _edge_deviation(lo, hi, position, first, second, distance, out):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for e in range(first.shape[0]):

@@ -15,7 +15,17 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; the reference path still works
     numba = None
 
-__all__ = ["available", "enabled", "set_enabled", "disabled", "jit", "rows_kernel", "PARALLEL_ROWS", "as_rows"]
+__all__ = [
+    "available",
+    "enabled",
+    "set_enabled",
+    "disabled",
+    "jit",
+    "rows_kernel",
+    "PARALLEL_ROWS",
+    "LIGHT_PARALLEL_ROWS",
+    "as_rows",
+]
 
 _ENABLED = numba is not None and os.environ.get("ESCORT_ENV_COMPILED", "1") != "0"
 
@@ -60,6 +70,11 @@ def jit(fn):
 #: threads costs tens of µs, more than a small batch's whole kernel (B = 1 is all overhead).
 PARALLEL_ROWS = 256
 
+#: A light kernel (a few dozen flops per row: gaps, clearances, the adaptive tick) splits only
+#: from this many rows (their rows are often vehicles, 9 per scene): measured at B = 1024 on
+#: 2 cores, splitting one made it 2-3x slower.
+LIGHT_PARALLEL_ROWS = 128 * PARALLEL_ROWS
+
 
 def _default_threads() -> int:
     env = os.environ.get("ESCORT_ENV_THREADS")
@@ -87,19 +102,23 @@ def _executor() -> ThreadPoolExecutor:
     return _pool
 
 
-def rows_kernel(fn):
+def rows_kernel(fn=None, *, light: bool = False):
     """Compile ``fn(lo, hi, *args)``, a kernel over the rows [lo, hi) of its arrays (scenes or
     vehicles, independent of each other), and return ``run(rows, *args)``: all rows in one call
-    when they are few, else split evenly over ``THREADS`` threads (the kernels release the GIL).
-    The rows do not interact, so the split changes no result.
+    when they are few (``PARALLEL_ROWS``, or ``LIGHT_PARALLEL_ROWS`` for a ``light`` kernel),
+    else split evenly over ``THREADS`` threads (the kernels release the GIL). The rows do not
+    interact, so the split changes no result. Use as ``@rows_kernel`` or
+    ``@rows_kernel(light=True)``.
 
     Python threads rather than numba's ``parallel=True``: its fork-safe threading layer
     (workqueue) was slower than one thread here, and the fast one (GNU OpenMP) aborts a process
     that forks after using it."""
+    if fn is None:
+        return lambda f: rows_kernel(f, light=light)
     serial = fn if hasattr(fn, "py_func") else jit(fn)  # a numba dispatcher already, or to compile
 
     def run(rows: int, *args) -> None:
-        if rows < PARALLEL_ROWS or THREADS == 1:
+        if rows < (LIGHT_PARALLEL_ROWS if light else PARALLEL_ROWS) or THREADS == 1:
             serial(0, rows, *args)
             return
         bounds = [rows * c // THREADS for c in range(THREADS + 1)]
