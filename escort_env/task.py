@@ -150,10 +150,12 @@ class EscortTask:
         return self.world.expert_input(self.spec.target_is_agent)
 
     # ------------------------------------------------------------------ step
-    def step(self, normalised: Array) -> StepResult:
-        """One control period with the agents' actions (B, A, 3) in [−1, 1] (already validated)."""
+    def step(self, normalised: Array, on_autopilot: bool = False) -> StepResult:
+        """One control period with the agents' actions (B, A, 3) in [−1, 1] (already validated).
+        ``on_autopilot`` (with ``target_is_agent``): the HOV's action is added to its autopilot's
+        τ̄ instead of replacing it (a residual agent; its control reward term sees the residual)."""
         w, spec = self.world, self.spec
-        w.advance(normalised * self.limits, spec.target_is_agent)
+        w.advance(normalised * self.limits, spec.target_is_agent, on_autopilot and spec.target_is_agent)
         self.steps += 1
         s, g = w.sim.state, w.guide
         p = w.sim.hand_position

@@ -60,6 +60,8 @@ class World:
             np.asarray(cfg.sim.actuator_limits, dtype=float),
             scenario.disturbances.actuator_lag,
         )
+        #: the autopilot's last τ̄ (B, 3) (zero before its first tick of an episode)
+        self.autopilot_tau = np.zeros((B, 3))
         self.disturbances = d = scenario.disturbances
         self.channel = AcousticChannel(d.acoustic, dt) if d.acoustic.active else None
         self.navigation = None
@@ -116,6 +118,7 @@ class World:
                 self.sim.set_vehicle_params(drawn, one)
         self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
         self.autopilot.reset(None if mask is None else rows)
+        self.autopilot_tau[rows] = 0.0
         # NaN: not measured yet in that scene (the HOV's IMU needs one period)
         if self._hov_velocity is None or mask is None:
             self._hov_velocity = np.full((B, 3), np.nan)
@@ -200,19 +203,22 @@ class World:
         )
 
     # ------------------------------------------------------------------ step
-    def advance(self, tau_controlled: Array, control_target: bool = False) -> None:
+    def advance(self, tau_controlled: Array, control_target: bool = False, on_autopilot: bool = False) -> None:
         """One control period with τ̄ (B, m, 3) for the escorts (m = n − 1) or, with
-        ``control_target``, all n vehicles; otherwise the HOV follows its autopilot. Then the
-        guidance advances, the HOV's acceleration is measured and the next reading is taken."""
+        ``control_target``, all n vehicles; otherwise the HOV follows its autopilot. With both
+        ``control_target`` and ``on_autopilot`` the HOV's entry is added to its autopilot's τ̄
+        (a residual on top of it; the sum clipped to the limits). Then the guidance advances,
+        the HOV's acceleration is measured and the next reading is taken."""
         sim, hov = self.sim, self.hov
         tau = np.zeros((sim.num_scenes, sim.num_vehicles, 3))
         if control_target:
             tau[:] = tau_controlled
         else:
             tau[:, :hov] = tau_controlled
+        if on_autopilot or not control_target:
             s, g = sim.state, self.guide
             # the HOV steers on its own navigation solution, as the escorts do on theirs
-            tau[:, hov] = self.autopilot.act(
+            self.autopilot_tau = self.autopilot.act(
                 s.pitch[:, hov],
                 s.yaw[:, hov],
                 s.body_velocity[:, hov],
@@ -223,6 +229,10 @@ class World:
                 g.waypoint_velocity,
                 g.waypoint_accel,
             )
+            if control_target:
+                tau[:, hov] += self.autopilot_tau  # Sim.step saturates the sum
+            else:
+                tau[:, hov] = self.autopilot_tau
         time = sim.state.time
         sim.step(tau)
         self.guide = self.guidance.step(time, sim.obstacles)

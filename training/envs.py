@@ -15,7 +15,7 @@ from escort_env.vector import EscortVecEnv
 
 from .residual import ResidualConfig, ResidualVecEnv
 
-__all__ = ["MODES", "make_venv"]
+__all__ = ["MODES", "make_venv", "residual_options"]
 
 MODES = ("residual", "scratch")
 
@@ -33,10 +33,13 @@ def make_venv(
     reward: dict | None = None,
     max_edge_error: float = 20.0,
     terminate_on_contact: bool = True,
+    **residual: Any,
 ):
     """The training (or evaluation) ``VecEnv``. Evaluation episodes are fixed-length: a contact is
     counted and the episode goes on, the formation is never declared lost, and the rewards are
-    the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's)."""
+    the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's).
+    ``residual``: further ``ResidualConfig`` fields of a residual environment (``hov_residual``,
+    ``history``, ``safety_margin``; ``residual_options`` takes them from a run's config)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     options: dict[str, Any]
@@ -62,6 +65,21 @@ def make_venv(
             max_cycles=cycles,
             record_metrics=metrics,
             extra=options,
+            **residual,
         )
         return ResidualVecEnv(config, spec=spec)
     return EscortVecEnv(num_scenes, record_metrics=metrics, spec=spec)
+
+
+#: the ``ResidualConfig`` fields a training run sets beyond the positional ones of ``make_venv``
+RESIDUAL_FIELDS = ("hov_residual", "history", "safety_margin")
+
+
+def residual_options(config: Any) -> dict[str, Any]:
+    """The residual-environment fields of a run's config (a ``TrainConfig`` or its JSON dict);
+    a config written before a field existed gets that field's default."""
+    get = config.get if isinstance(config, dict) else lambda k, d=None: getattr(config, k, d)
+    defaults = ResidualConfig()
+    if get("mode", "residual") != "residual":
+        return {}
+    return {k: get(k, getattr(defaults, k)) for k in RESIDUAL_FIELDS if hasattr(defaults, k)}

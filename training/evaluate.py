@@ -30,7 +30,7 @@ import numpy as np
 from escort_env.core.metrics import confidence_interval
 from escort_env.core.predicates import edge_errors
 
-from .envs import make_venv
+from .envs import make_venv, residual_options
 from .runs import check_policy_folder, load_policy, read_evaluations
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
@@ -128,6 +128,7 @@ def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
             cfg.decision_period,
             cfg.residual_scale,
             evaluation=True,
+            **residual_options(cfg),
         )
         act = _policy_act(model, model.get_vec_normalize_env())
     venv.seed(seeds[0])
@@ -197,6 +198,7 @@ def evaluate(
                 cfg["decision_period"],
                 cfg["residual_scale"],
                 evaluation=True,
+                **residual_options(cfg),
             )
             model, norm = load_policy(folder, venv)
             if norm is not None:

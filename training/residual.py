@@ -7,13 +7,17 @@ tick the expert (``baselines.make_expert``) recomputes τ̄ from what the enviro
 residual — scaled by ``residual_scale`` (a fraction of the actuator limits) and held across the
 ticks of one decision — is added; the sum is clipped to the limits.
 
-Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. A step's
-reward is the sum of the per-tick rewards of the escort (``core.reward``). A scene whose
+Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. With
+``hov_residual`` the HOV is an agent too (the last row of each scene): its expert is its own
+autopilot, its residual is added to the autopilot's τ̄, and every observation ends with an
+agent-type flag (1 for the HOV, 0 for an escort) so that one shared policy can tell them apart.
+A step's reward is the sum of the per-tick rewards of the agent (``core.reward``). A scene whose
 episode ends within a decision stops collecting reward at that tick, reports its terminal
 observation, ``TimeLimit.truncated`` and episode metrics in the infos, and is reset at the end
 of the decision (SB3 autoreset). With ``include_expert_action`` the observation ends with the
 expert's τ̄ of the agent at the decision's start, as a fraction of the limits (3 values; in a
-terminal observation, the τ̄ of the episode's last tick).
+terminal observation, the τ̄ of the episode's last tick; for the HOV, its autopilot's τ̄ of the
+last tick).
 
     >>> from training.residual import ResidualConfig, ResidualVecEnv
     >>> venv = ResidualVecEnv(ResidualConfig(num_scenes=16, scenario="spiral", decision_period=5))
@@ -52,6 +56,10 @@ class ResidualConfig:
         decision_period: control ticks per policy decision (the residual is held across them).
         residual_scale: the residual's largest size, a fraction of the actuator limits (0..1].
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
+        hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
+        history: observations per row, the newest last: a window of the last ``history``
+            decisions' observations (each as above), so that a memoryless policy can see lag and
+            delay act; at an episode's start the window is filled with its first observation.
         gains: the expert's gain preset.
         max_cycles: control ticks per episode (default: the scenario's duration).
         record_metrics: episode metrics in the infos of the last step of each episode.
@@ -65,6 +73,8 @@ class ResidualConfig:
     decision_period: int = 5
     residual_scale: float = 0.2
     include_expert_action: bool = True
+    hov_residual: bool = False
+    history: int = 1
     gains: str = "default"
     max_cycles: int | None = None
     record_metrics: bool = True
@@ -79,6 +89,8 @@ class ResidualConfig:
             raise ValueError(
                 f"ResidualConfig.decision_period must be an integer >= 1 control ticks, got {self.decision_period!r}"
             )
+        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
+            raise ValueError(f"ResidualConfig.history must be an integer >= 1 observations, got {self.history!r}")
         if not (0.0 <= self.residual_scale <= 1.0):
             raise ValueError(
                 f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
@@ -99,22 +111,70 @@ class ResidualVecEnv(BatchVecEnv):
             spec = EscortSpec.make(cfg.scenario, cfg.overrides, cfg.max_cycles, **cfg.extra)
         elif not isinstance(spec, EscortSpec):
             raise ValueError(f"spec must be an EscortSpec, got {type(spec).__name__}")
+        if cfg.hov_residual:
+            spec = spec.replace(target_is_agent=True)
+        elif spec.target_is_agent:
+            raise ValueError("a residual spec with target_is_agent needs ResidualConfig.hov_residual=True")
         self.task = EscortTask(spec, cfg.num_scenes, cfg.record_metrics)
         B, A = self.task.num_scenes, self.task.num_agents
-        self.expert = make_expert(spec, B, cfg.gains)
-        size = self.task.layout.size + (3 if cfg.include_expert_action else 0)
+        self.num_escorts = spec.formation.num_vehicles - 1
+        # the escorts' law only: the HOV (an agent or not) keeps its autopilot
+        self.expert = make_expert(spec, B, cfg.gains, control_target=False)
+        size = self.task.layout.size + (3 if cfg.include_expert_action else 0) + (1 if cfg.hov_residual else 0)
+        self._window = np.zeros((B, A, cfg.history, size), dtype=np.float32)  # oldest first
+        size *= cfg.history
         self._pending = np.zeros((B, A, 3))
+        self._agent_type = np.zeros((B, A, 1), dtype=np.float32)
+        if cfg.hov_residual:
+            self._agent_type[:, -1] = 1.0
         self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
 
     # ------------------------------------------------------------------ helpers
     def _expert_tau(self) -> Array:
-        """The expert's τ̄ now as a fraction of the limits, (B, A, 3)."""
-        return self.expert.act(self.task.expert_input()) / self.task.limits
+        """The expert's τ̄ now as a fraction of the limits, (B, A, 3); with ``hov_residual`` the
+        HOV's entry is its autopilot's τ̄ of the last tick (the world adds the autopilot itself)."""
+        world = self.task.world
+        escorts = self.expert.act(world.expert_input(False)) / self.task.limits
+        if not self.config.hov_residual:
+            return escorts
+        return np.concatenate((escorts, (world.autopilot_tau / self.task.limits)[:, None]), axis=1)
 
-    def _observation(self, per_agent: Array, expert_tau: Array) -> Array:
+    def _single(self, per_agent: Array, expert_tau: Array) -> Array:
+        """One decision's observation (B, A, size / history)."""
+        parts = [per_agent]
         if self.config.include_expert_action:
-            per_agent = np.concatenate((per_agent, expert_tau.astype(np.float32)), axis=-1)
-        return per_agent.reshape(self.num_envs, -1)
+            parts.append(expert_tau.astype(np.float32))
+        if self.config.hov_residual:
+            parts.append(self._agent_type)
+        return np.concatenate(parts, axis=-1) if len(parts) > 1 else per_agent
+
+    def _observation(self, single: Array, restart: Array | None = None) -> Array:
+        """Push one decision's observation into the window (``restart``: the scenes whose
+        window starts afresh, filled with it) and return the rows (num_envs, size)."""
+        w = self._window
+        if w.shape[2] == 1:
+            w[:, :, 0] = single
+        else:
+            w[:, :, :-1] = w[:, :, 1:]
+            w[:, :, -1] = single
+            if restart is not None:
+                w[restart] = single[restart][:, :, None]
+        return w.reshape(self.num_envs, -1).copy()
+
+    def _terminal(self, single: Array) -> Array:
+        """What the window would hold after this last observation (B, A, size), not stored."""
+        w = self._window
+        if w.shape[2] == 1:
+            return single
+        return np.concatenate((w[:, :, 1:], single[:, :, None]), axis=2).reshape(w.shape[0], w.shape[1], -1)
+
+    def _command(self, expert_tau: Array, residual: Array) -> Array:
+        """The normalised command of one tick: expert + residual for the escorts (clipped to the
+        limits); for the HOV its residual alone (``World.advance`` adds its autopilot)."""
+        command = np.clip(expert_tau + residual, -1.0, 1.0)
+        if self.config.hov_residual:
+            command[:, self.num_escorts :] = residual[:, self.num_escorts :]
+        return command
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> Array:
@@ -123,7 +183,7 @@ class ResidualVecEnv(BatchVecEnv):
         # The expert's act integrates its adaptive estimates: it is called exactly once per
         # control tick, and the call for the observation serves the next decision's first tick.
         self._pending = self._expert_tau()
-        return self._observation(obs, self._pending)
+        return self._observation(self._single(obs, self._pending), restart=np.ones(self.num_scenes, dtype=bool))
 
     def step_wait(self):
         residual = self._take_actions() * self.config.residual_scale
@@ -134,12 +194,13 @@ class ResidualVecEnv(BatchVecEnv):
         result = None
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
-            result = self.task.step(np.clip(expert_tau + residual, -1.0, 1.0))
+            command = self._command(expert_tau, residual)
+            result = self.task.step(command, on_autopilot=True) if self.config.hov_residual else self.task.step(command)
             live = ~ended
             rewards[live] += result.reward[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
-                last = self._observation(result.observation, expert_tau).reshape(B, A, -1)
+                last = self._terminal(self._single(result.observation, expert_tau))
                 self._terminal_infos(infos, result, np.flatnonzero(done_now), last)
                 ended |= done_now
         obs = result.observation
@@ -148,4 +209,5 @@ class ResidualVecEnv(BatchVecEnv):
             obs[ended] = self.task.reset(mask=ended)[ended]
             self.expert.reset(ended)
         self._pending = self._expert_tau()
-        return self._observation(obs, self._pending), rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos
+        observation = self._observation(self._single(obs, self._pending), restart=ended)
+        return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .envs import MODES, make_venv
+from .envs import MODES, make_venv, residual_options
 from .evaluate import evaluate_model, expert_baseline
 from .runs import (
     ALGOS,
@@ -48,7 +48,15 @@ from .runs import (
     write_json_atomic,
 )
 
-__all__ = ["TrainConfig", "config_from_args", "main", "train"]
+__all__ = [
+    "TrainConfig",
+    "actor_parameters",
+    "config_from_args",
+    "exploration_report",
+    "main",
+    "train",
+    "zero_mean_residual",
+]
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,14 @@ class TrainConfig:
         episode_seconds: simulated seconds per training episode.
         decision_period: control ticks per residual decision (residual mode).
         residual_scale: the residual's largest size, a fraction of the actuator limits.
+        hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
+        history: observations per row: the last ``history`` decisions' (residual mode; memory
+            for lag and delay).
+        zero_init: the actor's last layer starts at zero, so the policy's mean residual is
+            exactly zero and the combined policy is the expert before any update (residual mode).
+        critic_burn_in: timesteps at the start during which only the critic learns (the actor
+            frozen: residual policy learning's burn-in, so that the first policy updates follow a
+            critic that has seen the expert's returns).
         reward: training reward weights (``RewardWeights`` fields; the rest keep their defaults).
             Per-tick rewards are mostly negative, so without a bonus for going on an agent
             learns to end its episodes (a contact costs 10 once); the escort bonus (HOV inside
@@ -97,6 +113,10 @@ class TrainConfig:
     episode_seconds: float = 30.0
     decision_period: int = 5
     residual_scale: float = 0.2
+    hov_residual: bool = False
+    history: int = 1
+    zero_init: bool = True
+    critic_burn_in: int = 0
     reward: dict = field(default_factory=lambda: {"escort": 2.0})
     max_edge_error: float = 5.0
     terminate_on_contact: bool = True
@@ -134,7 +154,9 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
-        for name in ("eval_every", "checkpoint_every"):
+        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
+            raise ValueError(f"TrainConfig.history must be an integer >= 1, got {self.history!r}")
+        for name in ("eval_every", "checkpoint_every", "critic_burn_in"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"TrainConfig.{name} must be an integer >= 0 timesteps, got {v!r}")
@@ -183,6 +205,7 @@ def _train_venv(cfg: TrainConfig):
         reward=cfg.reward,
         max_edge_error=cfg.max_edge_error,
         terminate_on_contact=cfg.terminate_on_contact,
+        **residual_options(cfg),
     )
     return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
 
@@ -212,7 +235,53 @@ def _new_model(cfg: TrainConfig, venv):
             "train_freq": cfg.train_freq,
             "gradient_steps": cfg.gradient_steps,
         }
-    return algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=policy_kwargs, **specific, **common)
+    model = algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=policy_kwargs, **specific, **common)
+    if cfg.mode == "residual" and cfg.zero_init:
+        zero_mean_residual(model)
+    return model
+
+
+def _actor_layers(model) -> list:
+    """The layers whose output is the action's mean (PPO) or pre-squash mean (SAC)."""
+    if hasattr(model, "actor"):  # SAC: its actor and (TD3-like) target share the layer names
+        return [model.actor.mu]
+    return [model.policy.action_net]
+
+
+def zero_mean_residual(model) -> None:
+    """Zero the last layer of ``model``'s actor: its mean action (the residual) is exactly 0 for
+    every observation, so the combined policy is the expert until the first update. The
+    hidden layers keep their random initialisation, so gradients still reach them."""
+    import torch
+
+    with torch.no_grad():
+        for layer in _actor_layers(model):
+            layer.weight.zero_()
+            layer.bias.zero_()
+
+
+def actor_parameters(model) -> list:
+    """The actor's parameters (what the critic burn-in freezes)."""
+    if hasattr(model, "actor"):
+        return list(model.actor.parameters())
+    policy = model.policy
+    params = list(policy.action_net.parameters()) + list(policy.mlp_extractor.policy_net.parameters())
+    if hasattr(policy, "log_std"):  # PPO's state-independent exploration std
+        params.append(policy.log_std)
+    return params
+
+
+def exploration_report(cfg: TrainConfig) -> str:
+    """The residual's bound and the initial exploration noise, as fractions of the actuator limits."""
+    if cfg.mode != "residual":
+        return (
+            f"from scratch: actions are fractions of the actuator limits (initial std {np.exp(cfg.log_std_init):.2f})"
+        )
+    if cfg.algo == "ppo":
+        std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} of the limits"
+    else:
+        std = "exploration: SAC's learned entropy (squashed to the bound)"
+    return f"residual bound {cfg.residual_scale:.3f} of the actuator limits; {std}"
 
 
 # ---------------------------------------------------------------------------- callbacks
@@ -243,7 +312,19 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
             self.next_eval = self.next_ckpt = 0
             self.best = -np.inf
 
+        def burn_in(self) -> None:
+            """Freeze the actor while the critic burns in; release it once past ``critic_burn_in``."""
+            frozen = self.model.num_timesteps < cfg.critic_burn_in
+            if frozen != getattr(self, "frozen", None):
+                for p in actor_parameters(self.model):
+                    p.requires_grad_(not frozen)
+                if getattr(self, "frozen", None) is not None or frozen:
+                    state = "frozen (critic burn-in)" if frozen else "released"
+                    print(f"actor {state} at {self.model.num_timesteps:,} timesteps", flush=True)
+                self.frozen = frozen
+
         def _init_callback(self) -> None:
+            self.burn_in()
             n = self.model.num_timesteps
             self.next_eval = (n // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else np.inf
             self.next_ckpt = (n // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else np.inf
@@ -290,10 +371,12 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
         def _on_rollout_start(self) -> None:
             if cfg.algo == "ppo":
                 self._due()
+                self.burn_in()
 
         def _on_step(self) -> bool:
             if cfg.algo != "ppo":
                 self._due()
+                self.burn_in()
             return True
 
     return Periodic()
@@ -347,6 +430,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             [make_output_format("csv", str(logs), suffix), make_output_format("tensorboard", str(logs), suffix)],
         )
     )
+    print(exploration_report(cfg), flush=True)
     callback = _callbacks(cfg, out, wall_offset)
     remaining = cfg.total_steps - model.num_timesteps
     if remaining > 0:

@@ -1,0 +1,108 @@
+"""Residual learning's pieces: the zero-mean start, the critic burn-in, the HOV as a residual
+agent on its autopilot, the observation window."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from training.residual import ResidualConfig, ResidualVecEnv
+from training.train import TrainConfig, _new_model, actor_parameters, exploration_report, train
+
+
+def _venv(**kw):
+    cfg = dict(num_scenes=2, scenario="spiral", overrides=("disturbances=realistic",), max_cycles=200)
+    venv = ResidualVecEnv(ResidualConfig(**(cfg | kw)))
+    venv.seed(11)
+    return venv
+
+
+def _roll(venv, act, decisions=12):
+    venv.seed(11)  # SB3 reseeds the environment it is built on
+    obs = venv.reset()
+    for _ in range(decisions):
+        obs, *_ = venv.step(act(obs))
+    return venv.task.world.sim.hand_position.copy()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_zero_initialised_residual_is_exactly_the_expert(algo):
+    venv = _venv(hov_residual=True)
+    model = _new_model(TrainConfig(algo=algo, buffer_size=1000), venv)
+    obs = np.random.default_rng(0).normal(size=(64,) + venv.observation_space.shape).astype(np.float32) * 5
+    assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)
+    with_policy = _roll(venv, lambda o: model.predict(o, deterministic=True)[0])
+    expert = _roll(_venv(hov_residual=True), lambda o: np.zeros((len(o), 3)))
+    np.testing.assert_array_equal(with_policy, expert)
+    # without zero_init the same model's mean is not zero: the test above is not vacuous
+    other = _new_model(TrainConfig(algo=algo, buffer_size=1000, zero_init=False), venv)
+    assert np.abs(other.predict(obs, deterministic=True)[0]).max() > 1e-3
+
+
+def test_hov_residual_with_zero_residual_is_the_plain_residual_env_and_acts_on_the_hov():
+    plain = _roll(_venv(), lambda o: np.zeros((len(o), 3)))
+    hov = _venv(hov_residual=True)
+    assert hov.agents_per_scene == plain.shape[1]  # every vehicle is a row, the HOV last
+    np.testing.assert_array_equal(_roll(hov, lambda o: np.zeros((len(o), 3))), plain)
+    obs = hov.reset()
+    assert np.all(obs.reshape(2, -1, obs.shape[-1])[:, :-1, -1] == 0)  # agent-type flag: escorts 0,
+    assert np.all(obs.reshape(2, -1, obs.shape[-1])[:, -1, -1] == 1)  # the HOV 1
+
+    def push_hov(o):
+        a = np.zeros((len(o), 3))
+        a[hov.agents_per_scene - 1 :: hov.agents_per_scene, 0] = 1.0  # full surge residual on the HOV
+        return a
+
+    moved = _roll(_venv(hov_residual=True), push_hov)
+    assert np.abs(moved[:, -1] - plain[:, -1]).max() > 1e-3
+
+
+def test_observation_window_shifts_and_restarts_with_the_episode():
+    venv = _venv(history=3, max_cycles=20)
+    single = _venv().observation_space.shape[0]
+    assert venv.observation_space.shape == (3 * single,)
+    first = venv.reset().reshape(venv.num_envs, 3, single)
+    np.testing.assert_array_equal(first[:, 0], first[:, 2])  # filled with the first observation
+    second = venv.step(np.zeros((venv.num_envs, 3)))[0].reshape(venv.num_envs, 3, single)
+    np.testing.assert_array_equal(second[:, 1], first[:, 2])  # shifted by one decision
+    np.testing.assert_array_equal(second[:, 0], first[:, 2])
+    for _ in range(3):  # 20 ticks = 4 decisions of 5: the episode ends, the scenes restart
+        obs, _, dones, infos = venv.step(np.zeros((venv.num_envs, 3)))
+    assert dones.all()
+    restarted = obs.reshape(venv.num_envs, 3, single)
+    np.testing.assert_array_equal(restarted[:, 0], restarted[:, 2])
+    terminal = infos[0]["terminal_observation"].reshape(3, single)
+    assert not np.array_equal(terminal[0], terminal[2])  # the ended episode's own window
+    with pytest.raises(ValueError, match="history"):
+        ResidualConfig(history=0)
+
+
+def test_critic_burn_in_freezes_the_actor_and_only_the_actor(tmp_path):
+    cfg = TrainConfig(
+        num_scenes=2,
+        episode_seconds=1.0,
+        total_steps=2 * 8 * 16 * 2,
+        n_steps=16,
+        batch_size=64,
+        n_epochs=2,
+        eval_every=0,
+        checkpoint_every=0,
+        critic_burn_in=10**6,
+        progress_bar=False,
+        out=str(tmp_path / "run"),
+    )
+    from training.runs import load_policy
+
+    train(cfg)
+    model, _ = load_policy(tmp_path / "run" / "final")
+    fresh = _new_model(cfg, _venv(max_cycles=100, num_scenes=2, overrides=("disturbances=realistic",)))
+    for before, after in zip(actor_parameters(fresh), actor_parameters(model)):
+        np.testing.assert_array_equal(after.detach().numpy(), before.detach().numpy())
+    value_before = [p.detach().numpy().copy() for p in fresh.policy.value_net.parameters()]
+    value_after = [p.detach().numpy() for p in model.policy.value_net.parameters()]
+    assert any(not np.array_equal(a, b) for a, b in zip(value_before, value_after))
+
+
+def test_exploration_is_reported_as_fractions_of_the_limits():
+    text = exploration_report(TrainConfig(residual_scale=0.2, log_std_init=np.log(0.5)))
+    assert "0.200 of the actuator limits" in text and "0.100 of the limits" in text
