@@ -40,6 +40,8 @@ from escort_env.spec import EscortSpec
 from escort_env.task import OBSERVATION_BOUND, EscortTask
 from escort_env.vector import BatchVecEnv
 
+from .safety import SafetyLayer
+
 Array = np.ndarray
 
 __all__ = ["ResidualConfig", "ResidualVecEnv"]
@@ -60,6 +62,9 @@ class ResidualConfig:
         history: observations per row, the newest last: a window of the last ``history``
             decisions' observations (each as above), so that a memoryless policy can see lag and
             delay act; at an episode's start the window is filled with its first observation.
+        safety_margin: the safety layer's margin [m] (``training.safety.SafetyLayer``: a residual
+            that pushes a vehicle towards an obstacle or another vehicle fades out over the last
+            ``safety_margin`` metres of clearance, counted ahead by the closing speed); 0: off.
         gains: the expert's gain preset.
         max_cycles: control ticks per episode (default: the scenario's duration).
         record_metrics: episode metrics in the infos of the last step of each episode.
@@ -75,6 +80,7 @@ class ResidualConfig:
     include_expert_action: bool = True
     hov_residual: bool = False
     history: int = 1
+    safety_margin: float = 0.0
     gains: str = "default"
     max_cycles: int | None = None
     record_metrics: bool = True
@@ -91,6 +97,11 @@ class ResidualConfig:
             )
         if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
             raise ValueError(f"ResidualConfig.history must be an integer >= 1 observations, got {self.history!r}")
+        if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0.0):
+            raise ValueError(
+                "ResidualConfig.safety_margin must be a finite number of metres >= 0 (0: off), "
+                f"got {self.safety_margin!r}"
+            )
         if not (0.0 <= self.residual_scale <= 1.0):
             raise ValueError(
                 f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
@@ -127,6 +138,9 @@ class ResidualVecEnv(BatchVecEnv):
         self._agent_type = np.zeros((B, A, 1), dtype=np.float32)
         if cfg.hov_residual:
             self._agent_type[:, -1] = 1.0
+        self.safety = None
+        if cfg.safety_margin > 0:
+            self.safety = SafetyLayer(cfg.safety_margin, tuple(spec.config.vehicle.inertia_diag))
         self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
 
     # ------------------------------------------------------------------ helpers
@@ -170,7 +184,11 @@ class ResidualVecEnv(BatchVecEnv):
 
     def _command(self, expert_tau: Array, residual: Array) -> Array:
         """The normalised command of one tick: expert + residual for the escorts (clipped to the
-        limits); for the HOV its residual alone (``World.advance`` adds its autopilot)."""
+        limits); for the HOV its residual alone (``World.advance`` adds its autopilot). The
+        safety layer, if on, scales the residual first (in the state of this tick)."""
+        if self.safety is not None:
+            limits = self.task.limits
+            residual = self.safety.apply(self.task.world.sim, residual * limits, self.task.vehicles) / limits
         command = np.clip(expert_tau + residual, -1.0, 1.0)
         if self.config.hov_residual:
             command[:, self.num_escorts :] = residual[:, self.num_escorts :]
