@@ -1,6 +1,8 @@
 """Residual learning's pieces: the zero-mean start, the critic burn-in, the HOV as a residual
 agent on its autopilot, the observation window."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -106,3 +108,44 @@ def test_critic_burn_in_freezes_the_actor_and_only_the_actor(tmp_path):
 def test_exploration_is_reported_as_fractions_of_the_limits():
     text = exploration_report(TrainConfig(residual_scale=0.2, log_std_init=np.log(0.5)))
     assert "0.200 of the actuator limits" in text and "0.100 of the limits" in text
+
+
+def test_hov_tracking_term_is_the_hov_agent_s_alone():
+    venv = _venv(hov_residual=True)
+    venv.reset()
+    terms = {}
+    original = venv.task.step
+
+    def step(*args, **kw):
+        result = original(*args, **kw)
+        terms["tracking"] = result.reward_terms["tracking"].copy()
+        terms["reward"] = result.reward.copy()
+        return result
+
+    venv.task.step = step
+    venv.config = dataclasses.replace(venv.config, decision_period=1)  # one tick: one set of terms
+    _, rewards, _, _ = venv.step(np.zeros((venv.num_envs, 3)))
+    rewards = rewards.reshape(2, -1)
+    assert np.all(terms["tracking"] < 0)  # the HOV is off its reference: the term is live
+    np.testing.assert_allclose(rewards[:, :-1], (terms["reward"] - terms["tracking"])[:, :-1], rtol=1e-6)
+    np.testing.assert_allclose(rewards[:, -1], terms["reward"][:, -1], rtol=1e-6)
+
+
+def test_mixture_trains_across_presets_with_distinct_seeds():
+    from training.mixture import MixtureVecEnv, parse_mixture
+
+    parts = [_venv(overrides=(f"disturbances={p}",)) for p in ("mild", "harsh")]
+    mix = MixtureVecEnv(parts)
+    assert mix.num_envs == sum(p.num_envs for p in parts)
+    seeds = mix.seed(5)
+    assert len(set(seeds[:: parts[0].agents_per_scene])) == 4  # four scenes, four seeds
+    obs = mix.reset()
+    assert obs.shape == (mix.num_envs,) + parts[0].observation_space.shape
+    actions = np.zeros((mix.num_envs, 3))
+    actions[: parts[0].num_envs] = 0.5  # the first part's rows only
+    obs, rewards, dones, infos = mix.step(actions)
+    assert len(infos) == mix.num_envs and rewards.shape == (mix.num_envs,)
+    with pytest.raises(ValueError, match="SCENARIO:PRESET"):
+        parse_mixture(["spiral:nonsense"])
+    with pytest.raises(ValueError, match="same spaces"):
+        MixtureVecEnv([_venv(), _venv(history=2)])

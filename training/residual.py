@@ -10,7 +10,8 @@ ticks of one decision — is added; the sum is clipped to the limits.
 Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. With
 ``hov_residual`` the HOV is an agent too (the last row of each scene): its expert is its own
 autopilot, its residual is added to the autopilot's τ̄, and every observation ends with an
-agent-type flag (1 for the HOV, 0 for an escort) so that one shared policy can tell them apart.
+agent-type flag (1 for the HOV, 0 for an escort) so that one shared policy can tell them apart;
+the HOV's tracking term of the reward is then the HOV agent's alone (the escorts cannot steer it).
 A step's reward is the sum of the per-tick rewards of the agent (``core.reward``). A scene whose
 episode ends within a decision stops collecting reward at that tick, reports its terminal
 observation, ``TimeLimit.truncated`` and episode metrics in the infos, and is reset at the end
@@ -215,7 +216,12 @@ class ResidualVecEnv(BatchVecEnv):
             command = self._command(expert_tau, residual)
             result = self.task.step(command, on_autopilot=True) if self.config.hov_residual else self.task.step(command)
             live = ~ended
-            rewards[live] += result.reward[live]
+            reward = result.reward
+            if self.config.hov_residual:
+                # the escorts cannot steer the HOV: its tracking term is the HOV agent's alone
+                reward = reward.copy()
+                reward[:, : self.num_escorts] -= result.reward_terms["tracking"][:, : self.num_escorts]
+            rewards[live] += reward[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
                 last = self._terminal(self._single(result.observation, expert_tau))

@@ -74,6 +74,10 @@ class TrainConfig:
         decision_period: control ticks per residual decision (residual mode).
         residual_scale: the residual's largest size, a fraction of the actuator limits.
         hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
+        mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
+            scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
+            periodic evaluation stays on ``scenario`` with ``overrides``.
+        safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
         history: observations per row: the last ``history`` decisions' (residual mode; memory
             for lag and delay).
         zero_init: the actor's last layer starts at zero, so the policy's mean residual is
@@ -114,6 +118,8 @@ class TrainConfig:
     decision_period: int = 5
     residual_scale: float = 0.2
     hov_residual: bool = False
+    mixture: tuple[str, ...] = ()
+    safety_margin: float = 0.0
     history: int = 1
     zero_init: bool = True
     critic_burn_in: int = 0
@@ -164,7 +170,16 @@ class TrainConfig:
             raise ValueError("TrainConfig.episode_seconds and eval_seconds must be > 0 s")
         if self.keep_checkpoints < 1:
             raise ValueError(f"TrainConfig.keep_checkpoints must be >= 1, got {self.keep_checkpoints!r}")
-        for name in ("overrides", "eval_seeds", "net_arch"):
+        if self.mixture:
+            from .mixture import parse_mixture
+
+            parse_mixture(self.mixture)  # validates the names
+            if self.num_scenes < len(self.mixture):
+                raise ValueError(
+                    f"TrainConfig.num_scenes ({self.num_scenes}) must be at least the mixture's parts "
+                    f"({len(self.mixture)})"
+                )
+        for name in ("overrides", "eval_seeds", "net_arch", "mixture"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         from escort_env.core.reward import RewardWeights
 
@@ -192,21 +207,31 @@ class TrainConfig:
 def _train_venv(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = make_venv(
-        cfg.mode,
-        cfg.scenario,
-        cfg.overrides,
-        cfg.num_scenes,
-        cfg.episode_seconds,
-        cfg.decision_period,
-        cfg.residual_scale,
-        evaluation=False,
-        record_metrics=False,
-        reward=cfg.reward,
-        max_edge_error=cfg.max_edge_error,
-        terminate_on_contact=cfg.terminate_on_contact,
-        **residual_options(cfg),
-    )
+    def part(scenario: str, overrides: Sequence[str], num_scenes: int):
+        return make_venv(
+            cfg.mode,
+            scenario,
+            overrides,
+            num_scenes,
+            cfg.episode_seconds,
+            cfg.decision_period,
+            cfg.residual_scale,
+            evaluation=False,
+            record_metrics=False,
+            reward=cfg.reward,
+            max_edge_error=cfg.max_edge_error,
+            terminate_on_contact=cfg.terminate_on_contact,
+            **residual_options(cfg),
+        )
+
+    if cfg.mixture:
+        from .mixture import MixtureVecEnv, parse_mixture
+
+        parts = parse_mixture(cfg.mixture)
+        each = cfg.num_scenes // len(parts)
+        venv = MixtureVecEnv([part(s, (*cfg.overrides, f"disturbances={p}"), each) for s, p in parts])
+    else:
+        venv = part(cfg.scenario, cfg.overrides, cfg.num_scenes)
     return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
 
 
@@ -483,6 +508,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             extra = {"nargs": "*", "metavar": "NAME=WEIGHT", "type": _weight}
         elif isinstance(default, bool):
             extra = {"action": argparse.BooleanOptionalAction}
+        elif f.name == "mixture":
+            extra = {"nargs": "+", "metavar": "SCENARIO:PRESET"}
         elif isinstance(default, tuple):
             extra = {"type": int, "nargs": "+"}
         else:
