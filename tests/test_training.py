@@ -232,7 +232,33 @@ def test_confidence_interval_and_table():
         }
     }
     table = ev.markdown_table(results, 1000, 2, 30.0)
-    assert "| spiral | none | residual | -50.0 % | +0.0 % | +0 | +0.0 s |" in table
+    row = next(line for line in table.splitlines() if line.startswith("| spiral | none | residual | -0.500"))
+    assert row.endswith("| -50.0 % | +0.0 % |")
+    assert "-0.500 [-0.500, -0.500]*" in row  # the same change on every seed: excludes zero
+    assert row.count("0.000 [0.000, 0.000]") == len(ev.METRICS) - 1
+
+
+def test_paired_bootstrap_removes_the_between_seed_spread():
+    from scipy import stats
+
+    from escort_env.core.metrics import paired_difference
+
+    rng = np.random.default_rng(3)
+    seeds = rng.normal(0.0, 1.0, 32)  # a spread between seeds much larger than the effect
+    expert = 5.0 + seeds
+    policy = expert - 0.1 + rng.normal(0.0, 0.02, 32)
+    mean, low, high = paired_difference(policy, expert)
+    assert high < 0  # the paired interval sees the effect ...
+    _, ulow, uhigh = ev.confidence_interval(policy)
+    _, elow, ehigh = ev.confidence_interval(expert)
+    assert ulow < ehigh and elow < uhigh  # ... which the unpaired intervals cannot tell from noise
+    ref = stats.bootstrap((policy - expert,), np.mean, confidence_level=0.95, method="percentile", random_state=0)
+    assert low == pytest.approx(ref.confidence_interval.low, abs=0.005)
+    assert high == pytest.approx(ref.confidence_interval.high, abs=0.005)
+    assert mean == pytest.approx(np.mean(policy - expert))
+    assert paired_difference([1.0, None, 3.0], [0.5, 2.0, None]) == (0.5, 0.5, 0.5)  # incomplete pairs skipped
+    with pytest.raises(ValueError, match="equal lengths"):
+        paired_difference([1.0], [1.0, 2.0])
 
 
 def test_the_shipped_policies_load_offline():

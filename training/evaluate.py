@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from escort_env.core.metrics import confidence_interval
+from escort_env.core.metrics import confidence_interval, paired_difference
 from escort_env.core.predicates import edge_errors
 
 from .envs import make_venv, residual_options
@@ -238,13 +238,14 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
                 lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Relative to the expert (means over the seeds; negative: lower than the expert's):",
+        "Against the expert, paired by seed: the mean difference policy − expert [95 % paired bootstrap CI] "
+        "(negative: lower than the expert's); * where the interval excludes zero; and the change of the mean "
+        "RMSEs in per cent:",
         "",
-        (
-            "| scenario | disturbances | policy | formation RMSE | tracking RMSE | collisions (policy − expert) "
-            "| formation held (policy − expert) |"
-        ),
-        "|---|---|---|---:|---:|---:|---:|",
+        "| scenario | disturbances | policy | "
+        + " | ".join(f"Δ {h}" for h in HEADERS)
+        + " | formation RMSE | tracking RMSE |",
+        "|---|---|---|" + "---:|" * (len(HEADERS) + 2),
     ]
     for scenario, by_preset in results.items():
         for preset, by_policy in by_preset.items():
@@ -253,13 +254,14 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
                 if name == "expert":
                     continue
                 cells = []
+                for k in METRICS:
+                    mean, low, high = paired_difference([e.get(k) for e in r["episodes"]], [e.get(k) for e in ref])
+                    star = "*" if np.isfinite(mean) and (low > 0 or high < 0) else ""
+                    cells.append(_fmt(mean, low, high) + star)
                 for k in ("formation_rmse_m", "tracking_rmse_m"):
                     a, b = _mean([e[k] for e in r["episodes"]]), _mean([e[k] for e in ref])
                     cells.append(f"{100 * (a - b) / b:+.1f} %" if a is not None and b is not None and b > 0 else "-")
-                dc = sum(e["collisions"] for e in r["episodes"]) - sum(e["collisions"] for e in ref)
-                a, b = (_mean([e.get("formation_held_s") for e in x]) for x in (r["episodes"], ref))
-                dh = f"{a - b:+.1f} s" if a is not None and b is not None else "-"
-                lines.append(f"| {scenario} | {preset} | {name} | {cells[0]} | {cells[1]} | {dc:+d} | {dh} |")
+                lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

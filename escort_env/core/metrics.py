@@ -15,7 +15,7 @@ from .predicates import edge_errors, goal_reached, hov_escorted, tracking_error
 
 Array = np.ndarray
 
-__all__ = ["MetricParams", "METRIC_KEYS", "episode_metrics", "confidence_interval"]
+__all__ = ["MetricParams", "METRIC_KEYS", "episode_metrics", "confidence_interval", "paired_difference"]
 
 METRIC_KEYS = (
     "formation_rmse_m",
@@ -141,6 +141,19 @@ def episode_metrics(
             }
         )
     return out
+
+
+def paired_difference(
+    values: Sequence[float | None], reference: Sequence[float | None], level: float = 0.95, seed: int = 0
+) -> tuple[float, float, float]:
+    """(mean, low, high) of ``values − reference`` paired by position (the same seed's episode
+    under two policies): a percentile bootstrap of the mean difference over the pairs (10 000
+    resamples, seeded), which removes the between-seed spread that an unpaired comparison
+    carries. Pairs where either value is ``None`` are skipped; NaN for all three when none is left."""
+    if len(values) != len(reference):
+        raise ValueError(f"paired values need equal lengths, got {len(values)} and {len(reference)}")
+    diff = [a - b for a, b in zip(values, reference) if a is not None and b is not None]
+    return confidence_interval(diff, level, seed)
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
