@@ -149,3 +149,12 @@ def test_mixture_trains_across_presets_with_distinct_seeds():
         parse_mixture(["spiral:nonsense"])
     with pytest.raises(ValueError, match="same spaces"):
         MixtureVecEnv([_venv(), _venv(history=2)])
+
+
+def test_state_dependent_exploration_is_passed_to_the_algorithm():
+    venv = _venv()
+    for algo in ("ppo", "sac"):
+        model = _new_model(TrainConfig(algo=algo, use_sde=True, sde_sample_freq=20, buffer_size=1000), venv)
+        assert model.use_sde and model.sde_sample_freq == 20
+        obs = np.random.default_rng(1).normal(size=(16,) + venv.observation_space.shape).astype(np.float32)
+        assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)  # zero-initialised there too

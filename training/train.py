@@ -104,6 +104,10 @@ class TrainConfig:
         learning_rate, gamma, batch_size: the algorithm's.
         n_steps, n_epochs, gae_lambda, clip_range, log_std_init: PPO's.
         buffer_size, learning_starts, train_freq, gradient_steps: SAC's.
+        use_sde, sde_sample_freq: SB3's generalised state-dependent exploration: noise held for
+            ``sde_sample_freq`` decisions (-1: a whole rollout) instead of drawn afresh at each; a
+            residual's effect builds up through the vehicles' dynamics, so noise that changes every
+            50 ms mostly averages out before it can show in the return.
         torch_threads: torch's intra-op threads (None: torch's default).
         progress_bar: SB3's progress bar (tqdm/rich).
         out: the run's folder.
@@ -147,6 +151,8 @@ class TrainConfig:
     learning_starts: int = 5_000
     train_freq: int = 1
     gradient_steps: int = 1
+    use_sde: bool = False
+    sde_sample_freq: int = -1
     torch_threads: int | None = None
     progress_bar: bool = True
     out: str = "runs/residual"
@@ -242,6 +248,8 @@ def _new_model(cfg: TrainConfig, venv):
         "gamma": cfg.gamma,
         "batch_size": cfg.batch_size,
         "seed": cfg.seed,
+        "use_sde": cfg.use_sde,
+        "sde_sample_freq": cfg.sde_sample_freq,
         "device": "cpu",
         "verbose": 0,
     }
@@ -281,6 +289,8 @@ def zero_mean_residual(model) -> None:
 
     with torch.no_grad():
         for layer in _actor_layers(model):
+            if isinstance(layer, torch.nn.Sequential):  # SAC with gSDE: Linear, then a clip
+                layer = next(m for m in layer if isinstance(m, torch.nn.Linear))
             layer.weight.zero_()
             layer.bias.zero_()
 
