@@ -395,9 +395,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(words)
     try:
         return int(args.func(args))
-    except ValueError as err:
-        print(f"escort-env: error: {err}", file=sys.stderr)
+    except (ValueError, TypeError, OSError) as err:
+        # a user's mistake (a bad value, a wrong type, a path that cannot be read or written):
+        # one line and exit code 2, as argparse does; anything else is a bug and keeps its traceback
+        print(f"escort-env: error: {_one_line(err)}", file=sys.stderr)
         return 2
+
+
+def _one_line(err: BaseException) -> str:
+    if isinstance(err, OSError) and err.filename is not None:
+        return f"{err.strerror or type(err).__name__}: {err.filename}"
+    return " ".join(str(err).split()) or type(err).__name__
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ import yaml
 from .core.dynamics import VehicleParams
 from .core.formation import Formation, make_formation
 from .core.state import InitialConditions, SimParams
+from .core.validation import coerce_fields
 
 __all__ = [
     "VehicleParams",
@@ -72,6 +73,7 @@ class FormationSpec:
     offsets: tuple[tuple[float, float, float], ...] | None = None
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if self.name != "custom":
             make_formation(self.name)  # validates the name with a clear message
             if self.offsets is not None:

@@ -41,6 +41,7 @@ from .core.estimation import NavigationParams
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
 from .core.planner import PlannerParams
+from .core.validation import coerce_fields
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
 
@@ -61,6 +62,26 @@ class RandomField:
     box_min: tuple[float, float, float] = (15.0, 15.0, 15.0)
     box_max: tuple[float, float, float] = (50.0, 50.0, 45.0)
     keep_clear: float = 12.0
+
+    #: more obstacles than this cannot be meant (and would make every step crawl)
+    MAX_COUNT = 1000
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        if not 0 <= self.count <= self.MAX_COUNT:
+            raise ValueError(f"RandomField.count must lie in [0, {self.MAX_COUNT}] obstacles, got {self.count!r}")
+        r = np.asarray(self.radius_range, dtype=float)
+        if r.shape != (2,) or not (np.all(np.isfinite(r)) and 0 < r[0] <= r[1]):
+            raise ValueError(
+                f"RandomField.radius_range must be (min, max) radii with 0 < min <= max [m], got {self.radius_range!r}"
+            )
+        box_min, box_max = np.asarray(self.box_min, dtype=float), np.asarray(self.box_max, dtype=float)
+        if box_min.shape != (3,) or box_max.shape != (3,) or not np.all(np.isfinite(box_min + box_max)):
+            raise ValueError("RandomField.box_min and box_max must be 3 finite numbers each [m]")
+        if np.any(box_min > box_max):
+            raise ValueError(f"RandomField.box_min must lie below box_max, got {self.box_min!r} and {self.box_max!r}")
+        if not (np.isfinite(self.keep_clear) and self.keep_clear >= 0):
+            raise ValueError(f"RandomField.keep_clear must be a finite distance >= 0 m, got {self.keep_clear!r}")
 
     def draw(self, rng: np.random.Generator, start: np.ndarray, goal: np.ndarray) -> tuple[Obstacle, ...]:
         out: list[Obstacle] = []
@@ -113,6 +134,7 @@ class Scenario:
     navigation: NavigationParams = field(default_factory=NavigationParams)
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))

@@ -18,6 +18,7 @@ import numpy as np
 from .config import EscortConfig
 from .core.formation import Formation
 from .core.reward import RewardWeights
+from .core.validation import coerce_fields
 from .scenarios import Scenario, make_scenario
 
 __all__ = ["EscortSpec"]
@@ -49,6 +50,7 @@ class EscortSpec:
     terminate_on_contact: bool = True
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if not isinstance(self.scenario, Scenario):
             raise ValueError(f"EscortSpec.scenario must be a Scenario, got {type(self.scenario).__name__}")
         if not isinstance(self.reward_weights, RewardWeights):

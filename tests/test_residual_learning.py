@@ -8,8 +8,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from training.models import actor_parameters, exploration_report, new_model
 from training.residual import ResidualConfig, ResidualVecEnv
-from training.train import TrainConfig, _new_model, actor_parameters, exploration_report, train
+from training.train import TrainConfig, train
 
 
 def _venv(**kw):
@@ -30,14 +31,14 @@ def _roll(venv, act, decisions=12):
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_zero_initialised_residual_is_exactly_the_expert(algo):
     venv = _venv(hov_residual=True)
-    model = _new_model(TrainConfig(algo=algo, buffer_size=1000), venv)
+    model = new_model(TrainConfig(algo=algo, buffer_size=1000), venv)
     obs = np.random.default_rng(0).normal(size=(64,) + venv.observation_space.shape).astype(np.float32) * 5
     assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)
     with_policy = _roll(venv, lambda o: model.predict(o, deterministic=True)[0])
     expert = _roll(_venv(hov_residual=True), lambda o: np.zeros((len(o), 3)))
     np.testing.assert_array_equal(with_policy, expert)
     # without zero_init the same model's mean is not zero: the test above is not vacuous
-    other = _new_model(TrainConfig(algo=algo, buffer_size=1000, zero_init=False), venv)
+    other = new_model(TrainConfig(algo=algo, buffer_size=1000, zero_init=False), venv)
     assert np.abs(other.predict(obs, deterministic=True)[0]).max() > 1e-3
 
 
@@ -97,7 +98,7 @@ def test_critic_burn_in_freezes_the_actor_and_only_the_actor(tmp_path):
 
     train(cfg)
     model, _ = load_policy(tmp_path / "run" / "final")
-    fresh = _new_model(cfg, _venv(max_cycles=100, num_scenes=2, overrides=("disturbances=realistic",)))
+    fresh = new_model(cfg, _venv(max_cycles=100, num_scenes=2, overrides=("disturbances=realistic",)))
     for before, after in zip(actor_parameters(fresh), actor_parameters(model)):
         np.testing.assert_array_equal(after.detach().numpy(), before.detach().numpy())
     value_before = [p.detach().numpy().copy() for p in fresh.policy.value_net.parameters()]
@@ -154,7 +155,7 @@ def test_mixture_trains_across_presets_with_distinct_seeds():
 def test_state_dependent_exploration_is_passed_to_the_algorithm():
     venv = _venv()
     for algo in ("ppo", "sac"):
-        model = _new_model(TrainConfig(algo=algo, use_sde=True, sde_sample_freq=20, buffer_size=1000), venv)
+        model = new_model(TrainConfig(algo=algo, use_sde=True, sde_sample_freq=20, buffer_size=1000), venv)
         assert model.use_sde and model.sde_sample_freq == 20
         obs = np.random.default_rng(1).normal(size=(16,) + venv.observation_space.shape).astype(np.float32)
         assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)  # zero-initialised there too

@@ -5,13 +5,23 @@
     checkpoints/step_*/         model.zip, vecnormalize.pkl, replay_buffer.pkl (SAC), state.json
     best/, final/               the best evaluated and the last policy, same files
 
-Everything here is written into a temporary name beside its target and renamed over it (an
-atomic ``os.replace``), so a run killed at any instant leaves only complete files and folders.
+Everything here is written into a temporary name beside its target, flushed to disk (fsync)
+and renamed over it (an atomic ``os.replace``), so a run killed at any instant leaves only
+complete files and folders. A policy folder ends with ``manifest.json`` (every file's size and
+SHA-256, written last): ``verify_policy_folder`` checks a folder against it, and ``--resume``
+takes the newest checkpoint that passes, saying which it skipped and why. ``RunLock`` keeps a
+second process out of a run folder while one is using it.
+
+A policy folder is code, not data: ``model.zip`` is read through cloudpickle and
+``vecnormalize.pkl`` / ``replay_buffer.pkl`` through pickle, which run whatever the file says.
+Load policy folders only from sources you trust.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
+import hashlib
 import json
 import os
 import shutil
@@ -29,7 +39,10 @@ __all__ = [
     "checkpoints",
     "latest_checkpoint",
     "load_policy",
+    "RunLock",
+    "intact_checkpoint",
     "read_evaluations",
+    "verify_policy_folder",
     "save_policy",
     "truncate_evaluations",
     "write_json_atomic",
@@ -47,16 +60,79 @@ def algo_class(algo: str):
     return {"ppo": PPO, "sac": SAC}[algo]
 
 
+def _fsync(path: Path) -> None:
+    """Flush a file or a folder (its entries: a rename into it) to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def write_json_atomic(path: Path, data: dict) -> None:
-    """``data`` as JSON at ``path``, written beside it and renamed over it."""
+    """``data`` as JSON at ``path``, written beside it, flushed and renamed over it."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=2, allow_nan=False))  # NaN is not JSON: fail here, not in a reader
+    _fsync(tmp)
     os.replace(tmp, path)
+    _fsync(path.parent)
+
+
+MANIFEST = "manifest.json"
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _write_manifest(folder: Path) -> None:
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.name != MANIFEST)
+    for p in files:
+        _fsync(p)
+    entries = {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in files}
+    (folder / MANIFEST).write_text(json.dumps({"files": entries}, indent=2))
+    _fsync(folder / MANIFEST)
+    _fsync(folder)
+
+
+def verify_policy_folder(folder: str | Path) -> str | None:
+    """None if ``folder`` is an intact saved policy, else what is wrong with it (a missing or
+    damaged file, named, with its size against the manifest's). A folder saved before manifests
+    existed is checked for its files and a readable ``state.json`` only."""
+    folder = Path(folder)
+    for name in ("model.zip", "state.json"):
+        if not (folder / name).is_file():
+            return f"{name} is missing"
+    manifest = folder / MANIFEST
+    if manifest.is_file():
+        try:
+            entries = json.loads(manifest.read_text())["files"]
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            return f"{MANIFEST} is unreadable"
+        for name, want in entries.items():
+            path = folder / name
+            if not path.is_file():
+                return f"{name} is missing (listed in {MANIFEST})"
+            size = path.stat().st_size
+            if size != want["bytes"]:
+                return f"{name} is {size} bytes, {MANIFEST} says {want['bytes']}"
+            if _sha256(path) != want["sha256"]:
+                return f"{name} does not match its checksum in {MANIFEST}"
+    try:
+        state = json.loads((folder / "state.json").read_text())
+        int(state["num_timesteps"])
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+        return "state.json is unreadable"
+    return None
 
 
 def save_policy(model, folder: Path, state: dict) -> Path:
-    """Model, VecNormalize statistics, (SAC) replay buffer and ``state.json`` into ``folder``,
-    atomically: written beside it under a temporary name, then renamed over it."""
+    """Model, VecNormalize statistics, (SAC) replay buffer, ``state.json`` and the manifest into
+    ``folder``, atomically: written beside it under a temporary name, flushed, then renamed over it."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = folder.with_name(f".{folder.name}.tmp{os.getpid()}")
@@ -69,6 +145,7 @@ def save_policy(model, folder: Path, state: dict) -> Path:
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
     (tmp / "state.json").write_text(json.dumps(state, indent=2, allow_nan=False))
+    _write_manifest(tmp)
     if folder.exists():  # best/ and final/ are replaced; a rename cannot replace a non-empty folder
         old = folder.with_name(f".{folder.name}.old{os.getpid()}")
         os.replace(folder, old)
@@ -76,16 +153,15 @@ def save_policy(model, folder: Path, state: dict) -> Path:
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, folder)
+    _fsync(folder.parent)
     return folder
 
 
 def checkpoints(out: str | Path) -> list[Path]:
-    """A run's complete checkpoints, oldest first (temporary folders are never complete)."""
-    done = [
-        p
-        for p in (Path(out) / "checkpoints").glob("step_*")
-        if (p / "state.json").is_file() and (p / "model.zip").is_file()
-    ]
+    """A run's checkpoint folders, oldest first. A folder only gets its ``step_N`` name once
+    complete (temporary ones are hidden), so each was whole when written; whether it still is,
+    ``verify_policy_folder`` says."""
+    done = [p for p in (Path(out) / "checkpoints").glob("step_*") if p.is_dir()]
     return sorted(done, key=checkpoint_step)
 
 
@@ -95,9 +171,58 @@ def checkpoint_step(folder: Path) -> int:
 
 
 def latest_checkpoint(out: str | Path) -> Path | None:
-    """The newest complete checkpoint of a run."""
+    """The newest complete checkpoint of a run (not verified: ``intact_checkpoint`` is)."""
     done = checkpoints(out)
     return done[-1] if done else None
+
+
+def intact_checkpoint(out: str | Path, report=print) -> Path | None:
+    """The newest checkpoint of a run that passes ``verify_policy_folder``; each newer one it
+    skips is reported (``report``: a callable taking one line) with the reason."""
+    for folder in reversed(checkpoints(out)):
+        problem = verify_policy_folder(folder)
+        if problem is None:
+            return folder
+        report(f"skipping damaged checkpoint {folder}: {problem}")
+    return None
+
+
+class RunLock:
+    """An advisory lock on a run folder (``.lock`` inside it, holding the owner's pid), held for
+    a ``with`` block. The operating system releases it when the process ends, however it ends,
+    so a lock left by a killed run never blocks the next one; a second process that asks for a
+    held lock gets a ``ValueError`` naming the holder."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self._fd: int | None = None
+
+    def __enter__(self) -> RunLock:
+        import fcntl
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        path = self.folder / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            if err.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise ValueError(
+                    f"{self.folder} is in use by process {holder} (a training run holds {path}); "
+                    "wait for it to finish or pass another --out"
+                ) from None
+            raise
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
 
 
 def check_policy_folder(folder: str | Path) -> Path:
@@ -116,7 +241,8 @@ def check_policy_folder(folder: str | Path) -> Path:
 
 def load_policy(folder: str | Path, venv=None):
     """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
-    frozen (evaluation: no updates, raw rewards)."""
+    frozen (evaluation: no updates, raw rewards). Loading unpickles the folder's files, which
+    can run code: load only policy folders from sources you trust (module docstring)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = check_policy_folder(folder)

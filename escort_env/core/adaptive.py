@@ -43,7 +43,7 @@ from .compiled import adaptive_tick as adaptive_tick_compiled
 from .compiled import enabled as use_compiled
 from .compiled import tracking_input as tracking_input_compiled
 from .dynamics import hand_force_to_body, regressor
-from .validation import require_nonnegative, require_positive
+from .validation import coerce_fields, require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -269,6 +269,7 @@ class Gains:
     lag_response: float | None = 0.02
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_positive(self, ("k_a", "k_v", "k_t", "pinv_damping", "guard_angle", "cross_weight", "stale_after"))
         require_nonnegative(self, ("gamma", "guard_stiffness", "guard_damping", "adapt_floor", "adapt_sigma"))
         if self.adapt_start not in ("nominal", "zero"):

@@ -29,7 +29,7 @@ import numpy as np
 
 from .dynamics import VehicleParams
 from .messages import Received
-from .validation import require_nonnegative
+from .validation import coerce_fields, require_nonnegative
 
 Array = np.ndarray
 
@@ -57,6 +57,7 @@ class SensorNoise:
     velocity_std: float = 0.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_nonnegative(self, ("position_std", "velocity_std"))
 
     @property
@@ -106,6 +107,7 @@ class CurrentField:
     vortex_core: float = 5.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         for name in ("uniform", "gust", "shear_direction", "vortex_center"):
             _vec3(self, name)
         for name in ("gust_frequency", "shear", "shear_depth", "vortex_strength"):
@@ -155,6 +157,7 @@ class ModelMismatch:
     damping: float = 0.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_nonnegative(self, ("mass", "inertia", "damping"))
         for name in ("mass", "inertia", "damping"):
             if getattr(self, name) >= 1:
@@ -203,6 +206,7 @@ class AcousticLink:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if isinstance(self.delay, bool) or not (np.isfinite(self.delay) and self.delay >= 0):
             raise ValueError(f"disturbances.acoustic.delay must be a time in seconds >= 0, got {self.delay!r}")
         if isinstance(self.dropout, bool) or not (0.0 <= self.dropout < 1.0):
@@ -298,6 +302,7 @@ class DisturbanceConfig:
     acoustic: AcousticLink = AcousticLink()
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_nonnegative(self, ("actuator_lag",))
         if not isinstance(self.acoustic, AcousticLink):
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .validation import require_positive
+from .validation import coerce_fields, require_positive
 
 Array = np.ndarray
 
@@ -65,6 +65,7 @@ class VehicleParams:
     hand_length: float = 0.5
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
         damping = np.asarray(self.damping, dtype=float)
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .validation import require_positive
+from .validation import coerce_fields, require_positive
 
 Array = np.ndarray
 
@@ -42,6 +42,7 @@ class NavigationParams:
     accel_std: float = 5.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_positive(self, ("accel_std",))
 
 

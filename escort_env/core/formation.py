@@ -24,6 +24,7 @@ import numpy as np
 from .compiled import enabled as use_compiled
 from .compiled import inside_hull as inside_hull_compiled
 from .rigidity import as_edges, minimally_rigid_edges
+from .validation import coerce_fields
 
 Array = np.ndarray
 
@@ -59,6 +60,7 @@ class Formation:
     edges: Array
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         offsets = np.asarray(self.offsets, dtype=float)
         if offsets.ndim != 2 or offsets.shape[1] != 3 or len(offsets) < 3:
             raise ValueError(f"formation offsets must be (n >= 3, 3), got {offsets.shape}")

@@ -26,7 +26,7 @@ import numpy as np
 from .formation import Formation, min_safe_scale
 from .obstacles import ObstacleField
 from .planner import Planner, PlannerParams
-from .validation import require_positive
+from .validation import coerce_fields, require_positive
 
 Array = np.ndarray
 
@@ -62,6 +62,7 @@ class Route:
     goal_tolerance: float = 2.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance > 0):
             raise ValueError(f"Route.goal_tolerance must be a positive distance [m], got {self.goal_tolerance!r}")
         if self.kind not in ("goal", "spiral"):
@@ -122,6 +123,7 @@ class ReconfigParams:
     bandwidth: float = 0.5
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_positive(self, ("margin", "clearance", "min_scale", "bandwidth"))
         if self.min_scale > 1:
             raise ValueError(f"ReconfigParams.min_scale must be at most 1, got {self.min_scale!r}")

@@ -24,7 +24,7 @@ import numpy as np
 
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_distance as obstacle_distance_compiled
-from .validation import require_positive
+from .validation import coerce_fields, require_positive
 
 Array = np.ndarray
 
@@ -72,6 +72,7 @@ class Obstacle:
     phase: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if self.kind not in _KINDS:
             raise ValueError(f"unknown obstacle kind {self.kind!r}; expected one of {sorted(_KINDS)}")
         for name in ("center", "velocity", "amplitude", "phase"):
@@ -123,6 +124,7 @@ class ObstacleField:
     _static: bool = field(init=False, default=True)
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         moving = np.any(self.velocity != 0.0, axis=-1) | (
             (self.angular_frequency != 0.0) & np.any(self.amplitude != 0.0, axis=-1)
         )

@@ -54,7 +54,7 @@ import numpy as np
 from .compiled import enabled as use_compiled
 from .compiled import planner_step as planner_step_compiled
 from .obstacles import ObstacleField
-from .validation import require_nonnegative, require_positive
+from .validation import coerce_fields, require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -115,6 +115,7 @@ class PlannerParams:
     min_distance: float = 0.2
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if self.method not in METHODS:
             raise ValueError(f"PlannerParams.method must be one of {METHODS}, got {self.method!r}")
         positive = (

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import require_nonnegative
+from .validation import coerce_fields, require_nonnegative
 
 Array = np.ndarray
 
@@ -39,6 +39,7 @@ class RewardWeights:
     escort: float = 0.1
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         require_nonnegative(self, ("formation", "tracking", "control", "collision", "escort"))
 
 

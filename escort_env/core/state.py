@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .obstacles import FAR_DISTANCE
+from .validation import coerce_fields
 
 Array = np.ndarray
 
@@ -69,6 +70,7 @@ class SimParams:
     current: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         if not (np.isfinite(self.control_dt) and self.control_dt > 0):
             raise ValueError(f"SimParams.control_dt must be a positive number of seconds, got {self.control_dt!r}")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
@@ -124,6 +126,7 @@ class InitialConditions:
     initial_surge: tuple[float, ...] | float = 0.0
 
     def __post_init__(self) -> None:
+        coerce_fields(self)
         hp = np.asarray(self.hand_positions, dtype=float)
         if hp.ndim != 2 or hp.shape[1] != 3 or len(hp) < 1 or not np.all(np.isfinite(hp)):
             raise ValueError(f"InitialConditions.hand_positions must be finite (n, 3), got shape {hp.shape}")

@@ -2,11 +2,43 @@
 
 from __future__ import annotations
 
+import dataclasses
+import numbers
 from typing import Any, Iterable
 
 import numpy as np
 
-__all__ = ["require_positive", "require_nonnegative"]
+__all__ = ["coerce_fields", "require_positive", "require_nonnegative"]
+
+
+def coerce_fields(obj: Any) -> None:
+    """Check the types of a frozen dataclass's ``float`` and ``int`` fields before any range check:
+    a number passes (an int where a float is declared too); a string that spells a number
+    (``"5e-3"``: YAML 1.1 reads scientific notation without a dot as a string) becomes that
+    number; anything else — a bool, an unparsable string, a list, None — is a ``ValueError``
+    that names the field and what it got."""
+    for f in dataclasses.fields(obj):
+        kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+        if kind not in ("float", "int"):
+            continue
+        value = getattr(obj, f.name)
+        where = f"{type(obj).__name__}.{f.name}"
+        if isinstance(value, bool) or not isinstance(value, (numbers.Real, str)):
+            raise ValueError(f"{where} must be a number, got {value!r} ({type(value).__name__})")
+        if isinstance(value, str):
+            try:
+                number = float(value)
+            except ValueError:
+                raise ValueError(f"{where} must be a number, got {value!r}") from None
+            if kind == "int":
+                if not (np.isfinite(number) and number == int(number)):
+                    raise ValueError(f"{where} must be a whole number, got {value!r}")
+                number = int(number)
+            object.__setattr__(obj, f.name, number)
+        elif kind == "int" and not isinstance(value, numbers.Integral):
+            if not (np.isfinite(value) and value == int(value)):
+                raise ValueError(f"{where} must be a whole number, got {value!r}")
+            object.__setattr__(obj, f.name, int(value))
 
 
 def require_positive(obj: Any, names: Iterable[str]) -> None:

@@ -1,0 +1,203 @@
+"""``TrainConfig``: what a training run is (``escort-env train``'s options, one per field)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from escort_env.core.validation import coerce_fields
+
+from .envs import MODES
+from .runs import ALGOS
+
+__all__ = ["TrainConfig"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What a training run is.
+
+    Attributes:
+        algo: ``ppo`` or ``sac`` (stable-baselines3).
+        mode: ``residual`` (``training.residual.ResidualVecEnv``: expert + held, scaled residual)
+            or ``scratch`` (``EscortVecEnv``: the policy's τ̄ alone, one decision per control tick).
+        scenario: a named scenario.
+        overrides: ``key=value`` scenario overrides, as ``escort-env run --set``.
+        num_scenes: B scenes stepped together (B × 8 rows).
+        episode_seconds: simulated seconds per training episode.
+        decision_period: control ticks per residual decision (residual mode).
+        residual_scale: the residual's largest size, a fraction of the actuator limits.
+        hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
+        mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
+            scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
+            periodic evaluation stays on ``scenario`` with ``overrides``.
+        safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
+        history: observations per row: the last ``history`` decisions' (residual mode; memory
+            for lag and delay).
+        zero_init: the actor's last layer starts at zero, so the policy's mean residual is
+            exactly zero and the combined policy is the expert before any update (residual mode).
+        critic_burn_in: timesteps at the start during which only the critic learns (the actor
+            frozen: residual policy learning's burn-in, so that the first policy updates follow a
+            critic that has seen the expert's returns).
+        reward: training reward weights (``RewardWeights`` fields; the rest keep their defaults).
+            Per-tick rewards are mostly negative, so without a bonus for going on an agent
+            learns to end its episodes (a contact costs 10 once); the escort bonus (HOV inside
+            the hull) is that bonus.
+        max_edge_error: a training episode ends when an edge error exceeds it [m] (``inf``: never).
+        terminate_on_contact: a training episode ends at a contact (else the contact is penalised
+            and the episode goes on).
+        total_steps: SB3 timesteps (one per row per VecEnv step).
+        seed: seeds the policy, the training scenes (seed + b) and nothing else.
+        eval_every: timesteps between evaluations (0: none).
+        eval_seeds: the fixed evaluation scenes (kept apart from the training seeds).
+        eval_seconds: simulated seconds per evaluation episode (no early termination).
+        checkpoint_every: timesteps between checkpoints (0: only the final one).
+        keep_checkpoints: how many checkpoints to keep (the newest).
+        normalize: VecNormalize observations and rewards.
+        net_arch: hidden layer sizes of the actor and critic.
+        learning_rate, gamma, batch_size: the algorithm's.
+        n_steps, n_epochs, gae_lambda, clip_range, log_std_init: PPO's.
+        buffer_size, learning_starts, train_freq, gradient_steps: SAC's.
+        use_sde, sde_sample_freq: SB3's generalised state-dependent exploration: noise held for
+            ``sde_sample_freq`` decisions (-1: a whole rollout) instead of drawn afresh at each; a
+            residual's effect builds up through the vehicles' dynamics, so noise that changes every
+            50 ms mostly averages out before it can show in the return.
+        torch_threads: torch's intra-op threads (None: torch's default).
+        progress_bar: SB3's progress bar (tqdm/rich).
+        out: the run's folder.
+    """
+
+    algo: str = "ppo"
+    mode: str = "residual"
+    scenario: str = "spiral"
+    overrides: tuple[str, ...] = ("disturbances=realistic",)
+    num_scenes: int = 16
+    episode_seconds: float = 30.0
+    decision_period: int = 5
+    residual_scale: float = 0.2
+    hov_residual: bool = False
+    mixture: tuple[str, ...] = ()
+    safety_margin: float = 0.0
+    history: int = 1
+    zero_init: bool = True
+    critic_burn_in: int = 0
+    reward: dict = field(default_factory=lambda: {"escort": 2.0})
+    max_edge_error: float = 5.0
+    terminate_on_contact: bool = True
+    total_steps: int = 2_000_000
+    seed: int = 0
+    eval_every: int = 250_000
+    eval_seeds: tuple[int, ...] = tuple(range(10_000, 10_008))
+    eval_seconds: float = 20.0
+    checkpoint_every: int = 250_000
+    keep_checkpoints: int = 2
+    normalize: bool = True
+    net_arch: tuple[int, ...] = (64, 64)
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    batch_size: int = 2048
+    n_steps: int = 64
+    n_epochs: int = 5
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    log_std_init: float = -1.0
+    buffer_size: int = 200_000
+    learning_starts: int = 5_000
+    train_freq: int = 1
+    gradient_steps: int = 1
+    use_sde: bool = False
+    sde_sample_freq: int = -1
+    torch_threads: int | None = None
+    progress_bar: bool = True
+    out: str = "runs/residual"
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        self._check_ranges()
+        if self.algo not in ALGOS:
+            raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"TrainConfig.mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("num_scenes", "total_steps", "batch_size", "n_steps", "n_epochs", "decision_period"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
+        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
+            raise ValueError(f"TrainConfig.history must be an integer >= 1, got {self.history!r}")
+        for name in ("eval_every", "checkpoint_every", "critic_burn_in"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= 0 timesteps, got {v!r}")
+        if not self.episode_seconds > 0 or not self.eval_seconds > 0:
+            raise ValueError("TrainConfig.episode_seconds and eval_seconds must be > 0 s")
+        if self.keep_checkpoints < 1:
+            raise ValueError(f"TrainConfig.keep_checkpoints must be >= 1, got {self.keep_checkpoints!r}")
+        if self.mixture:
+            from .mixture import parse_mixture
+
+            parse_mixture(self.mixture)  # validates the names
+            if self.num_scenes < len(self.mixture):
+                raise ValueError(
+                    f"TrainConfig.num_scenes ({self.num_scenes}) must be at least the mixture's parts "
+                    f"({len(self.mixture)})"
+                )
+        for name in ("overrides", "eval_seeds", "net_arch", "mixture"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        from escort_env.core.reward import RewardWeights
+
+        known = {f.name for f in dataclasses.fields(RewardWeights)}
+        if not isinstance(self.reward, dict) or set(self.reward) - known:
+            raise ValueError(
+                f"TrainConfig.reward must map RewardWeights fields {sorted(known)} to weights, got {self.reward!r}"
+            )
+        RewardWeights(**self.reward)  # validates the values
+        if not self.max_edge_error > 0:
+            raise ValueError(f"TrainConfig.max_edge_error must be > 0 m, got {self.max_edge_error!r}")
+
+    def _check_ranges(self) -> None:
+        """Every number inside the range where it can mean something (a clear error otherwise)."""
+
+        def bad(name: str, expected: str) -> ValueError:
+            return ValueError(f"TrainConfig.{name} must be {expected}, got {getattr(self, name)!r}")
+
+        for name in ("episode_seconds", "eval_seconds", "learning_rate", "clip_range"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise bad(name, "a finite number > 0")
+        if not (0 < self.gamma <= 1):
+            raise bad("gamma", "in (0, 1]")
+        if not (0 <= self.gae_lambda <= 1):
+            raise bad("gae_lambda", "in [0, 1]")
+        if not (0 <= self.residual_scale <= 1):
+            raise bad("residual_scale", "in [0, 1] (a fraction of the actuator limits)")
+        if not np.isfinite(self.log_std_init):
+            raise bad("log_std_init", "finite")
+        if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):
+            raise bad("safety_margin", "a finite number of metres >= 0 (0: off)")
+        for name in ("buffer_size", "train_freq", "gradient_steps"):
+            if getattr(self, name) < 1:
+                raise bad(name, "an integer >= 1")
+        if self.learning_starts < 0:
+            raise bad("learning_starts", "an integer >= 0")
+        if self.sde_sample_freq < -1:
+            raise bad("sde_sample_freq", "an integer >= -1 (-1: once per rollout)")
+        if self.torch_threads is not None and (
+            isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 1
+        ):
+            raise bad("torch_threads", "None or an integer >= 1")
+        arch = tuple(self.net_arch)
+        if not all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 4096 for w in arch):
+            raise bad("net_arch", "hidden layer widths, integers in [1, 4096] (none: a linear policy)")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys {unknown}; expected some of {sorted(names)}")
+        return cls(**data)
