@@ -53,7 +53,13 @@ def _cap_training() -> None:
     fit, assess = train.train, evaluate.evaluate
 
     def small_train(cfg, resume=False):
-        small = {"num_scenes": 1, "n_steps": 16, "batch_size": 64, "n_epochs": 1, "episode_seconds": 2.0}
+        small = {
+            "num_scenes": max(1, len(cfg.mixture)),
+            "n_steps": 16,
+            "batch_size": 64,
+            "n_epochs": 1,
+            "episode_seconds": 2.0,
+        }
         small |= {"total_steps": min(cfg.total_steps, 256), "eval_every": 128, "eval_seconds": 1.0}
         small |= {"eval_seeds": cfg.eval_seeds[:2], "checkpoint_every": 128, "progress_bar": False}
         return fit(dataclasses.replace(cfg, **small), resume)

@@ -56,7 +56,7 @@ class TrainConfig:
         checkpoint_every: timesteps between checkpoints (0: only the final one).
         keep_checkpoints: how many checkpoints to keep (the newest).
         normalize: VecNormalize observations and rewards.
-        net_arch: hidden layer sizes of the actor and critic.
+        net_arch: hidden layer sizes of the actor and critic (none: linear in the observation).
         learning_rate, gamma, batch_size: the algorithm's.
         n_steps, n_epochs, gae_lambda, clip_range, log_std_init: PPO's.
         buffer_size, learning_starts, train_freq, gradient_steps: SAC's.

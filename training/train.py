@@ -316,6 +316,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             extra = {"action": argparse.BooleanOptionalAction}
         elif f.name == "mixture":
             extra = {"nargs": "+", "metavar": "SCENARIO:PRESET"}
+        elif f.name == "net_arch":
+            extra = {"type": int, "nargs": "*", "metavar": "WIDTH"}  # none: a linear policy
         elif isinstance(default, tuple):
             extra = {"type": int, "nargs": "+"}
         else:
