@@ -33,7 +33,7 @@ import yaml
 from .core.dynamics import VehicleParams
 from .core.formation import Formation, make_formation
 from .core.state import InitialConditions, SimParams
-from .core.validation import coerce_fields
+from .core.validation import coerce_fields, require_at_most
 
 __all__ = [
     "VehicleParams",
@@ -82,6 +82,7 @@ class FormationSpec:
             raise ValueError("FormationSpec(name='custom') needs offsets: (n, 3) positions relative to the HOV")
         if not (np.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"FormationSpec.scale must be a finite positive factor, got {self.scale!r}")
+        require_at_most(self, "scale", 100.0, "", "a formation kilometres across")
 
     def build(self) -> Formation:
         """The formation, with its minimally rigid edges."""

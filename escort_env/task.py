@@ -33,7 +33,7 @@ __all__ = ["EscortTask", "StepResult", "TERMINATION_REASONS", "OBSERVATION_BOUND
 OBSERVATION_BOUND = 1.0e7
 
 #: ``StepResult.reason`` codes (0: the episode goes on, or it was truncated).
-TERMINATION_REASONS = (None, "collision", "goal", "formation_lost")
+TERMINATION_REASONS = (None, "collision", "goal", "formation_lost", "diverged")
 
 
 @dataclasses.dataclass(eq=False)
@@ -175,9 +175,10 @@ class EscortTask:
         reached = goal_reached(p[:, w.hov], w.goal, spec.scenario.route.goal_tolerance)
         broken = edge_error.max(axis=-1) > spec.max_edge_error
         ends_by_contact = any_contact & spec.terminate_on_contact
-        terminated = ends_by_contact | reached | broken
+        diverged = w.sim.diverged.copy()  # the simulator held these scenes still (Sim.ENVELOPE)
+        terminated = ends_by_contact | reached | broken | diverged
         truncated = ~terminated & (self.steps >= spec.max_cycles)
-        reason = np.where(ends_by_contact, 1, np.where(reached, 2, np.where(broken, 3, 0)))
+        reason = np.where(diverged, 4, np.where(ends_by_contact, 1, np.where(reached, 2, np.where(broken, 3, 0))))
         return StepResult(
             observation=self.observe(),
             reward=rewards,

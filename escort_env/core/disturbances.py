@@ -29,7 +29,7 @@ import numpy as np
 
 from .dynamics import VehicleParams
 from .messages import Received
-from .validation import coerce_fields, require_nonnegative
+from .validation import coerce_fields, require_at_most, require_nonnegative
 
 Array = np.ndarray
 
@@ -59,6 +59,8 @@ class SensorNoise:
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_nonnegative(self, ("position_std", "velocity_std"))
+        require_at_most(self, "position_std", 100.0, "m", "a sensor that says nothing")
+        require_at_most(self, "velocity_std", 100.0, "m/s", "a sensor that says nothing")
 
     @property
     def active(self) -> bool:
@@ -115,6 +117,10 @@ class CurrentField:
                 raise ValueError(f"CurrentField.{name} must be finite, got {getattr(self, name)!r}")
         if not (np.isfinite(self.vortex_core) and self.vortex_core > 0):
             raise ValueError(f"CurrentField.vortex_core must be a positive length, got {self.vortex_core!r}")
+        for name in ("uniform", "gust"):
+            require_at_most(self, name, 10.0, "m/s", "faster than any ocean current")
+        require_at_most(self, "shear", 1.0, "1/s", "a current changing by 1 m/s per metre of depth")
+        require_at_most(self, "vortex_strength", 1.0e4, "m²/s", "a whirlpool")
 
     @property
     def is_uniform(self) -> bool:

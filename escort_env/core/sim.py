@@ -26,6 +26,7 @@ episode from each scene's own generator.
 
 from __future__ import annotations
 
+import dataclasses
 from operator import attrgetter
 from typing import Sequence
 
@@ -108,6 +109,9 @@ class Sim:
         self.hand_length = np.zeros((B, n))
         self.set_vehicle_params(vehicle if vehicle is not None else VehicleParams())
         self._rngs = [np.random.default_rng() for _ in range(B)]
+        #: scenes whose motion left the physical envelope (``ENVELOPE``) since their last reset;
+        #: their vehicles are held still where they were, and the task ends their episode
+        self.diverged = np.zeros(B, dtype=bool)
         self.state = SimState.empty(B, n)
         self.reset()
 
@@ -266,6 +270,7 @@ class Sim:
         s.applied_input[rows] = 0.0
         s.pitch_limited[rows] = False
         s.collision_count[rows] = 0
+        self.diverged[rows] = False
         obstacle_contact, vehicle_contact, clearance = self.contacts.check(s.center, s.time)
         s.obstacle_contact[rows] = obstacle_contact[rows]
         s.vehicle_contact[rows] = vehicle_contact[rows]
@@ -344,11 +349,22 @@ class Sim:
         s = self.state
         T = self.params.control_dt
         applied0 = s.applied_input if self.actuator_lag > 0 else tau
-        motion = self.integrator.advance(s, tau, applied0)
-        obstacle_contact, vehicle_contact, clearance = self.contacts.during_step(
-            s.time, motion.center, motion.travel, motion.intermediate
-        )
+        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is caught below, per scene
+            motion = self.integrator.advance(s, tau, applied0)
+        out = self._outside_envelope(motion.center, motion.body_velocity, motion.pitch, motion.yaw)
+        if np.any(out):
+            motion = self._hold_still(motion, s, out)
+        with np.errstate(over="ignore", invalid="ignore"):
+            obstacle_contact, vehicle_contact, clearance = self.contacts.during_step(
+                s.time, motion.center, motion.travel, motion.intermediate
+            )
+        if np.any(out):
+            obstacle_contact[out], vehicle_contact[out], clearance[out] = False, False, s.obstacle_clearance[out]
         any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
+        applied = self.integrator.applied_at(tau, applied0, T)
+        if np.any(out):
+            applied = applied.copy()
+            applied[out] = 0.0
         self.state = SimState(
             time=s.time + T,
             steps=s.steps + 1,
@@ -356,7 +372,7 @@ class Sim:
             pitch=motion.pitch,
             yaw=wrap_angle(motion.yaw),
             body_velocity=motion.body_velocity,
-            applied_input=self.integrator.applied_at(tau, applied0, T),
+            applied_input=applied,
             obstacle_contact=obstacle_contact,
             vehicle_contact=vehicle_contact,
             pitch_limited=motion.pitch_limited,
@@ -364,3 +380,38 @@ class Sim:
             collision_count=s.collision_count + any_contact,
         )
         return self.state
+
+    #: The physical envelope [m, m/s, rad/s]: far beyond what these vehicles can reach (a few
+    #: m/s, a few rad/s, scenes of hundreds of metres); a state outside it is a numerical
+    #: blow-up (an unstable integrator step, an absurd configuration), never motion.
+    ENVELOPE = {"position": 1.0e6, "speed": 1.0e3, "rate": 1.0e3}
+
+    def _outside_envelope(self, center: Array, eta: Array, pitch: Array, yaw: Array) -> Array:
+        """(B,) True where any vehicle of the scene is non-finite or outside ``ENVELOPE``."""
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(center) <= self.ENVELOPE["position"]).all(axis=(1, 2))
+            bad |= ~(np.abs(eta[..., 0]) <= self.ENVELOPE["speed"]).all(axis=1)
+            bad |= ~(np.abs(eta[..., 1:]) <= self.ENVELOPE["rate"]).all(axis=(1, 2))
+            bad |= ~np.isfinite(pitch).all(axis=1) | ~np.isfinite(yaw).all(axis=1)
+        return bad
+
+    def _hold_still(self, motion, s: SimState, out: Array):
+        """The motion with the scenes ``out`` (B,) held where they were, at rest; they are marked
+        ``diverged``."""
+        self.diverged |= out
+        fields = {
+            "center": np.where(out[:, None, None], s.center, motion.center),
+            "pitch": np.where(out[:, None], s.pitch, motion.pitch),
+            "yaw": np.where(out[:, None], s.yaw, motion.yaw),
+            "body_velocity": np.where(out[:, None, None], 0.0, motion.body_velocity),
+            "travel": np.where(out[:, None], 0.0, motion.travel),
+        }
+        held = dataclasses.replace(motion, **fields)
+        if motion.intermediate is not None:
+            inner = motion.intermediate
+
+            def intermediate():
+                return [np.where(out[:, None, None], s.center, c) for c in inner()]
+
+            held = dataclasses.replace(held, intermediate=intermediate)
+        return held

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .obstacles import FAR_DISTANCE
-from .validation import coerce_fields
+from .validation import coerce_fields, require_at_most
 
 Array = np.ndarray
 
@@ -84,6 +84,8 @@ class SimParams:
                 f"(surge N, pitch N·m, yaw N·m), got {self.actuator_limits!r}"
             )
         object.__setattr__(self, "actuator_limits", tuple(float(x) for x in limits))
+        require_at_most(self, "actuator_limits", 1.0e6, "N or N·m", "thrust no underwater vehicle has")
+        require_at_most(self, "control_dt", 1.0, "s", "a controller that acts less than once a second")
         if not (0 < self.pitch_limit < np.pi / 2):
             raise ValueError(f"SimParams.pitch_limit must lie in (0, π/2) rad, got {self.pitch_limit!r}")
         if not (np.isfinite(self.pitch_restoring) and self.pitch_restoring >= 0):
@@ -137,6 +139,7 @@ class InitialConditions:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"InitialConditions.{name} must be finite and >= 0, got {value!r}")
+        require_at_most(self, "position_noise", 1.0e3, "m", "vehicles scattered over kilometres")
         surge = np.broadcast_to(np.asarray(self.initial_surge, dtype=float), (len(hp),))
         if not np.all(np.isfinite(surge)):
             raise ValueError("InitialConditions.initial_surge must be finite")

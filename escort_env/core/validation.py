@@ -8,7 +8,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-__all__ = ["coerce_fields", "require_positive", "require_nonnegative"]
+__all__ = ["coerce_fields", "require_at_most", "require_positive", "require_nonnegative"]
 
 
 def coerce_fields(obj: Any) -> None:
@@ -55,3 +55,15 @@ def require_nonnegative(obj: Any, names: Iterable[str]) -> None:
         value = getattr(obj, name)
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"{type(obj).__name__}.{name} must be finite and >= 0, got {value!r}")
+
+
+def require_at_most(obj: Any, name: str, bound: float, unit: str, why: str) -> None:
+    """Raise ``ValueError`` if any entry of the field ``name`` exceeds ``bound`` in magnitude: a
+    value that large cannot be meant (``why`` says what it would be) and would overflow the
+    simulation's arithmetic."""
+    value = np.abs(np.asarray(getattr(obj, name), dtype=float))
+    if np.any(value > bound):
+        raise ValueError(
+            f"{type(obj).__name__}.{name} must be at most {bound:g}{' ' + unit if unit else ''} in magnitude ({why}), "
+            f"got {getattr(obj, name)!r}"
+        )

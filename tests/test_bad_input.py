@@ -1,0 +1,94 @@
+"""Bad values and blow-ups: a clear error naming the field, or a finite, documented outcome."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import escort_env
+from escort_env.core.sim import Sim
+
+
+def _episode(env, steps: int, rng) -> dict:
+    """Random full-range actions until the episode ends; every observation and state() checked."""
+    obs, infos = env.reset(seed=0)
+    for _ in range(steps):
+        actions = {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.agents}
+        obs, rewards, term, trunc, infos = env.step(actions)
+        assert np.all(np.isfinite(env.state()))
+        for agent, o in obs.items():
+            assert np.all(np.isfinite(o)) and env.observation_space(agent).contains(o)
+            assert np.isfinite(rewards[agent])
+        if not env.agents:
+            break
+    return infos
+
+
+def test_an_unstable_integrator_step_ends_the_episode_as_diverged_never_inf():
+    # the issue's probe: 1 s control period, one RK4 substep: the state overflowed to inf at step 9
+    env = escort_env.parallel_env(
+        scenario="static_obstacles",
+        overrides=["sim.control_dt=1.0", "sim.integrator=rk4", "sim.substeps=1"],
+        max_edge_error=float("inf"),
+    )
+    infos = _episode(env, 50, np.random.default_rng(0))
+    assert {i["termination_reason"] for i in infos.values()} == {"diverged"}
+
+
+def test_the_simulator_holds_a_diverging_scene_still_and_flags_it():
+    from escort_env.config import make_config
+
+    cfg = make_config()
+    sim = Sim(2, cfg.initial_conditions(), cfg.sim, cfg.vehicle)
+    sim.reset(seed=1)
+    advance = sim.integrator.advance
+
+    def blow_up(*args):  # scene 1's integration overflows, as an unstable step would
+        motion = advance(*args)
+        center, eta = motion.center.copy(), motion.body_velocity.copy()
+        center[1, 2] = np.inf
+        eta[1, 3, 0] = np.nan
+        return dataclasses.replace(motion, center=center, body_velocity=eta)
+
+    sim.integrator.advance = blow_up
+    before = sim.state.center.copy()
+    after = sim.step(np.zeros((2, sim.num_vehicles, 3)))
+    assert sim.diverged.tolist() == [False, True]
+    np.testing.assert_array_equal(after.center[1], before[1])
+    assert np.all(after.body_velocity[1] == 0) and np.all(np.isfinite(after.body_velocity))
+    assert not np.array_equal(after.center[0], before[0])  # the other scene moved on
+    sim.reset(mask=np.array([False, True]))
+    assert not sim.diverged.any()
+
+
+@pytest.mark.parametrize(
+    "override, names",
+    [
+        ("formation.scale=1e300", "FormationSpec.scale"),
+        ("sim.actuator_limits=[1e300,1e300,1e300]", "SimParams.actuator_limits"),
+        ("disturbances.noise.position_std=1e300", "SensorNoise.position_std"),
+        ("disturbances.current.uniform=[1e300,0,0]", "CurrentField.uniform"),
+        ("initial.position_noise=1e300", "InitialConditions.position_noise"),
+        ("sim.control_dt=1e300", "SimParams.control_dt"),
+        ("duration=abc", "Scenario.duration must be a number"),
+        ("duration=true", "Scenario.duration must be a number"),
+        ("planner.max_speed=abc", "PlannerParams.max_speed"),
+        ("random_field.count=-1", "RandomField.count"),
+        ("random_field.count=abc", "RandomField.count"),
+        ("random_field.count=100000", "RandomField.count"),
+        ("random_field.radius_range=[5,2]", "RandomField.radius_range"),
+        ("vehicle.mass=ten", "VehicleParams.mass must be a number"),
+    ],
+)
+def test_bad_and_absurd_values_are_refused_naming_the_field(override, names):
+    with pytest.raises(ValueError, match=names.replace(".", r"\.")):
+        escort_env.parallel_env(scenario="random", overrides=[override])
+
+
+def test_numbers_written_as_strings_are_read_as_numbers():
+    # YAML 1.1 reads 5e-3 (no dot) as a string; the dataclasses take it as the number it spells
+    from escort_env.core.state import SimParams
+
+    assert SimParams(control_dt="5e-3").control_dt == 0.005
+    env = escort_env.parallel_env(scenario="spiral", overrides=["duration=1e3"])
+    assert env.unwrapped.task.spec.scenario.duration == 1000.0
