@@ -83,6 +83,7 @@ class EscortParallelEnv(ParallelEnv):
         self.possible_agents = list(spec.agents)
         self._index = {a: k for k, a in enumerate(self.possible_agents)}
         self._renderer = None
+        self._was_reset = False
         self.agents: list[str] = []
 
     # ------------------------------------------------------------------ spaces (cached)
@@ -124,11 +125,17 @@ class EscortParallelEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """The global state (``state_space``), positions relative to the HOV."""
+        self._require_reset("state()")
         return self.task.state()[0]
+
+    def _require_reset(self, what: str) -> None:
+        if not self._was_reset:
+            raise ValueError(f"{what} before reset(): call reset() first")
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         obs = self.task.reset(seed=seed)
+        self._was_reset = True
         self.agents = list(self.possible_agents)
         return self._as_dict(obs), {a: {} for a in self.agents}
 
@@ -162,6 +169,7 @@ class EscortParallelEnv(ParallelEnv):
         return normalised
 
     def step(self, actions: Mapping[str, Any]):
+        self._require_reset("step()")
         if not self.agents:
             raise ValueError("step() called on a finished episode; call reset() first")
         r = self.task.step(self._to_actions(actions))
@@ -196,12 +204,19 @@ class EscortParallelEnv(ParallelEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
+        self._require_reset("render()")
         if self._renderer is None:
             from .render import SceneRenderer
 
             self._renderer = SceneRenderer(self.formation.edges, human=self.render_mode == "human")
         w = self.world
         return self._renderer.draw(w.sim.hand_position[0], w.guide.waypoint[0], w.sim.obstacles, w.sim.state.time[0])
+
+    def __getstate__(self) -> dict:
+        # the renderer holds a matplotlib figure (not picklable); a copy draws its own
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
     def close(self) -> None:
         if self._renderer is not None:

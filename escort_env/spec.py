@@ -24,6 +24,10 @@ from .scenarios import Scenario, make_scenario
 __all__ = ["EscortSpec"]
 
 
+#: observation slots for obstacles beyond this would make every observation huge for no sensor's sake
+MAX_OBSTACLE_SLOTS = 256
+
+
 @dataclass(frozen=True)
 class EscortSpec:
     """One escort task.
@@ -60,6 +64,11 @@ class EscortSpec:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
             object.__setattr__(self, name, int(value))
+        if self.num_obstacles > MAX_OBSTACLE_SLOTS:
+            raise ValueError(
+                f"num_obstacles must be at most {MAX_OBSTACLE_SLOTS} observed obstacles (8 values each per agent), "
+                f"got {self.num_obstacles}"
+            )
         for name in ("sensor_range", "max_edge_error"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float, np.floating)) and value > 0):

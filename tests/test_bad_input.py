@@ -92,3 +92,33 @@ def test_numbers_written_as_strings_are_read_as_numbers():
     assert SimParams(control_dt="5e-3").control_dt == 0.005
     env = escort_env.parallel_env(scenario="spiral", overrides=["duration=1e3"])
     assert env.unwrapped.task.spec.scenario.duration == 1000.0
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "a", True, [-1], {"x": 1}])
+def test_bad_seeds_are_clear_errors(seed):
+    env = escort_env.parallel_env(scenario="spiral")
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=seed)
+
+
+def test_calls_before_reset_say_so_and_a_rendered_env_pickles():
+    import pickle
+
+    env = escort_env.parallel_env(scenario="spiral", render_mode="rgb_array")
+    for call in (env.state, lambda: env.step({a: np.zeros(3) for a in env.possible_agents}), env.render):
+        with pytest.raises(ValueError, match=r"before reset\(\): call reset\(\) first"):
+            call()
+    env.reset(seed=0)
+    assert env.render().ndim == 3
+    copy = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(copy.state(), env.state())
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "options, says",
+    [({"num_obstacles": 10**6}, "num_obstacles must be at most"), ({"num_obstacles": -1}, "num_obstacles")],
+)
+def test_observation_sizes_are_bounded(options, says):
+    with pytest.raises(ValueError, match=says):
+        escort_env.parallel_env(scenario="spiral", **options)

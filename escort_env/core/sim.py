@@ -59,14 +59,24 @@ def scene_seeds(seed: int | Sequence[int | None] | None, rows: Array, num_scenes
     """Scene → seed for the scenes ``rows`` being reset, by the batch's convention: an int s
     seeds scene b with s + b, a sequence gives one seed per scene (all ``num_scenes`` of them),
     None (or a None entry) leaves the scene to draw from its own generator."""
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        return {int(b): int(seed) + int(b) for b in rows}
-    if seed is None:
-        return {int(b): None for b in rows}
-    every = list(seed)
+
+    def check(s, what: str = "seed"):
+        if s is None:
+            return None
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
+            raise ValueError(f"{what} must be a non-negative integer or None, got {s!r}")
+        return int(s)
+
+    if seed is None or isinstance(seed, (int, np.integer, bool, float, str)):
+        first = check(seed)
+        return {int(b): None if first is None else first + int(b) for b in rows}
+    try:
+        every = list(seed)
+    except TypeError:
+        raise ValueError(f"seed must be a non-negative integer, None or a sequence of them, got {seed!r}") from None
     if len(every) != num_scenes:
         raise ValueError(f"seed must be an int or a sequence of {num_scenes} ints, got {len(every)}")
-    return {int(b): None if every[b] is None else int(every[b]) for b in rows}
+    return {int(b): check(every[b], f"seed[{b}]") for b in rows}
 
 
 class Sim:
