@@ -230,14 +230,46 @@ class Scenario:
 
     @classmethod
     def from_file(cls, path: str | Path) -> "Scenario":
+        """A scenario from a YAML or JSON file (at most ``MAX_SCENARIO_BYTES``, UTF-8, YAML
+        without anchors and aliases: a scenario never needs them, and expanding them is how a
+        few hundred bytes become gigabytes)."""
         path = Path(path)
         if not path.exists():
             raise ValueError(f"scenario file {str(path)!r} does not exist")
-        text = path.read_text()
-        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+        if not path.is_file():
+            raise ValueError(f"scenario file {str(path)!r} is not a file")
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise ValueError(f"scenario file {str(path)!r} is {size} bytes; at most {MAX_SCENARIO_BYTES} are read")
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise ValueError(
+                f"scenario file {str(path)!r} is not UTF-8 text ({err.reason} at byte {err.start})"
+            ) from None
+        try:
+            data = json.loads(text) if path.suffix.lower() == ".json" else yaml.load(text, Loader=_NoAliasLoader)
+        except (json.JSONDecodeError, yaml.YAMLError) as err:
+            raise ValueError(
+                f"scenario file {str(path)!r} is not valid {path.suffix.lstrip('.') or 'YAML'}: {err}"
+            ) from None
         if not isinstance(data, Mapping):
             raise ValueError(f"scenario file {str(path)!r} must hold a mapping")
         return cls.from_dict(data)
+
+
+#: the largest scenario file read [bytes] (a scenario is a few hundred)
+MAX_SCENARIO_BYTES = 1 << 20
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """PyYAML's safe loader without aliases (``*name``): refused where they appear."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.YAMLError(f"aliases (*{event.anchor}) are not allowed in a scenario file, at {event.start_mark}")
+        return super().compose_node(parent, index)
 
 
 def _gains(value: Gains | str) -> Gains:

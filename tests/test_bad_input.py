@@ -122,3 +122,41 @@ def test_calls_before_reset_say_so_and_a_rendered_env_pickles():
 def test_observation_sizes_are_bounded(options, says):
     with pytest.raises(ValueError, match=says):
         escort_env.parallel_env(scenario="spiral", **options)
+
+
+def _alias_bomb(levels: int = 7) -> str:
+    text, previous = 'a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x"]\n', "a"
+    for name in "bcdefghij"[:levels]:
+        text += f"{name}: &{name} [" + ", ".join([f"*{previous}"] * 9) + "]\n"
+        previous = name
+    return text + "name: bomb\n"
+
+
+@pytest.mark.parametrize(
+    "content, says",
+    [
+        (_alias_bomb().encode(), "aliases"),
+        (b"name: x\nduration: 10\n\xff\xfe", "not UTF-8"),
+        (b"name: [unclosed\n", "not valid"),
+        (b"- a list\n", "must hold a mapping"),
+        (b"#" * (2 << 20), "at most"),
+    ],
+)
+def test_scenario_files_are_read_within_bounds(tmp_path, content, says):
+    from escort_env.scenarios import Scenario
+
+    path = tmp_path / "scene.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match=says):
+        Scenario.from_file(path)
+    with pytest.raises(ValueError, match="not a file"):
+        Scenario.from_file(tmp_path)
+
+
+def test_scientific_notation_in_a_scenario_file_is_a_number(tmp_path):
+    from escort_env.scenarios import Scenario
+
+    path = tmp_path / "spiral.yaml"
+    path.write_text("name: fast\nduration: 1e3\nconfig:\n  sim:\n    control_dt: 5e-3\n")
+    scenario = Scenario.from_file(path)
+    assert scenario.duration == 1000.0 and scenario.config.sim.control_dt == 0.005
