@@ -44,7 +44,7 @@ def _step(folder: Path) -> int:
 
 @pytest.mark.parametrize(
     "damage",
-    ["truncate model.zip", "truncate vecnormalize.pkl", "break state.json", "delete model.zip"],
+    ["truncate model.zip", "truncate vecnormalize.npz", "break state.json", "delete model.zip"],
 )
 def test_resume_skips_a_damaged_newest_checkpoint_for_the_newest_intact_one(tmp_path, damage, capsys):
     cfg = _tiny(tmp_path)
@@ -68,6 +68,26 @@ def test_resume_skips_a_damaged_newest_checkpoint_for_the_newest_intact_one(tmp_
     assert f"skipping damaged checkpoint {newest}" in printed and name in printed
     assert f"resuming {Path(cfg.out)} from step {_step(previous):,}" in printed
     assert state["num_timesteps"] >= cfg.total_steps + 128
+
+
+def test_normalisation_statistics_round_trip_without_pickle(tmp_path):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.residual import ResidualVecEnv
+    from training.runs import load_normalization, save_normalization
+
+    venv = ResidualVecEnv(num_scenes=1, scenario="spiral", max_cycles=20)
+    norm = VecNormalize(venv, clip_obs=7.0, gamma=0.9)
+    norm.reset()
+    for _ in range(3):
+        norm.step(np.zeros((venv.num_envs, 3)))
+    save_normalization(norm, tmp_path / "vecnormalize.npz")
+    back = load_normalization(tmp_path, ResidualVecEnv(num_scenes=1, scenario="spiral", max_cycles=20))
+    for a, b in ((back.obs_rms, norm.obs_rms), (back.ret_rms, norm.ret_rms)):
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.var, b.var)
+        assert a.count == b.count
+    assert (back.clip_obs, back.gamma, back.norm_reward) == (7.0, 0.9, True)
 
 
 def test_a_run_folder_in_use_refuses_a_second_process_and_a_killed_holder_does_not_block(tmp_path):
@@ -165,7 +185,7 @@ def test_kill_minus_nine_during_checkpoint_writes_leaves_an_intact_checkpoint(tm
     "args, says",
     [
         (["train", "--config", "/nonexistent/config.json"], "/nonexistent/config.json"),
-        (["run", "--scenario-file", "."], "Is a directory"),
+        (["run", "--scenario-file", "."], "is not a file"),
         (["run", "--scenario", "spiral", "--set", "duration=abc"], "Scenario.duration must be a number"),
         (["run", "--scenario", "random", "--set", "random_field.count=-1"], "RandomField.count"),
         (["train", "--episode-seconds", "inf"], "episode_seconds"),

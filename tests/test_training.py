@@ -152,11 +152,9 @@ def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
     state = train(cfg)
     assert state["num_timesteps"] == 160
     ckpt = latest_checkpoint(cfg.out)
-    assert (ckpt / "replay_buffer.pkl").is_file() and (ckpt / "vecnormalize.pkl").is_file()
-    import pickle
-
-    with open(ckpt / "vecnormalize.pkl", "rb") as f:
-        count = pickle.load(f).obs_rms.count
+    assert (ckpt / "replay_buffer.pkl").is_file() and (ckpt / "vecnormalize.npz").is_file()
+    with np.load(ckpt / "vecnormalize.npz", allow_pickle=False) as f:  # plain arrays, no pickle
+        count = float(f["obs_count"])
     from dataclasses import replace
 
     state = train(replace(cfg, total_steps=240), resume=True)
@@ -166,8 +164,8 @@ def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
     model = SAC.load(Path(cfg.out) / "final" / "model.zip")
     model.load_replay_buffer(Path(cfg.out) / "final" / "replay_buffer.pkl")
     assert model.replay_buffer.size() == 240 // 8  # every transition kept across the resume, 8 rows a step
-    with open(Path(cfg.out) / "final" / "vecnormalize.pkl", "rb") as f:
-        assert pickle.load(f).obs_rms.count > count  # statistics carried on, not restarted
+    with np.load(Path(cfg.out) / "final" / "vecnormalize.npz", allow_pickle=False) as f:
+        assert float(f["obs_count"]) > count  # statistics carried on, not restarted
 
 
 def test_a_checkpoint_that_fails_midway_leaves_no_partial_folder(tmp_path, monkeypatch):

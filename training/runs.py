@@ -2,7 +2,7 @@
 
     config.json                 the TrainConfig (what --resume reads back)
     evaluations.csv             the periodic evaluation on fixed seeds (the learning curve)
-    checkpoints/step_*/         model.zip, vecnormalize.pkl, replay_buffer.pkl (SAC), state.json
+    checkpoints/step_*/         model.zip, vecnormalize.npz, replay_buffer.pkl (SAC), state.json
     best/, final/               the best evaluated and the last policy, same files
 
 Everything here is written into a temporary name beside its target, flushed to disk (fsync)
@@ -12,9 +12,11 @@ SHA-256, written last): ``verify_policy_folder`` checks a folder against it, and
 takes the newest checkpoint that passes, saying which it skipped and why. ``RunLock`` keeps a
 second process out of a run folder while one is using it.
 
-A policy folder is code, not data: ``model.zip`` is read through cloudpickle and
-``vecnormalize.pkl`` / ``replay_buffer.pkl`` through pickle, which run whatever the file says.
-Load policy folders only from sources you trust.
+A policy folder is code, not data: ``model.zip`` is read through cloudpickle and SAC's
+``replay_buffer.pkl`` (and the ``vecnormalize.pkl`` of folders saved before ``.npz``) through
+pickle, which run whatever the file says. Load policy folders only from sources you trust. The
+normalisation statistics are written as plain arrays (``vecnormalize.npz``, read without
+unpickling).
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ __all__ = [
     "check_policy_folder",
     "checkpoints",
     "latest_checkpoint",
+    "load_normalization",
     "load_policy",
+    "save_normalization",
     "RunLock",
     "intact_checkpoint",
     "read_evaluations",
@@ -141,7 +145,7 @@ def save_policy(model, folder: Path, state: dict) -> Path:
     model.save(tmp / "model.zip")
     norm = model.get_vec_normalize_env()
     if norm is not None:
-        norm.save(str(tmp / "vecnormalize.pkl"))
+        save_normalization(norm, tmp / "vecnormalize.npz")
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
     (tmp / "state.json").write_text(json.dumps(state, indent=2, allow_nan=False))
@@ -243,18 +247,59 @@ def load_policy(folder: str | Path, venv=None):
     """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
     frozen (evaluation: no updates, raw rewards). Loading unpickles the folder's files, which
     can run code: load only policy folders from sources you trust (module docstring)."""
-    from stable_baselines3.common.vec_env import VecNormalize
 
     folder = check_policy_folder(folder)
     state = json.loads((folder / "state.json").read_text())
     cls = algo_class(state["algo"])
     model = cls.load(folder / "model.zip", device="cpu")
-    norm = None
-    if venv is not None and (folder / "vecnormalize.pkl").is_file():
-        norm = VecNormalize.load(str(folder / "vecnormalize.pkl"), venv)
+    norm = load_normalization(folder, venv) if venv is not None else None
+    if norm is not None:
         norm.training = False
         norm.norm_reward = False
     return model, norm
+
+
+_NORM_SETTINGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
+
+
+def save_normalization(norm, path: Path) -> None:
+    """A ``VecNormalize``'s statistics and settings as plain arrays (``np.savez``: no pickle)."""
+    settings = {k: getattr(norm, k) for k in _NORM_SETTINGS}
+    np.savez(
+        path,
+        obs_mean=norm.obs_rms.mean,
+        obs_var=norm.obs_rms.var,
+        obs_count=np.float64(norm.obs_rms.count),
+        ret_mean=norm.ret_rms.mean,
+        ret_var=norm.ret_rms.var,
+        ret_count=np.float64(norm.ret_rms.count),
+        settings=np.array(json.dumps({k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in settings.items()})),
+    )
+
+
+def load_normalization(folder: Path, venv):
+    """The ``VecNormalize`` of a policy folder around ``venv`` (None if it has none): from
+    ``vecnormalize.npz`` (read with ``allow_pickle=False``), or a pre-``.npz`` folder's pickle."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = Path(folder)
+    path = folder / "vecnormalize.npz"
+    if not path.is_file():
+        old = folder / "vecnormalize.pkl"
+        return VecNormalize.load(str(old), venv) if old.is_file() else None
+    with np.load(path, allow_pickle=False) as data:
+        settings = json.loads(str(data["settings"]))
+        norm = VecNormalize(venv, training=True, **settings)
+        if norm.obs_rms.mean.shape != data["obs_mean"].shape:
+            raise ValueError(
+                f"{path}: statistics for observations of shape {data['obs_mean'].shape}, the environment's are "
+                f"{norm.obs_rms.mean.shape}"
+            )
+        norm.obs_rms.mean, norm.obs_rms.var = data["obs_mean"].copy(), data["obs_var"].copy()
+        norm.obs_rms.count = float(data["obs_count"])
+        norm.ret_rms.mean, norm.ret_rms.var = data["ret_mean"].copy(), data["ret_var"].copy()
+        norm.ret_rms.count = float(data["ret_count"])
+    return norm
 
 
 # ---------------------------------------------------------------------------- evaluations.csv

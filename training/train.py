@@ -7,7 +7,7 @@ One policy is shared by every escort (parameter sharing: each (scene, escort) is
     logs/                       progress*.csv and TensorBoard events (SB3's logger)
     evaluations.csv             the periodic evaluation on fixed seeds (the learning curve)
     expert_baseline.json        the expert on the same evaluation episodes
-    checkpoints/step_*/         model.zip, vecnormalize.pkl, replay_buffer.pkl (SAC), state.json
+    checkpoints/step_*/         model.zip, vecnormalize.npz, replay_buffer.pkl (SAC), state.json
     best/, final/               the best evaluated and the last policy, same files
 
 A checkpoint is written into a temporary folder and renamed (an atomic ``os.replace``), so a
@@ -43,6 +43,7 @@ from .runs import (
     append_evaluation,
     checkpoints,
     intact_checkpoint,
+    load_normalization,
     read_evaluations,
     save_policy,
     truncate_evaluations,
@@ -235,8 +236,9 @@ def _train_locked(cfg: TrainConfig, resume: bool, started: list) -> dict:
         print(f"resuming {out} from step {state['num_timesteps']:,} ({ckpt.name})", flush=True)
         wall_offset = float(state["wall_s"])
         parts = len(list((out / "logs").glob("progress*.csv")))
-        if (ckpt / "vecnormalize.pkl").is_file():
-            venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        norm = load_normalization(ckpt, venv)
+        if norm is not None:
+            venv = norm
         model = algo_class(cfg.algo).load(ckpt / "model.zip", env=venv, device="cpu")
         if (ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(ckpt / "replay_buffer.pkl")

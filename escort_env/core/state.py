@@ -75,6 +75,11 @@ class SimParams:
             raise ValueError(f"SimParams.control_dt must be a positive number of seconds, got {self.control_dt!r}")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
             raise ValueError(f"SimParams.substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.substeps > 10_000:
+            raise ValueError(
+                f"SimParams.substeps must be at most 10000 per control period (a 1 ms substep needs 10 at "
+                f"10 ms), got {self.substeps!r}"
+            )
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"SimParams.integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         limits = np.asarray(self.actuator_limits, dtype=float)
