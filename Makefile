@@ -10,7 +10,7 @@ PIP    := $(BIN)/python -m pip --disable-pip-version-check -q
 # What `make install` puts in .venv: everything the README uses but the benchmark's peers.
 EXTRAS := render,train,test
 
-.PHONY: install demo test lint format bench clean
+.PHONY: install demo test lint format bench fuzz clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ lint: install
 format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
+
+# 10⁶ steps of random and extreme configurations and actions (tests/adversarial.py; ~35 min on 2 cores)
+fuzz: install
+	$(BIN)/python -m tests.adversarial --steps 1000000
 
 bench: $(VENV)/.installed-bench
 	$(BIN)/escort-env bench --json benchmarks/results/bench.json

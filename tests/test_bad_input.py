@@ -160,3 +160,26 @@ def test_scientific_notation_in_a_scenario_file_is_a_number(tmp_path):
     path.write_text("name: fast\nduration: 1e3\nconfig:\n  sim:\n    control_dt: 5e-3\n")
     scenario = Scenario.from_file(path)
     assert scenario.duration == 1000.0 and scenario.config.sim.control_dt == 0.005
+
+
+def test_adversarial_configurations_stay_finite_and_in_their_spaces():
+    from tests.adversarial import fuzz
+
+    out = fuzz(3_000, seed=7, episode_cap=200)  # `make fuzz` runs 10⁶ steps
+    assert out["steps"] >= 3_000 and out["episodes"] >= 10
+
+
+def test_navigation_gain_for_noise_levels_orders_of_magnitude_apart():
+    import scipy.linalg
+
+    from escort_env.core.estimation import _riccati_by_recursion, steady_state_gain
+
+    dt = 0.01
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    G = np.array([[0.5 * dt * dt], [dt]])
+    Q, R = 0.25 * (G @ G.T), np.diag([0.15**2, 0.1**2])
+    reference = scipy.linalg.solve_discrete_are(F.T, np.eye(2), Q, R)
+    np.testing.assert_allclose(_riccati_by_recursion(F, Q, R), reference, rtol=1e-10)
+    K = steady_state_gain(dt, 100.0, 0.0, 0.5)  # scipy's solver fails on this pair (found by the fuzz)
+    assert np.all(np.isfinite(K))
+    assert K[1, 1] == pytest.approx(1.0) and abs(K[0, 0]) < 1e-6  # trust the exact channel, not the 100 m one

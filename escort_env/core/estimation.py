@@ -56,8 +56,26 @@ def steady_state_gain(dt: float, position_std: float, velocity_std: float, accel
     Q = accel_std**2 * (G @ G.T)
     # a noise-free channel is trusted almost fully; the floor keeps R positive definite
     R = np.diag([max(position_std, 1e-9) ** 2, max(velocity_std, 1e-9) ** 2])
-    P = scipy.linalg.solve_discrete_are(F.T, np.eye(2), Q, R)  # the prior covariance
+    try:
+        P = scipy.linalg.solve_discrete_are(F.T, np.eye(2), Q, R)  # the prior covariance
+    except (np.linalg.LinAlgError, ValueError):
+        # channels whose σ differ by many orders of magnitude (found by tests/adversarial.py: 100 m
+        # against a noise-free velocity) leave the symplectic solver without a solution it can
+        # separate; the Riccati recursion itself converges for any such pair
+        P = _riccati_by_recursion(F, Q, R)
     return P @ np.linalg.inv(P + R)
+
+
+def _riccati_by_recursion(F: Array, Q: Array, R: Array, iterations: int = 100_000) -> Array:
+    """The prior covariance P = F (P − P (P + R)⁻¹ P) Fᵀ + Q iterated to its fixed point."""
+    P = Q + np.eye(2)
+    for _ in range(iterations):
+        posterior = P - P @ np.linalg.solve(P + R, P)
+        new = F @ posterior @ F.T + Q
+        if np.allclose(new, P, rtol=1e-12, atol=1e-300):
+            return new
+        P = new
+    return P
 
 
 class NavigationFilter:

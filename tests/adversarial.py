@@ -1,0 +1,117 @@
+"""Adversarial fuzz of the PettingZoo environment: random and extreme configurations within the
+validated ranges, random and extreme actions; every observation, reward and ``state()`` must be
+finite and inside its space, whatever the configuration does to the physics (a blow-up ends the
+episode as ``diverged``).
+
+    python -m tests.adversarial --steps 1000000      # ``make fuzz`` (about 15 min on 2 cores)
+
+``tests/test_bad_input.py`` runs a short version in the suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+import escort_env
+
+SCENARIOS = ("spiral", "static_obstacles", "dynamic_obstacles", "random", "seamount")
+
+#: each override's extreme values, all inside what the configuration accepts
+CHOICES: dict[str, tuple] = {
+    "sim.control_dt": (0.001, 0.01, 0.05, 0.2, 1.0),
+    "sim.integrator": ("exact", "rk4", "semi_implicit"),
+    "sim.substeps": (1, 2, 10, 100),
+    "sim.actuator_limits": ("[1,0.1,0.01]", "[200,20,5]", "[1e6,1e6,1e6]"),
+    "formation.scale": (0.3, 1.0, 10.0, 100.0),
+    "initial.position_noise": (0.0, 0.5, 10.0, 1000.0),
+    "initial.attitude": ("random", "aligned"),
+    "disturbances": ("none", "mild", "realistic", "harsh"),
+    "disturbances.noise.position_std": (0.0, 1.0, 100.0),
+    "disturbances.current.uniform": ("[0,0,0]", "[10,-10,10]", "[-3,2,0]"),
+    "disturbances.actuator_lag": (0.0, 0.5, 5.0),
+}
+
+
+def random_overrides(rng: np.random.Generator) -> list[str]:
+    """A preset first (the finer keys then change it), then a few keys at extreme values."""
+    keys = [k for k in CHOICES if k != "disturbances"]
+    chosen = ["disturbances"] + list(rng.choice(keys, size=int(rng.integers(1, 6)), replace=False))
+    return [f"{k}={CHOICES[k][int(rng.integers(len(CHOICES[k])))]}" for k in chosen]
+
+
+def _action(rng: np.random.Generator) -> np.ndarray:
+    kind = int(rng.integers(4))
+    if kind == 0:
+        return rng.uniform(-1, 1, 3)
+    if kind == 1:
+        return rng.choice([-1.0, 1.0], 3)
+    if kind == 2:
+        return rng.choice([-1.0, 1.0], 3) * 10.0 ** rng.uniform(0, 300, 3)  # far outside: clipped
+    return np.zeros(3)
+
+
+def fuzz(steps: int, seed: int = 0, episode_cap: int = 400, progress: bool = False) -> dict:
+    """Run ``steps`` steps over fresh random configurations (one episode each, at most
+    ``episode_cap`` steps); raise ``AssertionError`` naming the configuration at the first
+    non-finite or out-of-space value. Returns counts (steps, episodes, termination reasons)."""
+    rng = np.random.default_rng(seed)
+    done, episodes, reasons = 0, 0, {}
+    start = time.monotonic()
+    while done < steps:
+        scenario = SCENARIOS[int(rng.integers(len(SCENARIOS)))]
+        overrides = random_overrides(rng)
+        where = f"scenario={scenario} overrides={overrides}"
+        try:
+            env = escort_env.parallel_env(scenario=scenario, overrides=overrides, max_cycles=episode_cap)
+        except ValueError as err:  # a combination the configuration refuses, with its reason
+            assert str(err), f"an empty error under {where}"
+            reasons["refused"] = reasons.get("refused", 0) + 1
+            continue
+        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        episodes += 1
+        reason = "truncated"
+        for _ in range(episode_cap):
+            _check(env, obs, None, where)
+            obs, rewards, term, trunc, infos = env.step({a: _action(rng) for a in env.agents})
+            _check(env, obs, rewards, where)
+            done += 1
+            if not env.agents:
+                reason = next(iter(infos.values())).get("termination_reason") or "truncated"
+                break
+        reasons[reason] = reasons.get(reason, 0) + 1
+        if progress and episodes % 50 == 0:
+            print(f"{done:,} steps, {episodes} episodes, {time.monotonic() - start:.0f} s: {reasons}", flush=True)
+    return {"steps": done, "episodes": episodes, "reasons": reasons}
+
+
+def _check(env, obs: dict, rewards: dict | None, where: str) -> None:
+    state = env.state()
+    assert np.all(np.isfinite(state)), f"non-finite state() under {where}"
+    assert env.state_space.contains(state.astype(env.state_space.dtype)), f"state() outside its space under {where}"
+    for agent, o in obs.items():
+        assert np.all(np.isfinite(o)), f"non-finite observation of {agent} under {where}"
+        assert env.observation_space(agent).contains(o), f"observation of {agent} outside its space under {where}"
+    for agent, r in (rewards or {}).items():
+        assert np.isfinite(r), f"non-finite reward of {agent} under {where}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    start = time.monotonic()
+    out = fuzz(args.steps, args.seed, progress=True)
+    print(
+        f"no non-finite or out-of-space value in {out['steps']:,} steps, {out['episodes']} configurations, "
+        f"{time.monotonic() - start:.0f} s; episode ends: {out['reasons']}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
