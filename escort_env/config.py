@@ -150,6 +150,27 @@ class EscortConfig:
     formation: FormationSpec = field(default_factory=FormationSpec)
     initial: InitialSpec = field(default_factory=InitialSpec)
 
+    #: RK4's stability bound on |λ| h for a real, decaying mode λ (h: the substep) [-]
+    RK4_STABLE = 2.78
+
+    def __post_init__(self) -> None:
+        if self.sim.integrator == "rk4":
+            # the damping modes of M̄ η̇ = −D̄ η (eq. 3b); RK4 substeps longer than 2.78 of their
+            # fastest time constant grow without bound instead of decaying
+            rates = np.abs(
+                np.linalg.eigvals(np.linalg.solve(np.diag(self.vehicle.inertia_diag), self.vehicle.damping_matrix))
+            )
+            fastest = float(rates.max())
+            h = self.sim.physics_dt
+            if h * fastest > self.RK4_STABLE:
+                need = int(np.ceil(self.sim.control_dt * fastest / self.RK4_STABLE))
+                raise ValueError(
+                    f"sim.integrator=rk4 with {h:g} s substeps is unstable for this vehicle: its fastest damping "
+                    f"mode has a {1.0 / fastest:.3g} s time constant and RK4 needs substeps under "
+                    f"{self.RK4_STABLE / fastest:.3g} s; "
+                    f"set sim.substeps >= {need} (at sim.control_dt={self.sim.control_dt:g}) or sim.integrator=exact"
+                )
+
     def build_formation(self) -> Formation:
         return self.formation.build()
 

@@ -24,15 +24,16 @@ def _episode(env, steps: int, rng) -> dict:
     return infos
 
 
-def test_an_unstable_integrator_step_ends_the_episode_as_diverged_never_inf():
+def test_an_unstable_integrator_step_is_refused_with_what_would_be_stable():
     # the probe: 1 s control period, one RK4 substep: the state overflowed to inf at step 9
+    probe = ["sim.control_dt=1.0", "sim.integrator=rk4", "sim.substeps=1"]
+    with pytest.raises(ValueError, match=r"unstable.*set sim.substeps >= 10 .* or sim.integrator=exact"):
+        escort_env.parallel_env(scenario="static_obstacles", overrides=probe)
+    # what it suggests runs, finite throughout (random full-range actions, no formation cut-off)
     env = escort_env.parallel_env(
-        scenario="static_obstacles",
-        overrides=["sim.control_dt=1.0", "sim.integrator=rk4", "sim.substeps=1"],
-        max_edge_error=float("inf"),
+        scenario="static_obstacles", overrides=probe[:2] + ["sim.substeps=10"], max_edge_error=float("inf")
     )
-    infos = _episode(env, 50, np.random.default_rng(0))
-    assert {i["termination_reason"] for i in infos.values()} == {"diverged"}
+    _episode(env, 50, np.random.default_rng(0))
 
 
 def test_the_simulator_holds_a_diverging_scene_still_and_flags_it():
