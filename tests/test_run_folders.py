@@ -94,9 +94,11 @@ def test_a_run_folder_in_use_refuses_a_second_process_and_a_killed_holder_does_n
     cfg = _tiny(tmp_path)
     train(cfg)
     more = TrainConfig(**{**cfg.to_json(), "total_steps": cfg.total_steps + 128})
-    with RunLock(cfg.out):  # this process holds it: a second training run is refused
+    with RunLock(cfg.out):  # this process holds it: a second training run is refused, resumed or fresh
         with pytest.raises(ValueError, match=f"in use by process {os.getpid()}"):
             train(more, resume=True)
+        with pytest.raises(ValueError, match=f"in use by process {os.getpid()}"):
+            train(more)
     # another process takes the lock and is killed -9 while holding it
     holder = subprocess.Popen(
         [

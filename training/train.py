@@ -199,14 +199,16 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     no half-made folder behind."""
     out = Path(cfg.out)
     existed = out.exists()
-    if not resume and existed and any(p.name != ".lock" for p in out.iterdir()):
-        raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
     started = [False]
+    ours = False  # only a fresh start in a folder we hold and found empty may clean up after itself
     try:
-        with RunLock(out):
+        with RunLock(out):  # first: a folder another process trains in is refused as such
+            if not resume and existed and any(p.name != ".lock" for p in out.iterdir()):
+                raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
+            ours = not resume
             return _train_locked(cfg, resume, started)
     except Exception:
-        if not resume and not started[0]:
+        if ours and not started[0]:
             if existed:
                 for p in out.iterdir():
                     shutil.rmtree(p) if p.is_dir() else p.unlink()
