@@ -203,7 +203,9 @@ class Scenario:
             raise ValueError(f"unknown scenario key {unknown[0]!r}; valid keys: {', '.join(valid)}")
         if "name" not in data:
             raise ValueError("a scenario needs a 'name'")
-        kwargs: dict[str, Any] = {"name": str(data["name"])}
+        if not isinstance(data["name"], str) or not data["name"].strip():
+            raise ValueError(f"a scenario's name must be a non-empty string, got {data['name']!r}")
+        kwargs: dict[str, Any] = {"name": data["name"]}
         for key, kind in (
             ("config", EscortConfig),
             ("route", Route),

@@ -184,3 +184,21 @@ def test_navigation_gain_for_noise_levels_orders_of_magnitude_apart():
     K = steady_state_gain(dt, 100.0, 0.0, 0.5)  # scipy's solver fails on this pair (found by the fuzz)
     assert np.all(np.isfinite(K))
     assert K[1, 1] == pytest.approx(1.0) and abs(K[0, 0]) < 1e-6  # trust the exact channel, not the 100 m one
+
+
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("name: null\nduration: 10\n", "name must be a non-empty string"),
+        ("name: ''\n", "name must be a non-empty string"),
+        ("name: x\nroute:\n  kind: spiral\n  radius: .nan\n", "Route.radius must be finite"),
+        ("name: x\nconfig:\n  vehicle:\n    mass: ten\n", "VehicleParams.mass must be a number"),
+    ],
+)
+def test_scenario_file_values_are_checked(tmp_path, text, says):
+    from escort_env.scenarios import Scenario
+
+    path = tmp_path / "scene.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=says):
+        Scenario.from_file(path)

@@ -67,6 +67,11 @@ class Route:
             raise ValueError(f"Route.goal_tolerance must be a positive distance [m], got {self.goal_tolerance!r}")
         if self.kind not in ("goal", "spiral"):
             raise ValueError(f"Route.kind must be 'goal' or 'spiral', got {self.kind!r}")
+        for name in ("radius", "angular_rate", "climb_rate", "phase"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"Route.{name} must be finite, got {getattr(self, name)!r}")
+        if self.radius < 0 or not (np.isfinite(self.ramp_time) and self.ramp_time >= 0):
+            raise ValueError(f"Route.radius and ramp_time must be >= 0, got {self.radius!r} m and {self.ramp_time!r} s")
         for name in ("goal", "center"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (3,) or not np.all(np.isfinite(arr)):
