@@ -309,6 +309,11 @@ def with_overrides(cfg: EscortConfig, overrides: Mapping[str, Any] | Sequence[st
                 valid = ", ".join(node) if isinstance(node, dict) else "(none: not a section)"
                 raise ValueError(f"unknown config key {key!r}: no {part!r} in {where}; valid keys: {valid}")
             if depth == len(parts) - 1:
+                if isinstance(node[part], dict) and not isinstance(value, Mapping):
+                    raise ValueError(
+                        f"config key {key!r} is a section ({', '.join(node[part])}); set one of its keys, "
+                        f"e.g. {key}.{next(iter(node[part]))}=VALUE"
+                    )
                 node[part] = value
             else:
                 node = node[part]

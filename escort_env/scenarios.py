@@ -137,6 +137,13 @@ class Scenario:
         coerce_fields(self)
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
+        try:
+            start = np.asarray(self.start, dtype=float)
+        except (TypeError, ValueError):
+            start = None
+        if start is None or start.shape != (3,) or not np.all(np.abs(start) <= 1.0e5):
+            raise ValueError(f"Scenario.start must be 3 finite coordinates within ±1e5 m, got {self.start!r}")
+        object.__setattr__(self, "start", tuple(float(x) for x in start))
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "disturbances", make_disturbances(self.disturbances))
         object.__setattr__(self, "autopilot", _gains(self.autopilot))
@@ -173,7 +180,7 @@ class Scenario:
             elif head == "autopilot" and not rest:
                 scenario = scenario.replace(autopilot=value)
             elif head in ("duration", "start", "description") and not rest:
-                scenario = scenario.replace(**{head: tuple(value) if head == "start" else value})
+                scenario = scenario.replace(**{head: value})
             elif head in sections and rest:
                 current = getattr(scenario, head)
                 if current is None:
@@ -227,7 +234,7 @@ class Scenario:
             kwargs["autopilot"] = a if isinstance(a, str) else from_dict(Gains, a, "autopilot")
         for key in ("description", "duration", "start"):
             if key in data:
-                kwargs[key] = tuple(data[key]) if key == "start" else data[key]
+                kwargs[key] = data[key]
         return cls(**kwargs)
 
     @classmethod

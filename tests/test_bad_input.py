@@ -79,6 +79,9 @@ def test_the_simulator_holds_a_diverging_scene_still_and_flags_it():
         ("random_field.count=100000", "RandomField.count"),
         ("random_field.radius_range=[5,2]", "RandomField.radius_range"),
         ("vehicle.mass=ten", "VehicleParams.mass must be a number"),
+        ("start=5", "Scenario.start"),
+        ("sim=5", "config key 'sim' is a section"),
+        ("sim.substeps=10000000", "SimParams.substeps"),
     ],
 )
 def test_bad_and_absurd_values_are_refused_naming_the_field(override, names):
@@ -202,3 +205,31 @@ def test_scenario_file_values_are_checked(tmp_path, text, says):
     path.write_text(text)
     with pytest.raises(ValueError, match=says):
         Scenario.from_file(path)
+
+
+def test_an_obstacle_too_large_to_mean_is_refused():
+    from escort_env.core.obstacles import Obstacle
+
+    with pytest.raises(ValueError, match="Obstacle.radius must be at most"):
+        Obstacle(center=(0.0, 0.0, 0.0), radius=1e30)  # put observations outside their space at reset
+
+
+@pytest.mark.parametrize(
+    "changes, says",
+    [
+        ({"gamma": 2.0}, "gamma"),
+        ({"net_arch": (0,)}, "net_arch"),
+        ({"episode_seconds": float("inf")}, "episode_seconds"),
+        ({"torch_threads": -1}, "torch_threads"),
+        ({"learning_rate": float("nan")}, "learning_rate"),
+        ({"residual_scale": 1.5}, "residual_scale"),
+        ({"mixture": ("spiral:nonsense",)}, "SCENARIO:PRESET"),
+        ({"sde_sample_freq": -2}, "sde_sample_freq"),
+    ],
+)
+def test_training_configuration_ranges(changes, says):
+    pytest.importorskip("stable_baselines3")
+    from training.config import TrainConfig
+
+    with pytest.raises(ValueError, match=says):
+        TrainConfig(**changes)

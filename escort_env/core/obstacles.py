@@ -24,7 +24,7 @@ import numpy as np
 
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_distance as obstacle_distance_compiled
-from .validation import coerce_fields, require_positive
+from .validation import coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
 
@@ -78,6 +78,9 @@ class Obstacle:
         for name in ("center", "velocity", "amplitude", "phase"):
             object.__setattr__(self, name, _vec3(name, getattr(self, name)))
         require_positive(self, ("radius", "height"))
+        require_at_most(self, "radius", 1.0e4, "m", "an obstacle the size of a sea")
+        require_at_most(self, "height", 1.0e4, "m", "an obstacle taller than the ocean is deep")
+        require_at_most(self, "center", 1.0e5, "m", "an obstacle 100 km from the scene")
         if not np.isfinite(self.angular_frequency):
             raise ValueError(f"Obstacle.angular_frequency must be finite, got {self.angular_frequency!r}")
 
