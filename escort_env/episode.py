@@ -31,7 +31,16 @@ PolicyFactory = Callable[[EscortSpec, int], FormationPolicy]
 def step_policy(world: World, policy: FormationPolicy) -> None:
     """One control period of ``world`` under ``policy`` (and the HOV's autopilot unless the
     policy drives the HOV too)."""
-    world.advance(policy.act(world.expert_input(policy.control_target)), policy.control_target)
+    tau = policy.act(world.expert_input(policy.control_target))
+    if not np.all(np.isfinite(tau)):
+        b, i = (int(x) for x in np.argwhere(~np.isfinite(tau))[0][:2])
+        state = "finite" if np.all(np.isfinite(world.sim.state.body_velocity[b])) else "not finite"
+        raise ValueError(
+            f"{type(policy).__name__} computed a non-finite τ̄ for vehicle {i} of scene {b} "
+            f"(the scene's state is {state}{', held still: diverged' if world.sim.diverged[b] else ''}); "
+            "the controller's own state has left its range, not the simulator's input"
+        )
+    world.advance(tau, policy.control_target)
 
 
 def run_policy(world: World, policy: FormationPolicy, steps: int, history: History | None = None) -> History:

@@ -233,3 +233,20 @@ def test_training_configuration_ranges(changes, says):
 
     with pytest.raises(ValueError, match=says):
         TrainConfig(**changes)
+
+
+def test_a_controller_that_blows_up_is_named_not_the_simulator_input():
+    from baselines import make_expert
+    from escort_env.episode import step_policy
+    from escort_env.spec import EscortSpec
+    from escort_env.world import World
+
+    spec = EscortSpec.make("spiral")
+    world = World(spec.scenario, 2)
+    world.reset(seed=0)
+    policy = make_expert(spec, 2)
+    policy.reset()
+    act = policy.act
+    policy.act = lambda obs: act(obs) * np.where(np.arange(2)[:, None, None] == 1, np.nan, 1.0)
+    with pytest.raises(ValueError, match=r"RGSAPFExpert computed a non-finite τ̄ for vehicle 0 of scene 1"):
+        step_policy(world, policy)
