@@ -41,7 +41,7 @@ from .core.estimation import NavigationParams
 from .core.guidance import ReconfigParams, Route
 from .core.obstacles import Obstacle
 from .core.planner import PlannerParams
-from .core.validation import coerce_fields
+from .core.validation import coerce_fields, require_at_most
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
 
@@ -137,6 +137,7 @@ class Scenario:
         coerce_fields(self)
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
+        require_at_most(self, "duration", 1.0e7, "s", "an episode of four months")
         try:
             start = np.asarray(self.start, dtype=float)
         except (TypeError, ValueError):

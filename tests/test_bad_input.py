@@ -82,6 +82,12 @@ def test_the_simulator_holds_a_diverging_scene_still_and_flags_it():
         ("start=5", "Scenario.start"),
         ("sim=5", "config key 'sim' is a section"),
         ("sim.substeps=10000000", "SimParams.substeps"),
+        ("vehicle.mass=1e300", "VehicleParams.mass must be at most"),
+        ("vehicle.hand_length=1e300", "VehicleParams.hand_length must be at most"),
+        ("disturbances.actuator_lag=1e300", "DisturbanceConfig.actuator_lag must be at most"),
+        ("disturbances.acoustic.delay=1e300", "AcousticLink.delay must be at most"),
+        ("autopilot.k_t=1e300", "Gains.k_t must be at most"),
+        ("duration=1e300", "Scenario.duration must be at most"),
     ],
 )
 def test_bad_and_absurd_values_are_refused_naming_the_field(override, names):

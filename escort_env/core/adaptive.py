@@ -43,7 +43,7 @@ from .compiled import adaptive_tick as adaptive_tick_compiled
 from .compiled import enabled as use_compiled
 from .compiled import tracking_input as tracking_input_compiled
 from .dynamics import hand_force_to_body, regressor
-from .validation import coerce_fields, require_nonnegative, require_positive
+from .validation import coerce_fields, require_at_most, require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -282,6 +282,8 @@ class Gains:
             require_positive(self, ("lag_response",))
         if self.cross_delay is not None:
             require_positive(self, ("cross_delay",))
+        for name in ("k_a", "k_v", "k_t", "gamma", "guard_stiffness", "guard_damping"):
+            require_at_most(self, name, 1.0e6, "", "a gain that saturates on any error")
 
     def delay_weight(self, delay: float) -> float:
         """The factor 1 / (1 + τ/τ_ref) on κ for a link of nominal delay τ [s] (1 without scheduling)."""

@@ -215,6 +215,7 @@ class AcousticLink:
         coerce_fields(self)
         if isinstance(self.delay, bool) or not (np.isfinite(self.delay) and self.delay >= 0):
             raise ValueError(f"disturbances.acoustic.delay must be a time in seconds >= 0, got {self.delay!r}")
+        require_at_most(self, "delay", 60.0, "s", "messages a minute late")
         if isinstance(self.dropout, bool) or not (0.0 <= self.dropout < 1.0):
             raise ValueError(f"disturbances.acoustic.dropout must be a probability in [0, 1), got {self.dropout!r}")
 
@@ -310,6 +311,7 @@ class DisturbanceConfig:
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_nonnegative(self, ("actuator_lag",))
+        require_at_most(self, "actuator_lag", 60.0, "s", "thrusters that answer after a minute")
         if not isinstance(self.acoustic, AcousticLink):
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
 

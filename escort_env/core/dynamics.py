@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .validation import coerce_fields, require_positive
+from .validation import coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
 
@@ -67,6 +67,10 @@ class VehicleParams:
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
+        for name in ("mass", "inertia_pitch", "inertia_yaw"):
+            require_at_most(self, name, 1.0e9, "kg or kg·m²", "a vehicle heavier than a supertanker")
+        require_at_most(self, "hand_length", 100.0, "m", "a hand point 100 m ahead of the vehicle")
+        require_at_most(self, "damping", 1.0e9, "", "damping no water gives")
         damping = np.asarray(self.damping, dtype=float)
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):
             raise ValueError(f"VehicleParams.damping must be a finite 3x3 matrix, got shape {damping.shape}")
