@@ -44,7 +44,7 @@ def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
     assert np.all(np.abs(obs[:, size:]) <= 1.0)  # the expert's τ̄ as a fraction of the limits
     sent, experts = [], [obs[:, size:].reshape(1, 8, 3).astype(float)]
     step, expert_tau = venv.task.step, venv._expert_tau
-    venv.task.step = lambda tau: (sent.append(tau.copy()), step(tau))[1]
+    venv.task.step = lambda tau, **kw: (sent.append(tau.copy()), step(tau, **kw))[1]
     venv._expert_tau = lambda: (experts.append(expert_tau()), experts[-1])[1]
     action = np.zeros((8, 3))
     action[0] = [1.0, -1.0, 0.5]

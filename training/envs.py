@@ -82,4 +82,4 @@ def residual_options(config: Any) -> dict[str, Any]:
     defaults = ResidualConfig()
     if get("mode", "residual") != "residual":
         return {}
-    return {k: get(k, getattr(defaults, k)) for k in RESIDUAL_FIELDS if hasattr(defaults, k)}
+    return {k: get(k, getattr(defaults, k)) for k in RESIDUAL_FIELDS}

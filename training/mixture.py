@@ -108,28 +108,24 @@ class MixtureVecEnv(VecEnv):
         k = int(np.searchsorted(self._bounds, row, side="right")) - 1
         return self.parts[k], row - int(self._bounds[k])
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        out = []
+    def _per_row(self, indices, call) -> list[Any]:
+        """``call(part, [local row])`` for each row of ``indices``, the parts' answers joined."""
+        out: list[Any] = []
         for row in self._indices(indices):
             part, local = self._part_of(row)
-            out += part.get_attr(attr_name, [local])
+            out += call(part, [local]) or []
         return out
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return self._per_row(indices, lambda part, rows: part.get_attr(attr_name, rows))
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        for row in self._indices(indices):
-            part, local = self._part_of(row)
-            part.set_attr(attr_name, value, [local])
+        self._per_row(indices, lambda part, rows: part.set_attr(attr_name, value, rows))
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        out = []
-        for row in self._indices(indices):
-            part, local = self._part_of(row)
-            out += part.env_method(method_name, *method_args, indices=[local], **method_kwargs)
-        return out
+        return self._per_row(
+            indices, lambda part, rows: part.env_method(method_name, *method_args, indices=rows, **method_kwargs)
+        )
 
     def env_is_wrapped(self, wrapper_class: type, indices=None) -> list[bool]:
-        out = []
-        for row in self._indices(indices):
-            part, local = self._part_of(row)
-            out += part.env_is_wrapped(wrapper_class, [local])
-        return out
+        return self._per_row(indices, lambda part, rows: part.env_is_wrapped(wrapper_class, rows))

@@ -214,7 +214,7 @@ class ResidualVecEnv(BatchVecEnv):
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
             command = self._command(expert_tau, residual)
-            result = self.task.step(command, on_autopilot=True) if self.config.hov_residual else self.task.step(command)
+            result = self.task.step(command, on_autopilot=self.config.hov_residual)
             live = ~ended
             reward = result.reward
             if self.config.hov_residual:

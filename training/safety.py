@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from escort_env.core.dynamics import hand_jacobian
+from escort_env.core.validation import require_nonnegative, require_positive
 
 Array = np.ndarray
 
@@ -49,12 +50,8 @@ class SafetyLayer:
     speed_cap: float = 2.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.margin) and self.margin > 0):
-            raise ValueError(f"SafetyLayer.margin must be a finite number of metres > 0, got {self.margin!r}")
-        if not (np.isfinite(self.speed_cap) and self.speed_cap > 0):
-            raise ValueError(f"SafetyLayer.speed_cap must be a finite speed > 0 m/s, got {self.speed_cap!r}")
-        if not (np.isfinite(self.t_brake) and self.t_brake >= 0):
-            raise ValueError(f"SafetyLayer.t_brake must be a finite number of seconds >= 0, got {self.t_brake!r}")
+        require_positive(self, ("margin", "speed_cap"))
+        require_nonnegative(self, ("t_brake",))
 
     def factors(self, sim, tau_residual: Array, vehicles: Array) -> Array:
         """The scale (B, A) in [0, 1] of each agent's residual τ̄ ``tau_residual`` (B, A, 3) [N, N·m]

@@ -199,25 +199,26 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     no half-made folder behind."""
     out = Path(cfg.out)
     existed = out.exists()
-    started = [False]
-    ours = False  # only a fresh start in a folder we hold and found empty may clean up after itself
-    try:
-        with RunLock(out):  # first: a folder another process trains in is refused as such
-            if not resume and existed and any(p.name != ".lock" for p in out.iterdir()):
-                raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
-            ours = not resume
-            return _train_locked(cfg, resume, started)
-    except Exception:
-        if ours and not started[0]:
-            if existed:
-                for p in out.iterdir():
-                    shutil.rmtree(p) if p.is_dir() else p.unlink()
-            else:
-                shutil.rmtree(out, ignore_errors=True)
-        raise
+    with RunLock(out):  # first: a folder another process trains in is refused as such
+        if not resume and existed and any(p.name != ".lock" for p in out.iterdir()):
+            raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
+        try:
+            model, callback = _set_up(cfg, resume)
+        except Exception:
+            if not resume:  # a fresh start in a folder we hold and found empty: leave it as it was
+                if existed:
+                    for p in out.iterdir():
+                        shutil.rmtree(p) if p.is_dir() else p.unlink()
+                else:
+                    shutil.rmtree(out, ignore_errors=True)
+            raise
+        # from here a failure leaves a run that --resume can continue
+        return _learn(cfg, model, callback)
 
 
-def _train_locked(cfg: TrainConfig, resume: bool, started: list) -> dict:
+def _set_up(cfg: TrainConfig, resume: bool):
+    """The run's model (new, or from its newest intact checkpoint) with its logger, and the
+    callback; for a fresh start also ``config.json`` and the expert's reference evaluation."""
     from stable_baselines3.common.logger import Logger, make_output_format
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -265,9 +266,13 @@ def _train_locked(cfg: TrainConfig, resume: bool, started: list) -> dict:
         )
     )
     print(exploration_report(cfg), flush=True)
-    callback = _callbacks(cfg, out, wall_offset)
+    return model, _callbacks(cfg, out, wall_offset)
+
+
+def _learn(cfg: TrainConfig, model, callback) -> dict:
+    """Learn up to ``total_steps``, evaluate and checkpoint at the end; the final ``state.json``."""
+    out = Path(cfg.out)
     remaining = cfg.total_steps - model.num_timesteps
-    started[0] = True  # from here a failure leaves a run that --resume can continue
     if remaining > 0:
         model.learn(
             total_timesteps=remaining, callback=callback, reset_num_timesteps=False, progress_bar=cfg.progress_bar

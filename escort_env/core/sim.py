@@ -362,19 +362,19 @@ class Sim:
         with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is caught below, per scene
             motion = self.integrator.advance(s, tau, applied0)
         out = self._outside_envelope(motion.center, motion.body_velocity, motion.pitch, motion.yaw)
-        if np.any(out):
+        diverging = bool(np.any(out))
+        if diverging:
             motion = self._hold_still(motion, s, out)
         with np.errstate(over="ignore", invalid="ignore"):
             obstacle_contact, vehicle_contact, clearance = self.contacts.during_step(
                 s.time, motion.center, motion.travel, motion.intermediate
             )
-        if np.any(out):
-            obstacle_contact[out], vehicle_contact[out], clearance[out] = False, False, s.obstacle_clearance[out]
-        any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
         applied = self.integrator.applied_at(tau, applied0, T)
-        if np.any(out):
+        if diverging:
+            obstacle_contact[out], vehicle_contact[out], clearance[out] = False, False, s.obstacle_clearance[out]
             applied = applied.copy()
             applied[out] = 0.0
+        any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
         self.state = SimState(
             time=s.time + T,
             steps=s.steps + 1,

@@ -293,6 +293,29 @@ def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
     return shape, N, flat
 
 
+def _tracking_inputs(pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra):
+    """What both eq. 46a kernels read, laid out: (leading shape, N, ``flat``, θ (N,), and the
+    kernel arguments from cos θ to the extra term). The trigonometry is numpy's, so that the
+    kernels and their references start from the same cos and sin."""
+    shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
+    theta, phi = flat(pitch), flat(yaw)
+    inputs = (
+        np.cos(theta),
+        np.sin(theta),
+        np.cos(phi),
+        np.sin(phi),
+        flat(body_velocity, (3,)),
+        flat(hand_velocity, (3,)),
+        flat(hand_length),
+        flat(v_ref, (3,)),
+        flat(v_ref_dot, (3,)),
+        flat(phi_hat, (12,)),
+        float(k_a),
+        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
+    )
+    return shape, N, flat, theta, inputs
+
+
 _tracking_input = _rows(_tracking_rows, light=True)
 
 
@@ -308,31 +331,13 @@ def tracking_input(
     k_a: float,
     extra: Array | None,
 ) -> tuple[Array, Array, Array]:
-    """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3)); the trigonometry is
-    numpy's, so that both paths start from the same cos and sin."""
-    shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
-    theta, phi = flat(pitch), flat(yaw)
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3))."""
+    shape, N, _, _, inputs = _tracking_inputs(
+        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+    )
     tau_bar, v_err = np.empty((N, 3)), np.empty((N, 3))
     Y = np.empty((N, 3, 12))
-    _tracking_input(
-        N,
-        ct,
-        st,
-        cp,
-        sp,
-        flat(body_velocity, (3,)),
-        flat(hand_velocity, (3,)),
-        flat(hand_length),
-        flat(v_ref, (3,)),
-        flat(v_ref_dot, (3,)),
-        flat(phi_hat, (12,)),
-        float(k_a),
-        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
-        tau_bar,
-        Y,
-        v_err,
-    )
+    _tracking_input(N, *inputs, tau_bar, Y, v_err)
     return tau_bar.reshape(shape + (3,)), Y.reshape(shape + (3, 12)), v_err.reshape(shape + (3,))
 
 
@@ -422,26 +427,15 @@ def adaptive_tick(
 ) -> tuple[Array, Array]:
     """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
     ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d)."""
-    shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
-    theta, phi = flat(pitch), flat(yaw)
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    shape, N, flat, theta, inputs = _tracking_inputs(
+        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+    )
     tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))
     Y = np.empty((N, 3, 12))
     _adaptive_tick(
         N,
         theta,
-        ct,
-        st,
-        cp,
-        sp,
-        flat(body_velocity, (3,)),
-        flat(hand_velocity, (3,)),
-        flat(hand_length),
-        flat(v_ref, (3,)),
-        flat(v_ref_dot, (3,)),
-        flat(phi_hat, (12,)),
-        float(k_a),
-        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        *inputs,
         as_rows(guard, (3,)),
         bool(freeze),
         _zeros((3,)) if limits is None else as_rows(limits, (3,)),
