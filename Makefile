@@ -9,6 +9,9 @@ PIP    := $(BIN)/python -m pip --disable-pip-version-check -q
 
 # What `make install` puts in .venv: everything the README uses but the benchmark's peers.
 EXTRAS := render,train,test
+# What `make test` adds: the optional fronts (RLlib, TorchRL, BenchMARL) and the video recorder,
+# so that their tests run (ESCORT_ENV_REQUIRE_EXTRAS=1 makes a missing one a failure, not a skip).
+TEST_EXTRAS := $(EXTRAS),video,harness
 
 .PHONY: install demo test lint format bench fuzz clean
 
@@ -19,8 +22,9 @@ $(VENV)/.torch: | $(BIN)/python
 	$(PIP) install "$(TORCH)"
 	touch $@
 
+# torch is named again so that no extra's requirement (torchvision, via BenchMARL) moves it
 $(VENV)/.installed-%: pyproject.toml $(VENV)/.torch
-	$(PIP) install -e ".[$*]"
+	$(PIP) install -e ".[$*]" "$(TORCH)"
 	touch $@
 
 install: $(VENV)/.installed-$(EXTRAS)
@@ -31,8 +35,9 @@ demo: install
 
 # Style first (ruff, settings in pyproject.toml), then the suite on every core (pytest-xdist),
 # one BLAS thread per worker.
-test: lint
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
+test: lint $(VENV)/.installed-$(TEST_EXTRAS)
+	ESCORT_ENV_REQUIRE_EXTRAS=1 OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MPLBACKEND=Agg \
+		$(BIN)/python -m pytest -q -n auto
 
 lint: install
 	$(BIN)/ruff format --check .

@@ -453,7 +453,11 @@ def main(
     *,
     make_expert: Callable,
     make_residual_env: Callable | None = None,
+    rllib_throughput: Callable | None | bool = None,
 ) -> dict:
+    """Run, print and (``json_path``) save the report. ``rllib_throughput``: RLlib's sampling
+    rate (``training.rllib``, passed by the CLI), False where its extra is missing, None: no
+    engines' table (``bench_engines``)."""
     report = run_bench(
         make_expert,
         batch_sizes,
@@ -464,6 +468,11 @@ def main(
         make_residual_env=make_residual_env,
     )
     print(format_report(report))
+    if rllib_throughput is not None:
+        from .bench_engines import bench_engines, format_engines
+
+        report["engines"] = bench_engines(rllib_throughput=rllib_throughput or None)
+        print(format_engines(report["engines"]))
     if json_path:
         path = Path(json_path)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -7,6 +7,7 @@
     escort-env compare [--scenario apf_vs_sapf]   RG-APF against RG-SAPF, beside the paper's §5.6 table
     escort-env bench [--scenes 1 64 1024] [--json OUT]   simulator throughput
     escort-env train [--algo ppo|sac] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
+    escort-env train --engine rllib [--num-env-runners N] [--address auto] [--out DIR] [--resume] ...   RLlib PPO
     escort-env evaluate [--residual DIR] [--scratch DIR] [--episodes N] ...   learned policies against the expert
 
 Policies are loaded by name when asked: the CLI is the one module of ``escort_env`` that loads
@@ -23,6 +24,8 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+from .extras import MissingExtraError
 
 
 def _print_metrics(title: str, seeds: Sequence[int], metrics: list[dict]) -> None:
@@ -239,6 +242,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         make_residual = residual_env
     except ImportError:  # stable-baselines3 missing: the residual environment is not measured
         make_residual = None
+    engines = None
+    if not args.no_engines:
+        try:
+            engines = importlib.import_module("training.rllib").rllib_throughput
+        except ImportError:  # the rllib extra missing: its line says so
+            engines = False
     bench_main(
         args.scenes,
         args.min_time,
@@ -247,6 +256,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         memory=not args.no_memory,
         make_expert=expert,
         make_residual_env=make_residual,
+        rllib_throughput=engines,
     )
     return 0
 
@@ -255,6 +265,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from training.train import run_from_args  # training stands on the package, never the reverse
 
     return run_from_args(args)
+
+
+def _cmd_train_engine(words: list[str]) -> int:
+    """``train`` with ``--engine``: picked before parsing (RLlib's trainer parses its own options)."""
+    try:
+        from training.train import main as train_main
+        from training.train import split_engine
+    except ImportError as err:  # the train extra is missing
+        raise ValueError(f"{err}; install the training extra: pip install 'escort-env[train]'") from err
+    engine, rest = split_engine(words)
+    if engine == "rllib":
+        from training.rllib import main as rllib_main  # Ray is imported here only (MissingExtraError if absent)
+
+        return rllib_main(rest)
+    return train_main(rest)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -359,6 +384,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench.add_argument("--min-time", type=float, default=1.0, help="seconds timed per measurement")
     bench.add_argument("--no-peers", action="store_true", help="skip MPE2 and VMAS")
     bench.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
+    bench.add_argument(
+        "--no-engines", action="store_true", help="skip the engines' table (SB3 VecEnv, TorchRL, RLlib: local Ray)"
+    )
     bench.add_argument("--json", default=None, help="write the report as JSON here")
     bench.set_defaults(func=_cmd_bench)
     robust = sub.add_parser(
@@ -391,12 +419,17 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
     command = next((w for w in words if not w.startswith("-")), "")  # "" for a bare --help
-    parser = build_parser(command)
-    args = parser.parse_args(words)
+    if command == "train" and any(w == "--engine" or w.startswith("--engine=") for w in words):
+        # the RLlib trainer has options of its own (env runners, a Ray address): its parser owns them
+        func = functools.partial(_cmd_train_engine, words[words.index("train") + 1 :])
+    else:
+        args = build_parser(command).parse_args(words)
+        func = functools.partial(args.func, args)
     try:
-        return int(args.func(args))
-    except (ValueError, TypeError, OSError) as err:
-        # a user's mistake (a bad value, a wrong type, a path that cannot be read or written):
+        return int(func())
+    except (ValueError, TypeError, OSError, MissingExtraError) as err:
+        # a user's mistake (a bad value, a wrong type, a path that cannot be read or written, a
+        # front whose extra is not installed):
         # one line and exit code 2, as argparse does; anything else is a bug and keeps its traceback
         print(f"escort-env: error: {_one_line(err)}", file=sys.stderr)
         return 2

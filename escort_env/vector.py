@@ -51,6 +51,7 @@ class BatchVecEnv(VecEnv):
         self._scene_seed: int | None = None
         self._actions: Array | None = None
         self._started = False
+        self._forced = np.zeros(self.task.num_scenes, dtype=bool)
         VecEnv.__init__(self, self.num_scenes * self.agents_per_scene, observation_space, self.task.action_space)
 
     @property
@@ -81,6 +82,22 @@ class BatchVecEnv(VecEnv):
             bad = np.argwhere(~np.isfinite(a))[0].tolist()
             raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
         self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
+
+    def restart_after_next_step(self, scenes: Array) -> None:
+        """Start the ``scenes`` (B,) bool afresh at the end of the next step, whatever happens in
+        it: that step is wasted for them (no reward, no ``done``, no terminal infos) and the
+        observation it returns is their new episode's first. For a front whose contract hands
+        out the first observation one step after an episode's end without the scene moving in
+        between (RLlib's "next_step" autoreset over scenes that step together): the scene moves
+        in the wasted step, and is then reset, so every episode starts from a reset state."""
+        scenes = np.asarray(scenes, dtype=bool)
+        if scenes.shape != (self.num_scenes,):
+            raise ValueError(f"scenes must be a ({self.num_scenes},) bool mask, got shape {scenes.shape}")
+        self._forced = scenes.copy()
+
+    def _take_forced(self) -> Array:
+        forced, self._forced = self._forced, np.zeros(self.num_scenes, dtype=bool)
+        return forced
 
     def _take_actions(self) -> Array:
         if not self._started:
@@ -163,13 +180,16 @@ class EscortVecEnv(BatchVecEnv):
 
     def step_wait(self):
         result = self.task.step(self._take_actions())
-        done_scenes = result.terminated | result.truncated
+        forced = self._take_forced()
+        done_scenes = (result.terminated | result.truncated) & ~forced
         rewards = result.reward.reshape(-1).astype(np.float32)
         infos: list[dict] = [{} for _ in range(self.num_envs)]
         obs = result.observation
         if np.any(done_scenes):
-            scenes = np.flatnonzero(done_scenes)
-            self._terminal_infos(infos, result, scenes, obs)
+            self._terminal_infos(infos, result, np.flatnonzero(done_scenes), obs)
+        restart = done_scenes | forced
+        if np.any(restart):
             obs = obs.copy()
-            obs[scenes] = self.task.reset(mask=done_scenes)[scenes]
+            obs[restart] = self.task.reset(mask=restart)[restart]
+            rewards.reshape(self.num_scenes, -1)[forced] = 0.0
         return obs.reshape(self.num_envs, -1), rewards, np.repeat(done_scenes, self.agents_per_scene), infos

@@ -70,6 +70,21 @@ def _cap_training() -> None:
     train.train, evaluate.evaluate = small_train, small_evaluate
 
 
+def _cap_rllib() -> None:
+    try:
+        import training.rllib as rllib
+    except ImportError:  # the rllib extra missing: the README's RLlib commands fail by name
+        return
+    fit = rllib.train_rllib
+
+    def small_train(cfg, resume=False, verbose=True):
+        small = {"max_cycles": 20, "train_batch_size": 80, "minibatch_size": 40, "num_epochs": 1, "net_arch": (16,)}
+        small |= {"iterations": min(cfg.iterations, 2), "envs_per_runner": min(cfg.envs_per_runner, 2), "num_cpus": 2}
+        return fit(dataclasses.replace(cfg, **small), resume, verbose)
+
+    rllib.train_rllib = small_train
+
+
 def _cap_robustness() -> None:
     import escort_env.robustness as robustness
 
@@ -86,3 +101,4 @@ _cap_robustness()
 if os.environ.get("README_BUDGET_TRAINING"):  # torch and SB3 cost seconds to import: only where used
     _cap_sb3()
     _cap_training()
+    _cap_rllib()

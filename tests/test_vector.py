@@ -96,3 +96,22 @@ def test_ppo_collects_rollouts_and_updates_its_policy_on_the_vec_env_with_16_sce
     after = list(model.policy.parameters())
     assert all(torch.isfinite(p).all() for p in after)
     assert any(not torch.equal(a, b) for a, b in zip(before, after))
+
+
+def test_restart_after_next_step_wastes_one_step_then_starts_a_fresh_episode():
+    venv = escort_env.vector_env(num_scenes=3, scenario="spiral", max_cycles=6)
+    venv.seed(2)
+    venv.reset()
+    A = venv.agents_per_scene
+    venv.step(np.zeros((venv.num_envs, 3)))
+    venv.restart_after_next_step(np.array([False, True, False]))
+    obs, rewards, dones, infos = venv.step(np.zeros((venv.num_envs, 3)))
+    assert venv.task.steps.tolist() == [2, 0, 2]  # scene 1 was reset at the end of the step
+    assert not dones.any() and not any(infos)  # a wasted step: no done, no terminal infos
+    assert (rewards[A : 2 * A] == 0).all() and (rewards[:A] != 0).all()
+    np.testing.assert_array_equal(obs[A : 2 * A], venv.task.observe()[1])
+    for k in range(6):  # the fresh episode runs its full length
+        _, _, dones, _ = venv.step(np.zeros((venv.num_envs, 3)))
+        assert dones[A : 2 * A].all() == (k == 5)
+    with pytest.raises(ValueError, match=r"\(3,\) bool mask"):
+        venv.restart_after_next_step(np.ones(4, dtype=bool))

@@ -208,7 +208,8 @@ class ResidualVecEnv(BatchVecEnv):
         residual = self._take_actions() * self.config.residual_scale
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
-        ended = np.zeros(B, dtype=bool)
+        forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
+        ended = forced.copy()
         infos: list[dict] = [{} for _ in range(self.num_envs)]
         result = None
         for k in range(self.config.decision_period):
@@ -234,4 +235,4 @@ class ResidualVecEnv(BatchVecEnv):
             self.expert.reset(ended)
         self._pending = self._expert_tau()
         observation = self._observation(self._single(obs, self._pending), restart=ended)
-        return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended, A), infos
+        return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended & ~forced, A), infos

@@ -50,12 +50,16 @@ from .runs import (
     write_json_atomic,
 )
 
+ENGINES = ("sb3", "rllib")
+
 __all__ = [
+    "ENGINES",
     "TrainConfig",
     "actor_parameters",
     "config_from_args",
     "exploration_report",
     "main",
+    "split_engine",
     "train",
     "zero_mean_residual",
 ]
@@ -288,11 +292,11 @@ def _learn(cfg: TrainConfig, model, callback) -> dict:
 
 
 # ---------------------------------------------------------------------------- CLI
-def _field_help() -> dict[str, str]:
-    """Each field's line of the ``TrainConfig`` docstring (one place documents them)."""
+def _field_help(cls: type = TrainConfig) -> dict[str, str]:
+    """Each field's line of a config dataclass's docstring (one place documents them)."""
     out: dict[str, str] = {}
     current = None
-    for line in (TrainConfig.__doc__ or "").split("Attributes:")[-1].splitlines():
+    for line in (cls.__doc__ or "").split("Attributes:")[-1].splitlines():
         head, sep, text = line.strip().partition(": ")
         names = [n.strip() for n in head.split(",")]
         if sep and all(n.isidentifier() for n in names):
@@ -309,6 +313,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``escort-env train`` options: one per ``TrainConfig`` field, same names."""
     defaults = TrainConfig()
     docs = _field_help()
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="sb3",
+        help="sb3: stable-baselines3, the options below (default); rllib: multi-agent PPO on Ray RLlib, with "
+        "its own options (escort-env train --engine rllib --help)",
+    )
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     parser.add_argument("--config", default=None, help="a JSON TrainConfig (fields below override it)")
     for f in dataclasses.fields(TrainConfig):
@@ -370,6 +381,23 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         if changed:
             raise ValueError(f"--resume continues a run as it was configured; cannot change {sorted(changed)}")
     return TrainConfig.from_json({**base, **given})
+
+
+def split_engine(words: Sequence[str]) -> tuple[str, list[str]]:
+    """The ``--engine`` of ``train``'s arguments (default ``sb3``) and the arguments without it;
+    ``rllib`` has its own options (``training.rllib.main``), so the CLI picks it before parsing."""
+    rest, engine, k = [], "sb3", 0
+    while k < len(words):
+        word = words[k]
+        if word == "--engine" and k + 1 < len(words):
+            engine, k = words[k + 1], k + 2
+        elif word.startswith("--engine="):
+            engine, k = word.partition("=")[2], k + 1
+        else:
+            rest, k = [*rest, word], k + 1
+    if engine not in ENGINES:
+        raise ValueError(f"--engine must be one of {ENGINES}, got {engine!r}")
+    return engine, rest
 
 
 def main(argv: Sequence[str] | None = None) -> int:
