@@ -109,6 +109,8 @@ def test_critic_burn_in_freezes_the_actor_and_only_the_actor(tmp_path):
 def test_exploration_is_reported_as_fractions_of_the_limits():
     text = exploration_report(TrainConfig(residual_scale=0.2, log_std_init=np.log(0.5)))
     assert "0.200 of the actuator limits" in text and "0.100 of the limits" in text
+    gain = exploration_report(TrainConfig(residual_form="gain", residual_scale=0.6, log_std_init=np.log(0.5)))
+    assert "scaled by 1 ± 0.600" in gain and "0.300 of the expert's gain" in gain
 
 
 def test_hov_tracking_term_is_the_hov_agent_s_alone():

@@ -28,7 +28,10 @@ class TrainConfig:
         num_scenes: B scenes stepped together (B × 8 rows).
         episode_seconds: simulated seconds per training episode.
         decision_period: control ticks per residual decision (residual mode).
-        residual_scale: the residual's largest size, a fraction of the actuator limits.
+        residual_scale: the residual's largest size, a fraction of the actuator limits (in the
+            gain form: the largest change of the expert's gain).
+        residual_form: ``additive`` (expert + residual) or ``gain`` (the expert's τ̄ scaled per
+            channel by 1 + residual_scale · action; ``training.residual``).
         hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
         mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
@@ -77,6 +80,7 @@ class TrainConfig:
     episode_seconds: float = 30.0
     decision_period: int = 5
     residual_scale: float = 0.2
+    residual_form: str = "additive"
     hov_residual: bool = False
     mixture: tuple[str, ...] = ()
     safety_margin: float = 0.0
@@ -172,6 +176,10 @@ class TrainConfig:
             raise bad("gae_lambda", "in [0, 1]")
         if not (0 <= self.residual_scale <= 1):
             raise bad("residual_scale", "in [0, 1] (a fraction of the actuator limits)")
+        if self.residual_form not in ("additive", "gain"):
+            raise bad("residual_form", "'additive' or 'gain'")
+        if self.residual_form == "gain" and self.hov_residual:
+            raise bad("residual_form", "'additive' with hov_residual (the gain form scales the escorts' law)")
         if not np.isfinite(self.log_std_init):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):

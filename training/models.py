@@ -84,8 +84,12 @@ def exploration_report(cfg: TrainConfig) -> str:
         return (
             f"from scratch: actions are fractions of the actuator limits (initial std {np.exp(cfg.log_std_init):.2f})"
         )
+    gain = getattr(cfg, "residual_form", "additive") == "gain"
+    unit = "of the expert's gain" if gain else "of the limits"
     if cfg.algo == "ppo":
-        std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} of the limits"
+        std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} {unit}"
     else:
         std = "exploration: SAC's learned entropy (squashed to the bound)"
+    if gain:
+        return f"gain residual: the expert's τ̄ scaled by 1 ± {cfg.residual_scale:.3f} per channel; {std}"
     return f"residual bound {cfg.residual_scale:.3f} of the actuator limits; {std}"

@@ -45,7 +45,10 @@ from .safety import SafetyLayer
 
 Array = np.ndarray
 
-__all__ = ["ResidualConfig", "ResidualVecEnv"]
+__all__ = ["RESIDUAL_FORMS", "ResidualConfig", "ResidualVecEnv"]
+
+#: how the policy's action combines with the expert's τ̄ (``ResidualConfig.residual_form``)
+RESIDUAL_FORMS = ("additive", "gain")
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,12 @@ class ResidualConfig:
         scenario: a named scenario.
         overrides: ``key=value`` strings, as ``escort-env run --set`` (e.g. ``disturbances=realistic``).
         decision_period: control ticks per policy decision (the residual is held across them).
-        residual_scale: the residual's largest size, a fraction of the actuator limits (0..1].
+        residual_scale: the residual's largest size, a fraction of the actuator limits (0..1];
+            with ``residual_form="gain"`` the largest change of the expert's gain instead.
+        residual_form: ``additive`` (the residual is added to the expert's τ̄) or ``gain`` (the
+            action a scales the expert's τ̄ per channel by 1 + ``residual_scale`` · a: a learned
+            gain schedule, which a residual can hold by a constant where the expert's gains are
+            wrong for the plant, e.g. too high for an acoustic delay; escorts only).
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
         hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
         history: observations per row, the newest last: a window of the last ``history``
@@ -78,6 +86,7 @@ class ResidualConfig:
     overrides: tuple[str, ...] = ()
     decision_period: int = 5
     residual_scale: float = 0.2
+    residual_form: str = "additive"
     include_expert_action: bool = True
     hov_residual: bool = False
     history: int = 1
@@ -108,6 +117,12 @@ class ResidualConfig:
                 f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
                 f"got {self.residual_scale!r}"
             )
+        if self.residual_form not in RESIDUAL_FORMS:
+            raise ValueError(
+                f"ResidualConfig.residual_form must be one of {RESIDUAL_FORMS}, got {self.residual_form!r}"
+            )
+        if self.residual_form == "gain" and self.hov_residual:
+            raise ValueError("ResidualConfig.residual_form='gain' scales the escorts' law; use 'additive' with the HOV")
         object.__setattr__(self, "overrides", tuple(self.overrides))
 
 
@@ -186,7 +201,10 @@ class ResidualVecEnv(BatchVecEnv):
     def _command(self, expert_tau: Array, residual: Array) -> Array:
         """The normalised command of one tick: expert + residual for the escorts (clipped to the
         limits); for the HOV its residual alone (``World.advance`` adds its autopilot). The
-        safety layer, if on, scales the residual first (in the state of this tick)."""
+        safety layer, if on, scales the residual first (in the state of this tick). In the gain
+        form the residual is the change of the expert's τ̄, ``expert_tau · residual``."""
+        if self.config.residual_form == "gain":
+            residual = expert_tau * residual
         if self.safety is not None:
             limits = self.task.limits
             residual = self.safety.apply(self.task.world.sim, residual * limits, self.task.vehicles) / limits
