@@ -60,6 +60,18 @@ def test_hov_residual_with_zero_residual_is_the_plain_residual_env_and_acts_on_t
     assert np.abs(moved[:, -1] - plain[:, -1]).max() > 1e-3
 
 
+def test_gain_form_with_zero_action_is_the_expert_and_scales_the_hov_autopilot_too():
+    plain = _roll(_venv(), lambda o: np.zeros((len(o), 3)))
+    gain = _venv(hov_residual=True, residual_form="gain")
+    np.testing.assert_array_equal(_roll(gain, lambda o: np.zeros((len(o), 3))), plain)
+    expert_tau = np.array([[[0.5, -0.2, 0.1]] * gain.agents_per_scene])
+    action = np.full((1, gain.agents_per_scene, 3), 0.25)  # already scaled: gain 1.25
+    command = gain._command(expert_tau, action)
+    np.testing.assert_allclose(command[:, :-1], 1.25 * expert_tau[:, :-1])  # escorts: the scaled law
+    # the HOV: the change alone (the world adds its autopilot)
+    np.testing.assert_allclose(command[:, -1], 0.25 * expert_tau[:, -1])
+
+
 def test_observation_window_shifts_and_restarts_with_the_episode():
     venv = _venv(history=3, max_cycles=20)
     single = _venv().observation_space.shape[0]

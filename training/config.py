@@ -12,11 +12,27 @@ from escort_env.core.validation import coerce_fields
 from .envs import MODES
 from .runs import ALGOS
 
-__all__ = ["TrainConfig"]
+__all__ = ["JsonConfig", "TrainConfig"]
+
+
+class JsonConfig:
+    """A run's config as the JSON object its ``config.json`` holds (a dataclass mixin)."""
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict):
+        """The config of a JSON object; a key that is no field is an error that names the fields."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} keys {unknown}; expected some of {sorted(names)}")
+        return cls(**data)
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(JsonConfig):
     """What a training run is.
 
     Attributes:
@@ -178,8 +194,6 @@ class TrainConfig:
             raise bad("residual_scale", "in [0, 1] (a fraction of the actuator limits)")
         if self.residual_form not in ("additive", "gain"):
             raise bad("residual_form", "'additive' or 'gain'")
-        if self.residual_form == "gain" and self.hov_residual:
-            raise bad("residual_form", "'additive' with hov_residual (the gain form scales the escorts' law)")
         if not np.isfinite(self.log_std_init):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):
@@ -198,14 +212,3 @@ class TrainConfig:
         arch = tuple(self.net_arch)
         if not all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 4096 for w in arch):
             raise bad("net_arch", "hidden layer widths, integers in [1, 4096] (none: a linear policy)")
-
-    def to_json(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_json(cls, data: dict) -> TrainConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown TrainConfig keys {unknown}; expected some of {sorted(names)}")
-        return cls(**data)

@@ -65,7 +65,8 @@ class ResidualConfig:
         residual_form: ``additive`` (the residual is added to the expert's τ̄) or ``gain`` (the
             action a scales the expert's τ̄ per channel by 1 + ``residual_scale`` · a: a learned
             gain schedule, which a residual can hold by a constant where the expert's gains are
-            wrong for the plant, e.g. too high for an acoustic delay; escorts only).
+            wrong for the plant, e.g. too high for an acoustic delay; with ``hov_residual`` the
+            HOV's action scales its autopilot's τ̄ of the last tick the same way).
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
         hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
         history: observations per row, the newest last: a window of the last ``history``
@@ -121,8 +122,6 @@ class ResidualConfig:
             raise ValueError(
                 f"ResidualConfig.residual_form must be one of {RESIDUAL_FORMS}, got {self.residual_form!r}"
             )
-        if self.residual_form == "gain" and self.hov_residual:
-            raise ValueError("ResidualConfig.residual_form='gain' scales the escorts' law; use 'additive' with the HOV")
         object.__setattr__(self, "overrides", tuple(self.overrides))
 
 

@@ -32,6 +32,7 @@ from escort_env.core.validation import coerce_fields
 from escort_env.extras import require
 from escort_env.spec import EscortSpec
 
+from .config import JsonConfig
 from .rllib_env import MODES, BatchedEnvRunner, EscortRLlibEnv
 from .rllib_runs import (
     PROGRESS_FIELDS,
@@ -64,7 +65,7 @@ RESUMABLE = (
 
 
 @dataclass(frozen=True)
-class RLlibConfig:
+class RLlibConfig(JsonConfig):
     """What an RLlib training run is.
 
     Attributes:
@@ -195,17 +196,6 @@ class RLlibConfig:
         }
         EscortRLlibEnv(config)  # validates every value where the driver can say so
         return config
-
-    def to_json(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_json(cls, data: dict) -> RLlibConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown RLlibConfig keys {unknown}; expected some of {sorted(names)}")
-        return cls(**data)
 
 
 def shared_policy(agent_id: str, episode: Any = None, **kwargs: Any) -> str:
