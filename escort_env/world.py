@@ -62,6 +62,9 @@ class World:
         )
         #: the autopilot's last τ̄ (B, 3) (zero before its first tick of an episode)
         self.autopilot_tau = np.zeros((B, 3))
+        #: (B,) factor on the autopilot's waypoint gain k_t, set by a residual agent on the HOV
+        #: (``training.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
+        self.waypoint_gain: Array | None = None
         self.disturbances = d = scenario.disturbances
         self.channel = AcousticChannel(d.acoustic, dt) if d.acoustic.active else None
         self.navigation = None
@@ -119,6 +122,8 @@ class World:
         self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
         self.autopilot.reset(None if mask is None else rows)
         self.autopilot_tau[rows] = 0.0
+        if self.waypoint_gain is not None:
+            self.waypoint_gain[rows] = 1.0
         # NaN: not measured yet in that scene (the HOV's IMU needs one period)
         if self._hov_velocity is None or mask is None:
             self._hov_velocity = np.full((B, 3), np.nan)
@@ -156,7 +161,10 @@ class World:
         desired velocity v_d (eq. 46c), (B, 3) each."""
         g, hov = self.guide, self.hov
         p, p_dot = self.measured[0][:, hov], self.measured[1][:, hov]
-        v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, self.autopilot.gains.k_t)
+        k_t = self.autopilot.gains.k_t
+        if self.waypoint_gain is not None:
+            k_t = k_t * self.waypoint_gain[:, None]
+        v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, k_t)
         return g.waypoint - p, v_d
 
     def measured_input(self) -> ExpertInput:
@@ -228,6 +236,7 @@ class World:
                 g.waypoint,
                 g.waypoint_velocity,
                 g.waypoint_accel,
+                self.waypoint_gain,
             )
             if control_target:
                 tau[:, hov] += self.autopilot_tau  # Sim.step saturates the sum

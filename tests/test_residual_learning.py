@@ -60,7 +60,7 @@ def test_hov_residual_with_zero_residual_is_the_plain_residual_env_and_acts_on_t
     assert np.abs(moved[:, -1] - plain[:, -1]).max() > 1e-3
 
 
-def test_gain_form_with_zero_action_is_the_expert_and_scales_the_hov_autopilot_too():
+def test_gain_form_with_zero_action_is_the_expert_and_the_hov_acts_through_its_waypoint_gain():
     plain = _roll(_venv(), lambda o: np.zeros((len(o), 3)))
     gain = _venv(hov_residual=True, residual_form="gain")
     np.testing.assert_array_equal(_roll(gain, lambda o: np.zeros((len(o), 3))), plain)
@@ -68,8 +68,21 @@ def test_gain_form_with_zero_action_is_the_expert_and_scales_the_hov_autopilot_t
     action = np.full((1, gain.agents_per_scene, 3), 0.25)  # already scaled: gain 1.25
     command = gain._command(expert_tau, action)
     np.testing.assert_allclose(command[:, :-1], 1.25 * expert_tau[:, :-1])  # escorts: the scaled law
-    # the HOV: the change alone (the world adds its autopilot)
-    np.testing.assert_allclose(command[:, -1], 0.25 * expert_tau[:, -1])
+    np.testing.assert_array_equal(command[:, -1], 0.0)  # the HOV: no torque residual
+
+    A = gain.agents_per_scene
+
+    def raise_hov_gain(o):
+        a = np.zeros((len(o), 3))
+        a[A - 1 :: A, 0] = 1.0  # k_t × (1 + residual_scale)
+        return a
+
+    moved = _venv(hov_residual=True, residual_form="gain")
+    rolled = _roll(moved, raise_hov_gain)
+    np.testing.assert_allclose(moved.task.world.waypoint_gain, 1.0 + moved.config.residual_scale)
+    assert np.abs(rolled[:, -1] - plain[:, -1]).max() > 1e-3  # the HOV's path changed
+    moved.reset()
+    np.testing.assert_array_equal(moved.task.world.waypoint_gain, 1.0)  # a new episode: the scenario's k_t
 
 
 def test_observation_window_shifts_and_restarts_with_the_episode():

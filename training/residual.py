@@ -66,7 +66,8 @@ class ResidualConfig:
             action a scales the expert's τ̄ per channel by 1 + ``residual_scale`` · a: a learned
             gain schedule, which a residual can hold by a constant where the expert's gains are
             wrong for the plant, e.g. too high for an acoustic delay; with ``hov_residual`` the
-            HOV's action scales its autopilot's τ̄ of the last tick the same way).
+            HOV's first channel scales its autopilot's waypoint gain k_t by 1 + ``residual_scale``
+            · a₀ instead, its tracking lever, and its other two are unused).
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
         hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
         history: observations per row, the newest last: a window of the last ``history``
@@ -204,6 +205,8 @@ class ResidualVecEnv(BatchVecEnv):
         form the residual is the change of the expert's τ̄, ``expert_tau · residual``."""
         if self.config.residual_form == "gain":
             residual = expert_tau * residual
+            if self.config.hov_residual:
+                residual[:, self.num_escorts :] = 0.0  # the HOV acts through its waypoint gain
         if self.safety is not None:
             limits = self.task.limits
             residual = self.safety.apply(self.task.world.sim, residual * limits, self.task.vehicles) / limits
@@ -223,6 +226,9 @@ class ResidualVecEnv(BatchVecEnv):
 
     def step_wait(self):
         residual = self._take_actions() * self.config.residual_scale
+        if self.config.residual_form == "gain" and self.config.hov_residual:
+            # the HOV's autopilot k_t for this decision (World.reset puts a new episode's back to 1)
+            self.task.world.waypoint_gain = 1.0 + residual[:, -1, 0]
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos

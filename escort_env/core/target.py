@@ -25,7 +25,7 @@ def desired_velocity(
     waypoint_accel: Array,
     hov_position: Array,
     hov_velocity: Array,
-    k_t: float,
+    k_t: float | Array,
 ) -> tuple[Array, Array]:
     """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3)."""
     e_t = waypoint - hov_position
@@ -81,12 +81,13 @@ class TargetAutopilot:
         waypoint: Array,
         waypoint_velocity: Array,
         waypoint_accel: Array,
+        waypoint_gain: Array | None = None,
     ) -> Array:
-        """Body input τ̄ (B, 3) of the HOV; all arguments are the HOV's own (B, ...) quantities."""
+        """Body input τ̄ (B, 3) of the HOV; all arguments are the HOV's own (B, ...) quantities.
+        ``waypoint_gain`` (B,): a per-scene factor on k_t (None: the gains' k_t)."""
         g = self.gains
-        v_d, v_d_dot = desired_velocity(
-            waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, g.k_t
-        )
+        k_t = g.k_t if waypoint_gain is None else g.k_t * np.asarray(waypoint_gain, dtype=float)[:, None]
+        v_d, v_d_dot = desired_velocity(waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, k_t)
         tau_bar = self.estimator.tick(
             pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.control_dt, limits=self.limits
         )
