@@ -5,7 +5,8 @@ the modules of an optional front are left out where its extra is not installed, 
 from __future__ import annotations
 
 import importlib.util
-import os
+
+from tests.extras import REQUIRED
 
 # module file -> the library its extra installs
 _OPTIONAL = {
@@ -16,7 +17,5 @@ _OPTIONAL = {
 }
 
 collect_ignore = [
-    path
-    for path, library in _OPTIONAL.items()
-    if os.environ.get("ESCORT_ENV_REQUIRE_EXTRAS") != "1" and importlib.util.find_spec(library) is None
+    path for path, library in _OPTIONAL.items() if not REQUIRED and importlib.util.find_spec(library) is None
 ]

@@ -10,6 +10,7 @@ import numpy as np
 from escort_env.core.validation import coerce_fields
 
 from .envs import MODES
+from .residual import RESIDUAL_FORMS
 from .runs import ALGOS
 
 __all__ = ["JsonConfig", "TrainConfig"]
@@ -192,8 +193,8 @@ class TrainConfig(JsonConfig):
             raise bad("gae_lambda", "in [0, 1]")
         if not (0 <= self.residual_scale <= 1):
             raise bad("residual_scale", "in [0, 1] (a fraction of the actuator limits)")
-        if self.residual_form not in ("additive", "gain"):
-            raise bad("residual_form", "'additive' or 'gain'")
+        if self.residual_form not in RESIDUAL_FORMS:
+            raise bad("residual_form", f"one of {RESIDUAL_FORMS}")
         if not np.isfinite(self.log_std_init):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):

@@ -84,7 +84,7 @@ def exploration_report(cfg: TrainConfig) -> str:
         return (
             f"from scratch: actions are fractions of the actuator limits (initial std {np.exp(cfg.log_std_init):.2f})"
         )
-    gain = getattr(cfg, "residual_form", "additive") == "gain"
+    gain = cfg.residual_form == "gain"
     unit = "of the expert's gain" if gain else "of the limits"
     if cfg.algo == "ppo":
         std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} {unit}"
