@@ -186,3 +186,35 @@ def test_state_dependent_exploration_is_passed_to_the_algorithm():
         assert model.use_sde and model.sde_sample_freq == 20
         obs = np.random.default_rng(1).normal(size=(16,) + venv.observation_space.shape).astype(np.float32)
         assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)  # zero-initialised there too
+
+
+def test_message_ages_are_each_agents_view_of_the_link_in_seconds():
+    plain = _venv(max_cycles=40)
+    venv = _venv(max_cycles=40, message_ages=True, overrides=("disturbances=harsh",))
+    n = venv.task.world.sim.num_vehicles
+    assert venv.observation_space.shape[0] == plain.observation_space.shape[0] + n - 1
+    obs = venv.reset()
+    for _ in range(4):  # 20 ticks behind the harsh link (0.5 s delay, 30 % lost)
+        obs, *_ = venv.step(np.zeros((venv.num_envs, 3)))
+    world = venv.task.world
+    dt = world.control_dt
+    ages = obs.reshape(venv.num_scenes, venv.agents_per_scene, -1)[..., -(n - 1) :]
+    for a, i in enumerate(venv.task.vehicles):
+        others = [j for j in range(n) if j != i]
+        np.testing.assert_allclose(ages[:, a], (world.received.age[:, i, others] * dt).astype(np.float32))
+    assert (ages > 0).all()  # every message is late behind the link
+    # without an acoustic link every message is fresh: zeros
+    fresh = _venv(max_cycles=40, message_ages=True, overrides=())
+    assert fresh.task.world.received is None
+    np.testing.assert_array_equal(fresh.reset()[:, -(n - 1) :], 0.0)
+
+
+def test_message_ages_travel_from_the_training_config_to_its_environments():
+    from training.envs import make_venv, residual_options
+
+    cfg = TrainConfig(message_ages=True, residual_form="gain")
+    options = residual_options(cfg)
+    assert options["message_ages"] is True
+    venv = make_venv("residual", "spiral", ("disturbances=realistic",), 1, 1.0, **options)
+    assert venv.config.message_ages
+    assert residual_options({"mode": "residual"})["message_ages"] is False  # a run from before the field

@@ -303,3 +303,26 @@ def test_the_hovs_data_obey_the_link_and_its_broadcast_comes_from_its_navigation
     np.testing.assert_allclose(e_t, world.guide.waypoint - world.measured[0][:, hov])
     assert not np.allclose(world.measured[0][:, hov], world.sim.hand_position[:, hov])  # a noisy sensor
     assert np.all(np.isfinite(views.input.distance))
+
+
+@pytest.mark.parametrize("sp, sv", [(0.15, 0.1), (0.15, 0.0), (0.0, 0.1), (0.0, 0.0), (100.0, 0.0)])
+def test_navigation_filter_forgets_a_wrong_start_even_with_a_noise_free_channel(sp, sv):
+    """A filter must correct any start error. Without the noise floors a noise-free velocity
+    gave the position readings zero weight (a wrong position was kept forever) and a
+    noise-free position left a pole at -1 (a wrong velocity oscillated forever)."""
+    dt, sa = 0.01, 5.0
+    K = steady_state_gain(dt, sp, sv, sa)
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    poles = np.abs(np.linalg.eigvals((np.eye(2) - K) @ F))
+    assert poles.max() < 1.0 and K[0, 0] > 0.0
+    rng = np.random.default_rng(5)
+    t = np.arange(6000) * dt
+    truth_p = np.stack([np.sin(0.3 * t), 0.5 * t, np.cos(0.2 * t)], -1)[:, None, None]
+    truth_v = np.stack([0.3 * np.cos(0.3 * t), 0.5 + 0 * t, -0.2 * np.sin(0.2 * t)], -1)[:, None, None]
+    nav = NavigationFilter(dt, sp, sv, NavigationParams(accel_std=sa))
+    nav.reset(truth_p[0] + 1.0, truth_v[0] + 0.5)  # 1 m and 0.5 m/s off on every axis
+    for k in range(1, len(t)):
+        p, v = nav.update(truth_p[k] + sp * rng.standard_normal(3), truth_v[k] + sv * rng.standard_normal(3))
+    # forgotten: what is left is the readings' noise, filtered
+    assert np.abs(p - truth_p[-1]).max() < max(0.05, sp / 2)
+    assert np.abs(v - truth_v[-1]).max() < max(0.05, sv)

@@ -54,6 +54,8 @@ class TrainConfig(JsonConfig):
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
             periodic evaluation stays on ``scenario`` with ``overrides``.
         safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
+        message_ages: each observation ends with the ages of the agent's held messages from the
+            other vehicles [s] (residual mode; ``ResidualConfig.message_ages``).
         history: observations per row: the last ``history`` decisions' (residual mode; memory
             for lag and delay).
         zero_init: the actor's last layer starts at zero, so the policy's mean residual is
@@ -101,6 +103,7 @@ class TrainConfig(JsonConfig):
     hov_residual: bool = False
     mixture: tuple[str, ...] = ()
     safety_margin: float = 0.0
+    message_ages: bool = False
     history: int = 1
     zero_init: bool = True
     critic_burn_in: int = 0

@@ -70,6 +70,10 @@ class ResidualConfig:
             · a₀ instead, its tracking lever, and its other two are unused).
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
         hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
+        message_ages: append to each observation how old the agent's held message from every
+            other vehicle is [s] (n − 1 values, the vehicles in index order; zeros without an
+            acoustic link): how late the acoustic link is running, which sets how much gain the
+            loop can take (a delay the expert is not tuned for wants less).
         history: observations per row, the newest last: a window of the last ``history``
             decisions' observations (each as above), so that a memoryless policy can see lag and
             delay act; at an episode's start the window is filled with its first observation.
@@ -91,6 +95,7 @@ class ResidualConfig:
     residual_form: str = "additive"
     include_expert_action: bool = True
     hov_residual: bool = False
+    message_ages: bool = False
     history: int = 1
     safety_margin: float = 0.0
     gains: str = "default"
@@ -147,7 +152,12 @@ class ResidualVecEnv(BatchVecEnv):
         self.num_escorts = spec.formation.num_vehicles - 1
         # the escorts' law only: the HOV (an agent or not) keeps its autopilot
         self.expert = make_expert(spec, B, cfg.gains, control_target=False)
+        n = spec.formation.num_vehicles
         size = self.task.layout.size + (3 if cfg.include_expert_action else 0) + (1 if cfg.hov_residual else 0)
+        # the (agent, sender) pairs of each agent's n − 1 others, in vehicle order
+        others = np.array([[j for j in range(n) if j != int(i)] for i in self.task.vehicles], dtype=np.int64)
+        self._age_index = (self.task.vehicles[:, None], others)
+        size += (n - 1) if cfg.message_ages else 0
         self._window = np.zeros((B, A, cfg.history, size), dtype=np.float32)  # oldest first
         size *= cfg.history
         self._pending = np.zeros((B, A, 3))
@@ -176,7 +186,19 @@ class ResidualVecEnv(BatchVecEnv):
             parts.append(expert_tau.astype(np.float32))
         if self.config.hov_residual:
             parts.append(self._agent_type)
+        if self.config.message_ages:
+            parts.append(self._message_ages())
         return np.concatenate(parts, axis=-1) if len(parts) > 1 else per_agent
+
+    def _message_ages(self) -> Array:
+        """(B, A, n − 1) float32 [s]: the age of each agent's held message from every other
+        vehicle (zeros without an acoustic link)."""
+        received = self.task.world.received
+        B, A = self.num_scenes, self.agents_per_scene
+        if received is None:
+            return np.zeros((B, A, self._age_index[1].shape[1]), dtype=np.float32)
+        age = received.age[:, self._age_index[0], self._age_index[1]] * self.task.world.control_dt
+        return np.minimum(age, OBSERVATION_BOUND).astype(np.float32)
 
     def _observation(self, single: Array, restart: Array | None = None) -> Array:
         """Push one decision's observation into the window (``restart``: the scenes whose
