@@ -83,6 +83,13 @@ def test_gain_form_with_zero_action_is_the_expert_and_the_hov_acts_through_its_w
     assert np.abs(rolled[:, -1] - plain[:, -1]).max() > 1e-3  # the HOV's path changed
     moved.reset()
     np.testing.assert_array_equal(moved.task.world.waypoint_gain, 1.0)  # a new episode: the scenario's k_t
+    # the HOV's lever with a bound of its own: k_t × (1 + hov_gain_scale), the escorts' bound kept
+    own = _venv(hov_residual=True, residual_form="gain", hov_gain_scale=1.0)
+    _roll(own, raise_hov_gain, decisions=2)
+    np.testing.assert_allclose(own.task.world.waypoint_gain, 2.0)
+    assert own.config.residual_scale == moved.config.residual_scale
+    with pytest.raises(ValueError, match="hov_gain_scale"):
+        ResidualConfig(hov_gain_scale=1.5)
 
 
 def test_observation_window_shifts_and_restarts_with_the_episode():
@@ -218,3 +225,60 @@ def test_message_ages_travel_from_the_training_config_to_its_environments():
     venv = make_venv("residual", "spiral", ("disturbances=realistic",), 1, 1.0, **options)
     assert venv.config.message_ages
     assert residual_options({"mode": "residual"})["message_ages"] is False  # a run from before the field
+
+
+@pytest.mark.parametrize("hov_policy", ["own", "constant"])
+def test_hov_policy_gives_the_hov_and_the_escorts_weights_of_their_own(hov_policy):
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.residual import agent_type_column
+
+    cfg = TrainConfig(
+        hov_residual=True, hov_policy=hov_policy, residual_form="gain", net_arch=(), use_sde=False, batch_size=64
+    )
+    venv = _venv(hov_residual=True, residual_form="gain", history=2, message_ages=True)
+    column = agent_type_column(venv)
+    obs = venv.reset()
+    A = venv.agents_per_scene
+    np.testing.assert_array_equal(obs[:, column], np.tile([0.0] * (A - 1) + [1.0], venv.num_scenes))
+    norm = VecNormalize(venv, norm_obs=True, norm_reward=False)
+    assert agent_type_column(norm) == column
+    model = new_model(cfg, norm)
+    policy = model.policy
+    D = obs.shape[1]
+    hov = np.arange(venv.num_envs) % A == A - 1
+
+    def mean(o):
+        return policy.get_distribution(torch.as_tensor(norm.normalize_obs(o))).distribution.mean.clone()
+
+    with torch.no_grad():
+        policy.action_net.weight.normal_()
+        before = mean(obs)
+        policy.action_net.weight[:, D:] += 1.0  # the HOV's part only
+        after = mean(obs)
+        np.testing.assert_array_equal(after[~hov].numpy(), before[~hov].numpy())  # escorts untouched
+        assert (after[hov] != before[hov]).all()
+        other = venv.step(np.zeros((venv.num_envs, 3)))[0]  # another state
+        moved = mean(other)
+    if hov_policy == "constant":  # one action for the HOV whatever it observes
+        np.testing.assert_allclose(moved[hov].numpy(), after[hov].numpy(), rtol=1e-6)
+    else:
+        assert not np.allclose(moved[hov].numpy(), after[hov].numpy())
+    with pytest.raises(ValueError, match="needs the HOV as a residual agent"):
+        TrainConfig(hov_policy=hov_policy)
+    with pytest.raises(ValueError, match="hov_policy"):
+        TrainConfig(hov_residual=True, hov_policy="separate")
+
+
+def test_train_flags_with_a_none_default_parse_as_their_annotated_type():
+    import argparse
+
+    from training.train import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--hov-gain-scale", "1.0", "--torch-threads", "2", "--hov-residual"])
+    cfg = config_from_args(args)
+    assert cfg.hov_gain_scale == 1.0 and isinstance(cfg.hov_gain_scale, float)
+    assert cfg.torch_threads == 2 and isinstance(cfg.torch_threads, int)

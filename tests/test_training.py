@@ -263,10 +263,18 @@ def test_the_shipped_policies_load_offline():
     for name, folder in ev.SHIPPED.items():
         assert (folder / "model.zip").is_file(), f"shipped {name} policy missing: {folder}"
         config = ev._policy_config(folder)
-        from training.envs import make_venv
+        from training.envs import make_venv, residual_options
 
         venv = make_venv(
-            config["mode"], "spiral", (), 1, 0.1, config["decision_period"], config["residual_scale"], evaluation=True
+            config["mode"],
+            "spiral",
+            (),
+            1,
+            0.1,
+            config["decision_period"],
+            config["residual_scale"],
+            evaluation=True,
+            **residual_options(config),  # the environment it was trained on (gain form, message ages, ...)
         )
         model, norm = load_policy(folder, venv)
         assert norm is not None

@@ -13,7 +13,10 @@ from .envs import MODES
 from .residual import RESIDUAL_FORMS
 from .runs import ALGOS
 
-__all__ = ["JsonConfig", "TrainConfig"]
+__all__ = ["HOV_POLICIES", "JsonConfig", "TrainConfig"]
+
+#: how the HOV's rows are read with ``hov_residual`` (``TrainConfig.hov_policy``)
+HOV_POLICIES = ("shared", "own", "constant")
 
 
 class JsonConfig:
@@ -50,10 +53,18 @@ class TrainConfig(JsonConfig):
         residual_form: ``additive`` (expert + residual) or ``gain`` (the expert's τ̄ scaled per
             channel by 1 + residual_scale · action; ``training.residual``).
         hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
+        hov_gain_scale: in the gain form, the largest change of the HOV's waypoint gain k_t
+            (``ResidualConfig.hov_gain_scale``; None: ``residual_scale``).
         mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
             periodic evaluation stays on ``scenario`` with ``overrides``.
         safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
+        hov_policy: with ``hov_residual``, how the HOV's rows are read by the one shared model:
+            ``shared`` (the same weights as the escorts', the agent-type flag moving only the
+            output's offset), ``own`` (weights of its own over its whole observation,
+            ``models.AgentTypeSplit``), or ``constant`` (its action a learned constant, the same
+            in every state: a gain tuned by reinforcement learning). With ``own`` or
+            ``constant`` the HOV's gradient cannot move the escorts' behaviour.
         message_ages: each observation ends with the ages of the agent's held messages from the
             other vehicles [s] (residual mode; ``ResidualConfig.message_ages``).
         history: observations per row: the last ``history`` decisions' (residual mode; memory
@@ -101,9 +112,11 @@ class TrainConfig(JsonConfig):
     residual_scale: float = 0.2
     residual_form: str = "additive"
     hov_residual: bool = False
+    hov_gain_scale: float | None = None
     mixture: tuple[str, ...] = ()
     safety_margin: float = 0.0
     message_ages: bool = False
+    hov_policy: str = "shared"
     history: int = 1
     zero_init: bool = True
     critic_burn_in: int = 0
@@ -198,6 +211,13 @@ class TrainConfig(JsonConfig):
             raise bad("residual_scale", "in [0, 1] (a fraction of the actuator limits)")
         if self.residual_form not in RESIDUAL_FORMS:
             raise bad("residual_form", f"one of {RESIDUAL_FORMS}")
+        if self.hov_policy not in HOV_POLICIES:
+            raise bad("hov_policy", f"one of {HOV_POLICIES}")
+        if self.hov_policy != "shared" and not (self.mode == "residual" and self.hov_residual):
+            raise ValueError(
+                f"TrainConfig.hov_policy={self.hov_policy!r} needs the HOV as a residual agent (mode='residual', "
+                f"hov_residual=True), got mode={self.mode!r}, hov_residual={self.hov_residual!r}"
+            )
         if not np.isfinite(self.log_std_init):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):

@@ -45,7 +45,7 @@ from .safety import SafetyLayer
 
 Array = np.ndarray
 
-__all__ = ["RESIDUAL_FORMS", "ResidualConfig", "ResidualVecEnv"]
+__all__ = ["RESIDUAL_FORMS", "ResidualConfig", "ResidualVecEnv", "agent_type_column"]
 
 #: how the policy's action combines with the expert's τ̄ (``ResidualConfig.residual_form``)
 RESIDUAL_FORMS = ("additive", "gain")
@@ -68,6 +68,9 @@ class ResidualConfig:
             wrong for the plant, e.g. too high for an acoustic delay; with ``hov_residual`` the
             HOV's first channel scales its autopilot's waypoint gain k_t by 1 + ``residual_scale``
             · a₀ instead, its tracking lever, and its other two are unused).
+        hov_gain_scale: in the gain form with ``hov_residual``, the largest change of the HOV's
+            waypoint gain: k_t × (1 + ``hov_gain_scale`` · a₀) (None: ``residual_scale``), so
+            that the HOV's lever and the escorts' can have bounds of their own.
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
         hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
         message_ages: append to each observation how old the agent's held message from every
@@ -93,6 +96,7 @@ class ResidualConfig:
     decision_period: int = 5
     residual_scale: float = 0.2
     residual_form: str = "additive"
+    hov_gain_scale: float | None = None
     include_expert_action: bool = True
     hov_residual: bool = False
     message_ages: bool = False
@@ -128,6 +132,11 @@ class ResidualConfig:
             raise ValueError(
                 f"ResidualConfig.residual_form must be one of {RESIDUAL_FORMS}, got {self.residual_form!r}"
             )
+        if self.hov_gain_scale is not None and not (0.0 <= self.hov_gain_scale < 1.0 + 1e-12):
+            raise ValueError(
+                "ResidualConfig.hov_gain_scale must be None or lie in [0, 1] (k_t may at most double, "
+                f"and never turn negative), got {self.hov_gain_scale!r}"
+            )
         object.__setattr__(self, "overrides", tuple(self.overrides))
 
 
@@ -158,6 +167,12 @@ class ResidualVecEnv(BatchVecEnv):
         others = np.array([[j for j in range(n) if j != int(i)] for i in self.task.vehicles], dtype=np.int64)
         self._age_index = (self.task.vehicles[:, None], others)
         size += (n - 1) if cfg.message_ages else 0
+        #: the agent-type flag's column in an observation row (its newest window entry); None
+        #: without ``hov_residual``
+        self.agent_type_column = None
+        if cfg.hov_residual:
+            flag = self.task.layout.size + (3 if cfg.include_expert_action else 0)
+            self.agent_type_column = (cfg.history - 1) * size + flag
         self._window = np.zeros((B, A, cfg.history, size), dtype=np.float32)  # oldest first
         size *= cfg.history
         self._pending = np.zeros((B, A, 3))
@@ -247,10 +262,12 @@ class ResidualVecEnv(BatchVecEnv):
         return self._observation(self._single(obs, self._pending), restart=np.ones(self.num_scenes, dtype=bool))
 
     def step_wait(self):
-        residual = self._take_actions() * self.config.residual_scale
+        actions = self._take_actions()
+        residual = actions * self.config.residual_scale
         if self.config.residual_form == "gain" and self.config.hov_residual:
             # the HOV's autopilot k_t for this decision (World.reset puts a new episode's back to 1)
-            self.task.world.waypoint_gain = 1.0 + residual[:, -1, 0]
+            scale = self.config.residual_scale if self.config.hov_gain_scale is None else self.config.hov_gain_scale
+            self.task.world.waypoint_gain = 1.0 + scale * actions[:, -1, 0]
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
@@ -281,3 +298,16 @@ class ResidualVecEnv(BatchVecEnv):
         self._pending = self._expert_tau()
         observation = self._observation(self._single(obs, self._pending), restart=ended)
         return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended & ~forced, A), infos
+
+
+def agent_type_column(venv) -> int | None:
+    """The agent-type flag's column in the rows of a residual ``venv`` (a ``ResidualVecEnv``, a
+    ``MixtureVecEnv`` of them, or a wrapper of either), or None where the HOV is not an agent."""
+    while not isinstance(venv, ResidualVecEnv):
+        if hasattr(venv, "parts"):
+            venv = venv.parts[0]
+        elif hasattr(venv, "venv"):
+            venv = venv.venv
+        else:
+            return None
+    return venv.agent_type_column

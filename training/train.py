@@ -341,7 +341,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         elif isinstance(default, tuple):
             extra = {"type": int, "nargs": "+"}
         else:
-            extra = {"type": type(default) if default is not None else int}
+            # a None default (torch_threads, hov_gain_scale): the type its annotation names
+            extra = {"type": type(default) if default is not None else float if "float" in str(f.type) else int}
         text = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
         parser.add_argument(flag, dest=f.name, default=None, help=text, **extra)
 
