@@ -333,6 +333,15 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     policies = {name: policy_factory("rg-sapf", name)[0] for name in args.gains}
     seeds = range(args.seed, args.seed + args.seeds)
     result = robustness.sweep(scenario, policies, seeds, args.axes, progress=not args.quiet)
+    result["seconds"], result["overrides"] = float(args.seconds), list(args.set)
+    if args.residual:
+        # training is not part of the package (it needs the train extra): loaded by name
+        residual = importlib.import_module("training.robustness")
+        axes = {axis: data["values"] for axis, data in result["axes"].items()}
+        curves = residual.residual_curves(
+            args.residual, args.scenario, seeds, args.seconds, axes, args.set, progress=not args.quiet
+        )
+        residual.add_residual(result, curves)
     out = Path(args.out)
     robustness.write_json(result, out / "robustness.json")
     robustness.plot(result, out / "robustness.png")
@@ -400,6 +409,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     robust.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per episode")
     robust.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="further scenario overrides")
     robust.add_argument("--out", default="out/robustness", help="folder for robustness.json and .png")
+    robust.add_argument(
+        "--residual", default=None, help="a residual policy folder: its curves beside the expert's (train extra)"
+    )
     robust.add_argument("--quiet", action="store_true", help="no progress bars")
     robust.set_defaults(func=_cmd_robustness)
     # train's options carry their defaults in their help already (from TrainConfig's docstring)

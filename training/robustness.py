@@ -1,0 +1,126 @@
+"""A residual policy's robustness curves, beside the expert's (``escort_env.robustness``).
+
+``residual_curves`` runs a saved residual policy on the points of a robustness sweep: for every
+axis value, one fixed-length episode per seed in the residual environment the policy was
+trained on, with only that disturbance set; each point is summarised as the expert's are
+(``escort_env.robustness.summarize_episodes``). ``add_residual`` puts the curve into a sweep's
+result under a policy name, so that ``escort_env.robustness.plot`` draws it with the others.
+``escort-env robustness --residual DIR`` runs both; this module's command adds a residual to a
+sweep already written, on exactly its seeds and values:
+
+    python -m training.robustness --residual training/policies/residual_ppo \\
+        --into benchmarks/results/robustness_spiral.json --figure docs/figures/robustness_spiral.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Sequence
+
+from escort_env.robustness import AXES, plot, summarize_episodes, write_json
+
+from .envs import make_venv, residual_options
+from .evaluate import _policy_act, _policy_config, run_episodes
+from .runs import check_policy_folder, load_policy
+
+__all__ = ["residual_curves", "add_residual", "main"]
+
+
+def residual_curves(
+    folder: str | Path,
+    scenario: str,
+    seeds: Sequence[int],
+    seconds: float,
+    axes: dict[str, Sequence[float]],
+    overrides: Sequence[str] = (),
+    progress: bool = True,
+) -> dict[str, list[dict]]:
+    """{axis: [point, ...]} of the residual policy in ``folder`` on the named ``scenario``, one
+    point per value of ``axes`` ({axis: values}), each over ``seeds`` (consecutive) of
+    ``seconds``; ``overrides`` are set for every point, before the axis's own."""
+    from tqdm.auto import tqdm
+
+    folder = check_policy_folder(folder)
+    cfg = _policy_config(folder)
+    if cfg["mode"] != "residual":
+        raise ValueError(f"{folder} holds a {cfg['mode']!r} policy; residual_curves needs a residual one")
+    seeds = [int(s) for s in seeds]
+    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+        raise ValueError(f"the seeds must be consecutive (one batch seeded by the first), got {seeds}")
+    unknown = [a for a in axes if a not in AXES]
+    if unknown:
+        raise ValueError(f"unknown robustness axis {unknown[0]!r}; expected some of {', '.join(AXES)}")
+    jobs = [(axis, float(x)) for axis, values in axes.items() for x in values]
+    curves: dict[str, list[dict]] = {axis: [] for axis in axes}
+    for axis, x in tqdm(jobs, desc="residual robustness", disable=not progress):
+        venv = make_venv(
+            "residual",
+            scenario,
+            [*overrides, *AXES[axis][1](x)],
+            len(seeds),
+            seconds,
+            cfg["decision_period"],
+            cfg["residual_scale"],
+            evaluation=True,
+            **residual_options(cfg),
+        )
+        model, norm = load_policy(folder, venv)
+        venv = norm if norm is not None else venv
+        venv.seed(seeds[0])
+        out = run_episodes(venv, _policy_act(model, None))  # the frozen VecNormalize normalises
+        curves[axis].append({"value": x, **summarize_episodes(out["metrics"])})
+    return curves
+
+
+def add_residual(result: dict, curves: dict[str, list[dict]], name: str = "residual") -> dict:
+    """``result`` (a sweep's, ``escort_env.robustness.sweep``) with ``curves`` as policy ``name``
+    on each of its axes; the values must be the sweep's."""
+    for axis, points in curves.items():
+        data = result["axes"][axis]
+        if [p["value"] for p in points] != [float(v) for v in data["values"]]:
+            raise ValueError(f"axis {axis!r}: the residual's values differ from the sweep's {data['values']}")
+        data["policies"][name] = points
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m training.robustness", description="add a residual policy's curves to a robustness sweep"
+    )
+    parser.add_argument("--residual", required=True, help="a residual policy folder")
+    parser.add_argument("--into", required=True, help="a sweep's robustness.json (rewritten with the residual)")
+    parser.add_argument("--figure", default=None, help="where to draw the curves (default: beside the JSON)")
+    parser.add_argument("--seconds", type=float, default=None, help="seconds per episode (default: the sweep's)")
+    parser.add_argument("--name", default="residual", help="the residual's name in the figure")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    path = Path(args.into)
+    result = json.loads(path.read_text())
+    # sweeps written before these fields: 30 s episodes, no further overrides (the command's defaults)
+    seconds = args.seconds or float(result.get("seconds", 30.0))
+    axes = {axis: data["values"] for axis, data in result["axes"].items()}
+    curves = residual_curves(
+        args.residual,
+        result["scenario"],
+        result["seeds"],
+        seconds,
+        axes,
+        result.get("overrides", ()),
+        progress=not args.quiet,
+    )
+    add_residual(result, curves, args.name)
+    write_json(result, path)
+    figure = Path(args.figure) if args.figure else path.with_suffix(".png")
+    plot(result, figure)
+    for axis, points in curves.items():
+        cells = " ".join("-" if p["formation_rmse_m"] is None else f"{p['formation_rmse_m']:.3g}" for p in points)
+        hits = sum(p["collisions"] for p in points)
+        print(f"{AXES[axis][0]}: {args.name} formation RMSE [m] {cells} (collisions {hits})")
+    print(f"wrote {path} and {figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
