@@ -278,7 +278,40 @@ def test_train_flags_with_a_none_default_parse_as_their_annotated_type():
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    args = parser.parse_args(["--hov-gain-scale", "1.0", "--torch-threads", "2", "--hov-residual"])
+    args = parser.parse_args(
+        ["--hov-gain-scale", "1.0", "--torch-threads", "2", "--hov-residual", "--escort-policy", "runs/x/best"]
+    )
     cfg = config_from_args(args)
     assert cfg.hov_gain_scale == 1.0 and isinstance(cfg.hov_gain_scale, float)
     assert cfg.torch_threads == 2 and isinstance(cfg.torch_threads, int)
+    assert cfg.escort_policy == "runs/x/best"
+
+
+def test_frozen_escorts_act_as_their_own_policy_whatever_the_learner_sends():
+    from training.evaluate import ESCORTS
+    from training.frozen import FrozenPolicy
+
+    shipped = str(ESCORTS)
+    frozen = FrozenPolicy(shipped)
+    opts = dict(
+        residual_form="gain",
+        residual_scale=frozen.config["residual_scale"],
+        message_ages=True,
+        overrides=("disturbances=harsh",),
+        max_cycles=60,
+    )
+    alone = _venv(**opts)  # the shipped policy driving the escorts in its own environment
+    beside = _venv(hov_residual=True, escort_policy=shipped, **opts)
+    rng = np.random.default_rng(0)
+    a, b = alone.reset(), beside.reset()
+    A = beside.agents_per_scene
+    for _ in range(6):
+        noise = rng.uniform(-1, 1, (beside.num_envs, 3))
+        noise[A - 1 :: A] = 0.0  # the HOV keeps its k_t; every escort row gets noise, ignored
+        a, *_ = alone.step(frozen.act(a))
+        b, *_ = beside.step(noise)
+    np.testing.assert_array_equal(beside.task.world.sim.hand_position, alone.task.world.sim.hand_position)
+    with pytest.raises(ValueError, match="needs hov_residual"):
+        _venv(escort_policy=shipped, **opts)
+    with pytest.raises(ValueError, match="message_ages"):
+        _venv(hov_residual=True, escort_policy=shipped, **(opts | {"message_ages": False}))

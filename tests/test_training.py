@@ -280,4 +280,4 @@ def test_the_shipped_policies_load_offline():
         assert norm is not None
         venv.seed(0)
         actions, _ = model.predict(norm.reset(), deterministic=True)
-        assert actions.shape == (8, 3) and np.all(np.isfinite(actions))
+        assert actions.shape == (venv.num_envs, 3) and np.all(np.isfinite(actions))

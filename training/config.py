@@ -55,6 +55,8 @@ class TrainConfig(JsonConfig):
         hov_residual: the HOV is a residual agent too, on top of its autopilot (residual mode).
         hov_gain_scale: in the gain form, the largest change of the HOV's waypoint gain k_t
             (``ResidualConfig.hov_gain_scale``; None: ``residual_scale``).
+        escort_policy: a saved residual policy folder that drives the escorts, frozen, while the
+            HOV learns (``ResidualConfig.escort_policy``; needs ``hov_residual``).
         mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
             periodic evaluation stays on ``scenario`` with ``overrides``.
@@ -113,6 +115,7 @@ class TrainConfig(JsonConfig):
     residual_form: str = "additive"
     hov_residual: bool = False
     hov_gain_scale: float | None = None
+    escort_policy: str | None = None
     mixture: tuple[str, ...] = ()
     safety_margin: float = 0.0
     message_ages: bool = False

@@ -39,7 +39,8 @@ def make_venv(
     counted and the episode goes on, the formation is never declared lost, and the rewards are
     the default ``RewardWeights`` (``reward`` and ``max_edge_error`` are the training's).
     ``residual``: further ``ResidualConfig`` fields of a residual environment (``hov_residual``,
-    ``history``, ``safety_margin``, ``residual_form``, ``message_ages``, ``hov_gain_scale``; ``residual_options``
+    ``history``, ``safety_margin``, ``residual_form``, ``message_ages``, ``hov_gain_scale``,
+    ``escort_policy``; ``residual_options``
     takes them from a run's config)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -73,7 +74,15 @@ def make_venv(
 
 
 #: the ``ResidualConfig`` fields a training run sets beyond the positional ones of ``make_venv``
-RESIDUAL_FIELDS = ("hov_residual", "history", "safety_margin", "residual_form", "message_ages", "hov_gain_scale")
+RESIDUAL_FIELDS = (
+    "hov_residual",
+    "history",
+    "safety_margin",
+    "residual_form",
+    "message_ages",
+    "hov_gain_scale",
+    "escort_policy",
+)
 
 
 def residual_options(config: Any) -> dict[str, Any]:

@@ -39,7 +39,10 @@ Array = np.ndarray
 
 #: The policies shipped with the package (trained by the README's commands).
 POLICY_ROOT = Path(__file__).resolve().parent / "policies"
+#: the shipped policies: the residual is the HOV's learned waypoint gain on top of the frozen
+#: escort policy ``escorts_ppo`` (its ``config.json``'s ``escort_policy``)
 SHIPPED = {"residual": POLICY_ROOT / "residual_ppo", "scratch": POLICY_ROOT / "scratch_ppo"}
+ESCORTS = POLICY_ROOT / "escorts_ppo"
 
 METRICS = ("formation_rmse_m", "tracking_rmse_m", "collisions", "escort_ratio", "control_energy", "formation_held_s")
 HEADERS = (

@@ -68,6 +68,10 @@ class ResidualConfig:
             wrong for the plant, e.g. too high for an acoustic delay; with ``hov_residual`` the
             HOV's first channel scales its autopilot's waypoint gain k_t by 1 + ``residual_scale``
             · a₀ instead, its tracking lever, and its other two are unused).
+        escort_policy: a saved residual policy folder (trained without ``hov_residual``) that
+            drives the escorts, frozen: with ``hov_residual`` the escorts' rows then act by it
+            whatever actions they are given, so that the HOV alone learns beside a fixed escort
+            (``training.frozen.FrozenPolicy``; its environment options must be these).
         hov_gain_scale: in the gain form with ``hov_residual``, the largest change of the HOV's
             waypoint gain: k_t × (1 + ``hov_gain_scale`` · a₀) (None: ``residual_scale``), so
             that the HOV's lever and the escorts' can have bounds of their own.
@@ -97,6 +101,7 @@ class ResidualConfig:
     residual_scale: float = 0.2
     residual_form: str = "additive"
     hov_gain_scale: float | None = None
+    escort_policy: str | None = None
     include_expert_action: bool = True
     hov_residual: bool = False
     message_ages: bool = False
@@ -170,9 +175,11 @@ class ResidualVecEnv(BatchVecEnv):
         #: the agent-type flag's column in an observation row (its newest window entry); None
         #: without ``hov_residual``
         self.agent_type_column = None
+        self._flag_columns: list[int] = []
         if cfg.hov_residual:
             flag = self.task.layout.size + (3 if cfg.include_expert_action else 0)
-            self.agent_type_column = (cfg.history - 1) * size + flag
+            self._flag_columns = [k * size + flag for k in range(cfg.history)]  # size: one observation's
+            self.agent_type_column = self._flag_columns[-1]
         self._window = np.zeros((B, A, cfg.history, size), dtype=np.float32)  # oldest first
         size *= cfg.history
         self._pending = np.zeros((B, A, 3))
@@ -183,8 +190,39 @@ class ResidualVecEnv(BatchVecEnv):
         if cfg.safety_margin > 0:
             self.safety = SafetyLayer(cfg.safety_margin, tuple(spec.config.vehicle.inertia_diag))
         self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
+        self.escorts = None
+        self._last_rows: Array | None = None
+        if cfg.escort_policy is not None:
+            self.escorts = self._frozen_escorts(cfg.escort_policy)
 
     # ------------------------------------------------------------------ helpers
+    def _frozen_escorts(self, folder: str):
+        """The frozen escort policy of ``escort_policy``, checked against this environment."""
+        from .frozen import FrozenPolicy
+
+        cfg = self.config
+        if not cfg.hov_residual:
+            raise ValueError(
+                "ResidualConfig.escort_policy drives the escorts beside a learning HOV: it needs hov_residual"
+            )
+        frozen = FrozenPolicy(folder)
+        theirs = frozen.config
+        if theirs.get("mode", "residual") != "residual" or theirs.get("hov_residual", False):
+            raise ValueError(f"{folder}: escort_policy must be a residual policy trained without the HOV as an agent")
+        for key in ("residual_form", "residual_scale", "decision_period", "history", "message_ages"):
+            mine, other = getattr(cfg, key), theirs.get(key, getattr(ResidualConfig(), key))
+            if mine != other:
+                raise ValueError(f"{folder} was trained with {key}={other!r}; this environment has {key}={mine!r}")
+        return frozen
+
+    def _escort_actions(self) -> Array:
+        """The frozen escorts' actions (B, escorts, 3) for the rows last returned: each escort's
+        row without the agent-type column, which their policy never saw."""
+        B, A = self.num_scenes, self.agents_per_scene
+        rows = self._last_rows.reshape(B, A, -1)[:, : self.num_escorts]
+        theirs = np.delete(rows, self._flag_columns, axis=-1).reshape(B * self.num_escorts, -1)
+        return self.escorts.act(theirs).reshape(B, self.num_escorts, 3)
+
     def _expert_tau(self) -> Array:
         """The expert's τ̄ now as a fraction of the limits, (B, A, 3); with ``hov_residual`` the
         HOV's entry is its autopilot's τ̄ of the last tick (the world adds the autopilot itself)."""
@@ -259,10 +297,16 @@ class ResidualVecEnv(BatchVecEnv):
         # The expert's act integrates its adaptive estimates: it is called exactly once per
         # control tick, and the call for the observation serves the next decision's first tick.
         self._pending = self._expert_tau()
-        return self._observation(self._single(obs, self._pending), restart=np.ones(self.num_scenes, dtype=bool))
+        self._last_rows = self._observation(
+            self._single(obs, self._pending), restart=np.ones(self.num_scenes, dtype=bool)
+        )
+        return self._last_rows
 
     def step_wait(self):
         actions = self._take_actions()
+        if self.escorts is not None:  # the frozen escorts act on what they were shown
+            actions = actions.copy()
+            actions[:, : self.num_escorts] = self._escort_actions()
         residual = actions * self.config.residual_scale
         if self.config.residual_form == "gain" and self.config.hov_residual:
             # the HOV's autopilot k_t for this decision (World.reset puts a new episode's back to 1)
@@ -297,6 +341,7 @@ class ResidualVecEnv(BatchVecEnv):
             self.expert.reset(ended)
         self._pending = self._expert_tau()
         observation = self._observation(self._single(obs, self._pending), restart=ended)
+        self._last_rows = observation
         return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended & ~forced, A), infos
 
 

@@ -341,8 +341,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         elif isinstance(default, tuple):
             extra = {"type": int, "nargs": "+"}
         else:
-            # a None default (torch_threads, hov_gain_scale): the type its annotation names
-            extra = {"type": type(default) if default is not None else float if "float" in str(f.type) else int}
+            # a None default (torch_threads, hov_gain_scale, escort_policy): the type its annotation names
+            named = next((t for t in (float, str, int) if t.__name__ in str(f.type)), int)
+            extra = {"type": type(default) if default is not None else named}
         text = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
         parser.add_argument(flag, dest=f.name, default=None, help=text, **extra)
 
