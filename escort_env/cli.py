@@ -336,12 +336,9 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     result["seconds"], result["overrides"] = float(args.seconds), list(args.set)
     if args.residual:
         # training is not part of the package (it needs the train extra): loaded by name
-        residual = importlib.import_module("training.robustness")
-        axes = {axis: data["values"] for axis, data in result["axes"].items()}
-        curves = residual.residual_curves(
-            args.residual, args.scenario, seeds, args.seconds, axes, args.set, progress=not args.quiet
+        importlib.import_module("training.robustness").add_residual_curves(
+            result, args.residual, progress=not args.quiet
         )
-        residual.add_residual(result, curves)
     out = Path(args.out)
     robustness.write_json(result, out / "robustness.json")
     robustness.plot(result, out / "robustness.png")

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from training import evaluate as ev
-from training.runs import checkpoint_step, latest_checkpoint, load_policy, read_evaluations, save_policy
+from training.runs import checkpoint_step, latest_checkpoint, load_policy, policy_config, read_evaluations, save_policy
 from training.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -262,7 +262,7 @@ def test_paired_bootstrap_removes_the_between_seed_spread():
 def test_the_shipped_policies_load_offline():
     for name, folder in ev.SHIPPED.items():
         assert (folder / "model.zip").is_file(), f"shipped {name} policy missing: {folder}"
-        config = ev._policy_config(folder)
+        config = policy_config(folder)
         from training.envs import make_venv, residual_options
 
         venv = make_venv(
@@ -281,3 +281,18 @@ def test_the_shipped_policies_load_offline():
         venv.seed(0)
         actions, _ = model.predict(norm.reset(), deterministic=True)
         assert actions.shape == (venv.num_envs, 3) and np.all(np.isfinite(actions))
+
+
+def test_normalization_statistics_read_alike_from_both_formats():
+    from training.envs import make_venv, residual_options
+    from training.runs import load_normalization, read_normalization
+
+    for name in ("scratch_ppo", "escorts_ppo"):  # a pre-.npz pickle, and .npz
+        folder = ev.POLICY_ROOT / name
+        config = policy_config(folder)
+        venv = make_venv(config["mode"], "spiral", (), 1, 0.1, evaluation=True, **residual_options(config))
+        norm, data = load_normalization(folder, venv), read_normalization(folder)
+        np.testing.assert_array_equal(data["obs_mean"], norm.obs_rms.mean)
+        np.testing.assert_array_equal(data["obs_var"], norm.obs_rms.var)
+        assert data["settings"]["clip_obs"] == norm.clip_obs and data["settings"]["epsilon"] == norm.epsilon
+    assert read_normalization(ev.POLICY_ROOT) is None  # no statistics there

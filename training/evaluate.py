@@ -31,7 +31,7 @@ from escort_env.core.metrics import confidence_interval, paired_difference
 from escort_env.core.predicates import edge_errors
 
 from .envs import make_venv, residual_options
-from .runs import check_policy_folder, load_policy, read_evaluations
+from .runs import check_policy_folder, load_policy, policy_config, read_evaluations
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
 
@@ -154,15 +154,6 @@ def _summary(out: dict) -> dict:
     return summary
 
 
-def _policy_config(folder: Path) -> dict:
-    path = folder / "config.json"
-    if not path.is_file():
-        path = folder.parent / "config.json"  # runs/<name>/final/ beside runs/<name>/config.json
-    if not path.is_file():
-        raise ValueError(f"no config.json for the policy in {folder} (looked there and in its parent)")
-    return json.loads(path.read_text())
-
-
 def evaluate(
     residual: str | Path | None,
     scratch: str | Path | None,
@@ -181,7 +172,7 @@ def evaluate(
     for name, folder in (("residual", residual), ("scratch", scratch)):
         if folder is not None:
             folder = check_policy_folder(folder)  # before any episode runs
-            policies.append((name, folder, _policy_config(folder)))
+            policies.append((name, folder, policy_config(folder)))
     jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
     results: dict = {}
     bar = tqdm(jobs, desc="evaluate", disable=not progress)

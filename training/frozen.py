@@ -3,7 +3,6 @@ while another policy (the HOV's) learns beside them (``ResidualConfig.escort_pol
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,30 +22,19 @@ class FrozenPolicy:
     folders from sources you trust."""
 
     def __init__(self, folder: str | Path) -> None:
-        from .runs import check_policy_folder, load_policy
+        from .runs import check_policy_folder, load_policy, policy_config, read_normalization
 
         folder = Path(folder)
         if not folder.is_absolute() and not folder.exists():
             folder = REPOSITORY / folder  # a shipped policy names its escorts from the repository's root
         self.folder = check_policy_folder(folder)
-        path = self.folder / "config.json"
-        if not path.is_file():
-            path = self.folder.parent / "config.json"  # runs/<name>/best/ beside runs/<name>/config.json
-        if not path.is_file():
-            raise ValueError(
-                f"no config.json for the policy in {self.folder} (looked there and in its parent): "
-                "a frozen policy needs its run's configuration"
-            )
-        self.config = json.loads(path.read_text())
+        self.config = policy_config(self.folder)
         self.model, _ = load_policy(self.folder)
         self.mean = self.var = None
-        stats = self.folder / "vecnormalize.npz"
-        if stats.is_file():
-            with np.load(stats, allow_pickle=False) as data:
-                settings = json.loads(str(data["settings"]))
-                if settings.get("norm_obs", True):
-                    self.mean, self.var = data["obs_mean"].copy(), data["obs_var"].copy()
-                    self.clip, self.epsilon = float(settings["clip_obs"]), float(settings["epsilon"])
+        stats = read_normalization(self.folder)
+        if stats is not None and stats["settings"]["norm_obs"]:
+            self.mean, self.var = stats["obs_mean"], stats["obs_var"]
+            self.clip, self.epsilon = float(stats["settings"]["clip_obs"]), float(stats["settings"]["epsilon"])
         self.size = int(self.model.observation_space.shape[0])
 
     def act(self, rows: Array) -> Array:

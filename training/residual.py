@@ -209,8 +209,9 @@ class ResidualVecEnv(BatchVecEnv):
         theirs = frozen.config
         if theirs.get("mode", "residual") != "residual" or theirs.get("hov_residual", False):
             raise ValueError(f"{folder}: escort_policy must be a residual policy trained without the HOV as an agent")
+        defaults = ResidualConfig()  # for a run's config written before a field existed
         for key in ("residual_form", "residual_scale", "decision_period", "history", "message_ages"):
-            mine, other = getattr(cfg, key), theirs.get(key, getattr(ResidualConfig(), key))
+            mine, other = getattr(cfg, key), theirs.get(key, getattr(defaults, key))
             if mine != other:
                 raise ValueError(f"{folder} was trained with {key}={other!r}; this environment has {key}={mine!r}")
         return frozen

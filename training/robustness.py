@@ -4,9 +4,10 @@
 axis value, one fixed-length episode per seed in the residual environment the policy was
 trained on, with only that disturbance set; each point is summarised as the expert's are
 (``escort_env.robustness.summarize_episodes``). ``add_residual`` puts the curve into a sweep's
-result under a policy name, so that ``escort_env.robustness.plot`` draws it with the others.
-``escort-env robustness --residual DIR`` runs both; this module's command adds a residual to a
-sweep already written, on exactly its seeds and values:
+result under a policy name, so that ``escort_env.robustness.plot`` draws it with the others;
+``add_residual_curves`` does both on a sweep's own scenario, seeds, values, episode length and
+overrides. ``escort-env robustness --residual DIR`` calls it after its sweep; this module's
+command adds a residual to a sweep already written:
 
     python -m training.robustness --residual training/policies/residual_ppo \\
         --into benchmarks/results/robustness_spiral.json --figure docs/figures/robustness_spiral.png
@@ -22,10 +23,10 @@ from typing import Sequence
 from escort_env.robustness import AXES, plot, summarize_episodes, write_json
 
 from .envs import make_venv, residual_options
-from .evaluate import _policy_act, _policy_config, run_episodes
-from .runs import check_policy_folder, load_policy
+from .evaluate import _policy_act, run_episodes
+from .runs import check_policy_folder, frozen_normalization, load_policy, policy_config
 
-__all__ = ["residual_curves", "add_residual", "main"]
+__all__ = ["residual_curves", "add_residual", "add_residual_curves", "main"]
 
 
 def residual_curves(
@@ -43,7 +44,7 @@ def residual_curves(
     from tqdm.auto import tqdm
 
     folder = check_policy_folder(folder)
-    cfg = _policy_config(folder)
+    cfg = policy_config(folder)
     if cfg["mode"] != "residual":
         raise ValueError(f"{folder} holds a {cfg['mode']!r} policy; residual_curves needs a residual one")
     seeds = [int(s) for s in seeds]
@@ -54,6 +55,7 @@ def residual_curves(
         raise ValueError(f"unknown robustness axis {unknown[0]!r}; expected some of {', '.join(AXES)}")
     jobs = [(axis, float(x)) for axis, values in axes.items() for x in values]
     curves: dict[str, list[dict]] = {axis: [] for axis in axes}
+    model, _ = load_policy(folder)  # once; each point's environment gets the folder's statistics
     for axis, x in tqdm(jobs, desc="residual robustness", disable=not progress):
         venv = make_venv(
             "residual",
@@ -66,7 +68,7 @@ def residual_curves(
             evaluation=True,
             **residual_options(cfg),
         )
-        model, norm = load_policy(folder, venv)
+        norm = frozen_normalization(folder, venv)
         venv = norm if norm is not None else venv
         venv.seed(seeds[0])
         out = run_episodes(venv, _policy_act(model, None))  # the frozen VecNormalize normalises
@@ -85,6 +87,19 @@ def add_residual(result: dict, curves: dict[str, list[dict]], name: str = "resid
     return result
 
 
+def add_residual_curves(result: dict, folder: str | Path, name: str = "residual", progress: bool = True) -> dict:
+    """``result`` (a sweep's) with the residual policy in ``folder`` run on the sweep's own
+    scenario, seeds, values, episode length and overrides (a sweep written before it recorded
+    the last two: 30 s, none, the command's defaults), as policy ``name``; its curves returned."""
+    axes = {axis: data["values"] for axis, data in result["axes"].items()}
+    seconds = float(result.get("seconds", 30.0))
+    curves = residual_curves(
+        folder, result["scenario"], result["seeds"], seconds, axes, result.get("overrides", ()), progress
+    )
+    add_residual(result, curves, name)
+    return curves
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m training.robustness", description="add a residual policy's curves to a robustness sweep"
@@ -98,19 +113,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     path = Path(args.into)
     result = json.loads(path.read_text())
-    # sweeps written before these fields: 30 s episodes, no further overrides (the command's defaults)
-    seconds = args.seconds or float(result.get("seconds", 30.0))
-    axes = {axis: data["values"] for axis, data in result["axes"].items()}
-    curves = residual_curves(
-        args.residual,
-        result["scenario"],
-        result["seeds"],
-        seconds,
-        axes,
-        result.get("overrides", ()),
-        progress=not args.quiet,
-    )
-    add_residual(result, curves, args.name)
+    if args.seconds:
+        result["seconds"] = args.seconds
+    curves = add_residual_curves(result, args.residual, args.name, progress=not args.quiet)
     write_json(result, path)
     figure = Path(args.figure) if args.figure else path.with_suffix(".png")
     plot(result, figure)

@@ -26,6 +26,7 @@ import errno
 import hashlib
 import json
 import os
+import pickle
 import shutil
 from pathlib import Path
 
@@ -39,9 +40,12 @@ __all__ = [
     "checkpoint_step",
     "check_policy_folder",
     "checkpoints",
+    "frozen_normalization",
     "latest_checkpoint",
     "load_normalization",
     "load_policy",
+    "policy_config",
+    "read_normalization",
     "save_normalization",
     "RunLock",
     "intact_checkpoint",
@@ -252,11 +256,16 @@ def load_policy(folder: str | Path, venv=None):
     state = json.loads((folder / "state.json").read_text())
     cls = algo_class(state["algo"])
     model = cls.load(folder / "model.zip", device="cpu")
-    norm = load_normalization(folder, venv) if venv is not None else None
+    return model, (frozen_normalization(folder, venv) if venv is not None else None)
+
+
+def frozen_normalization(folder: Path, venv):
+    """``load_normalization`` for evaluation: statistics never updated, rewards left raw."""
+    norm = load_normalization(folder, venv)
     if norm is not None:
         norm.training = False
         norm.norm_reward = False
-    return model, norm
+    return norm
 
 
 _NORM_SETTINGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
@@ -277,29 +286,62 @@ def save_normalization(norm, path: Path) -> None:
     )
 
 
+def read_normalization(folder: Path) -> dict | None:
+    """A policy folder's VecNormalize statistics as plain values, without an environment: its
+    ``settings`` (``_NORM_SETTINGS``) and the ``obs_mean``, ``obs_var``, ``obs_count``,
+    ``ret_mean``, ``ret_var``, ``ret_count`` arrays; from ``vecnormalize.npz`` (read with
+    ``allow_pickle=False``) or a pre-``.npz`` folder's pickle. None if it has neither."""
+    folder = Path(folder)
+    path = folder / "vecnormalize.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as data:
+            out = {k: data[k].copy() for k in data.files if k != "settings"}
+            out["settings"] = json.loads(str(data["settings"]))
+        return out
+    old = folder / "vecnormalize.pkl"
+    if not old.is_file():
+        return None
+    with old.open("rb") as f:
+        norm = pickle.load(f)  # a VecNormalize saved without its environment
+    out = {"settings": {k: getattr(norm, k) for k in _NORM_SETTINGS}}
+    for prefix, rms in (("obs", norm.obs_rms), ("ret", norm.ret_rms)):
+        out |= {f"{prefix}_mean": rms.mean, f"{prefix}_var": rms.var, f"{prefix}_count": np.float64(rms.count)}
+    return out
+
+
 def load_normalization(folder: Path, venv):
     """The ``VecNormalize`` of a policy folder around ``venv`` (None if it has none): from
     ``vecnormalize.npz`` (read with ``allow_pickle=False``), or a pre-``.npz`` folder's pickle."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = Path(folder)
-    path = folder / "vecnormalize.npz"
-    if not path.is_file():
+    if not (folder / "vecnormalize.npz").is_file():
         old = folder / "vecnormalize.pkl"
         return VecNormalize.load(str(old), venv) if old.is_file() else None
-    with np.load(path, allow_pickle=False) as data:
-        settings = json.loads(str(data["settings"]))
-        norm = VecNormalize(venv, training=True, **settings)
-        if norm.obs_rms.mean.shape != data["obs_mean"].shape:
-            raise ValueError(
-                f"{path}: statistics for observations of shape {data['obs_mean'].shape}, the environment's are "
-                f"{norm.obs_rms.mean.shape}"
-            )
-        norm.obs_rms.mean, norm.obs_rms.var = data["obs_mean"].copy(), data["obs_var"].copy()
-        norm.obs_rms.count = float(data["obs_count"])
-        norm.ret_rms.mean, norm.ret_rms.var = data["ret_mean"].copy(), data["ret_var"].copy()
-        norm.ret_rms.count = float(data["ret_count"])
+    data = read_normalization(folder)
+    norm = VecNormalize(venv, training=True, **data["settings"])
+    if norm.obs_rms.mean.shape != data["obs_mean"].shape:
+        raise ValueError(
+            f"{folder / 'vecnormalize.npz'}: statistics for observations of shape {data['obs_mean'].shape}, the "
+            f"environment's are {norm.obs_rms.mean.shape}"
+        )
+    norm.obs_rms.mean, norm.obs_rms.var = data["obs_mean"], data["obs_var"]
+    norm.obs_rms.count = float(data["obs_count"])
+    norm.ret_rms.mean, norm.ret_rms.var = data["ret_mean"], data["ret_var"]
+    norm.ret_rms.count = float(data["ret_count"])
     return norm
+
+
+def policy_config(folder: Path) -> dict:
+    """The ``config.json`` of the run a policy folder comes from: in the folder (a shipped
+    policy) or in its parent (a run's ``best/``, ``final/``)."""
+    folder = Path(folder)
+    path = folder / "config.json"
+    if not path.is_file():
+        path = folder.parent / "config.json"  # runs/<name>/final/ beside runs/<name>/config.json
+    if not path.is_file():
+        raise ValueError(f"no config.json for the policy in {folder} (looked there and in its parent)")
+    return json.loads(path.read_text())
 
 
 # ---------------------------------------------------------------------------- evaluations.csv
