@@ -153,6 +153,8 @@ class RGSAPFExpert:
         self.control_target = control_target
         n = formation.num_vehicles
         self.controlled = np.arange(n) if control_target else np.arange(n - 1)
+        # the controlled vehicles are the first m: a slice selects their rows without a copy
+        self._rows = slice(0, len(self.controlled))
         self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
         nominal = parameter_vector(vehicle if vehicle is not None else VehicleParams())
         self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)
@@ -203,7 +205,7 @@ class RGSAPFExpert:
             g.pinv_damping,
         )
         self.last_beta = beta
-        c = self.controlled
+        c = self._rows
         kappa = self.cross_factor * g.cross_scale(obs.distance)[:, None, None]
         tau_bar = self.estimator.tick(
             obs.pitch[:, c],
@@ -219,5 +221,5 @@ class RGSAPFExpert:
             message_age=obs.message_age,
         )
         if self.limits is not None:
-            tau_bar = np.clip(tau_bar, -self.limits, self.limits)
+            tau_bar = np.minimum(np.maximum(tau_bar, -self.limits), self.limits)  # np.clip's values, less overhead
         return self.compensator.command(tau_bar)

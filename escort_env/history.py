@@ -47,7 +47,7 @@ class History:
         self.distance.append(world.guide.distance)
         self.applied_input.append(s.applied_input)
         self.obstacle_clearance.append(s.obstacle_clearance.min(axis=-1))
-        self.contact.append(s.obstacle_contact.any(axis=-1) | s.vehicle_contact.any(axis=-1))
+        self.contact.append((s.obstacle_contact | s.vehicle_contact).any(axis=-1))
         self.scale.append(world.guide.scale)
         if policy is not None and hasattr(policy, "phi_hat"):
             self.phi_hat.append(np.array(policy.phi_hat, copy=True))

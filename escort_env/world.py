@@ -185,7 +185,7 @@ class World:
             distance=g.distance,
             distance_rate=g.distance_rate,
             dv_rate=g.dv_rate,
-            target_accel=None if np.all(np.isnan(self._hov_accel)) else self._hov_accel,
+            target_accel=None if np.isnan(self._hov_accel).all() else self._hov_accel,
         )
 
     def receivers(self, control_target: bool) -> int:

@@ -293,7 +293,8 @@ class Gains:
         """The weight of −Rᵀβ per scene, κ (ℓ/d̄)², from the desired distances (B, l) [m] → (B,)."""
         if self.cross_length is None:
             return np.full(distance.shape[:-1], self.cross_weight)
-        d2 = np.maximum(np.mean(np.square(distance), axis=-1), 1e-12)
+        # np.mean's own sum and division (the same bits) without its per-call overhead
+        d2 = np.maximum(np.add.reduce(np.square(distance), axis=-1) / distance.shape[-1], 1e-12)
         return self.cross_weight * self.cross_length**2 / d2
 
 

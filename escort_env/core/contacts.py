@@ -12,6 +12,7 @@ from typing import Callable
 import numpy as np
 
 from .compiled import enabled as use_compiled
+from .compiled import near_contact as near_contact_compiled
 from .compiled import obstacle_clearance as obstacle_clearance_compiled
 from .compiled import vehicle_gaps as vehicle_gaps_compiled
 from .obstacles import FAR_DISTANCE, ObstacleField
@@ -105,9 +106,12 @@ class Contacts:
         if K == 1:
             return obstacle_contact, vehicle_contact, clearance
         obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
-        near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
         i, j = self._pairs
-        near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+        if use_compiled():
+            near_obstacle, near_vehicle = near_contact_compiled(clearance, travel, obstacle_travel, gap, i, j)
+        else:
+            near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
+            near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
         if near_obstacle or near_vehicle:
             h = self.params.physics_dt
             for k, center in enumerate(intermediate()):

@@ -23,8 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import obstacle_clearance as obstacle_clearance_compiled
+from .compiled import scale_step as scale_step_compiled
 from .formation import Formation, min_safe_scale
-from .obstacles import ObstacleField
+from .obstacles import FAR_DISTANCE, ObstacleField
 from .planner import Planner, PlannerParams
 from .validation import coerce_fields, require_positive
 
@@ -194,11 +197,10 @@ class Guidance:
         """The route's reference at ``time`` (B,), read-only; a step asks for the instant the
         previous step's output did, so the last answer is kept."""
         last = self._last_reference
-        if last is not None and (
+        if last is not None and last[0].shape == np.shape(time):
             # a goal route's reference does not depend on time
-            np.array_equal(last[0], time) or (self.route.kind == "goal" and last[0].shape == np.shape(time))
-        ):
-            return last[1]
+            if self.route.kind == "goal" or bool((last[0] == time).all()):
+                return last[1]
         out = self.route.reference(time)
         for a in out:
             a.setflags(write=False)
@@ -225,19 +227,30 @@ class Guidance:
     def _target_scale(self, obstacles: ObstacleField, time: Array) -> Array:
         if not self.reconfig.enabled or obstacles.num_slots == 0:
             return np.ones(self.num_scenes)
-        sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time, normals=False)
-        free = sdf[:, 0].min(axis=-1)
+        if use_compiled():
+            free = obstacle_clearance_compiled(
+                obstacles, self.planner.state.position[:, None, :], time, FAR_DISTANCE, 0.0
+            )
+            free = free[:, 0]
+        else:
+            sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time, normals=False)
+            free = sdf[:, 0].min(axis=-1)
         target = (free - self.hull_radius - self.reconfig.clearance) / self.nominal_radius
-        return np.clip(target, self.min_scale, 1.0)
+        return np.minimum(np.maximum(target, self.min_scale), 1.0)  # np.clip's values, half its overhead
 
     def step(self, time: Array, obstacles: ObstacleField, mask: Array | None = None) -> GuidanceOutput:
         """Advance waypoint and scale by one control period; ``time`` is the current time (B,)."""
         dt = self.control_dt
-        rows = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
         goal, ref_v, _ = self.reference(time)
-        self.planner.step(goal, ref_v, obstacles, time, self.envelope(), dt, rows)
+        self.planner.step(goal, ref_v, obstacles, time, self.envelope(), dt, mask)
         target = self._target_scale(obstacles, time + dt)
         w = self.reconfig.bandwidth
+        if use_compiled():
+            self.scale, self.scale_rate, self.scale_accel = scale_step_compiled(
+                self.scale, self.scale_rate, self.scale_accel, target, mask, w, dt, self.min_scale
+            )
+            return self.output(time + dt)
+        rows = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
         accel = w * w * (target - self.scale) - 2 * w * self.scale_rate
         rate = self.scale_rate + dt * accel
         scale = self.scale + dt * rate

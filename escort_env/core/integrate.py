@@ -185,12 +185,14 @@ class Integrator:
         """``advance`` in closed form (where ``exact_applicable``), piecewise near the pitch envelope."""
         T = self.params.control_dt
         K = self.params.substeps
-        limited = np.zeros_like(s.pitch_limited)
-        a_c, a_0 = tau / self.inertia_diag, applied0 / self.inertia_diag
+        limited = np.zeros(s.pitch_limited.shape, dtype=bool)  # not zeros_like: several µs more per call
+        a_c = tau / self.inertia_diag
+        a_0 = a_c if applied0 is tau else applied0 / self.inertia_diag
         coeffs, weights = self._exact_coefficients(T, QUADRATURE)
         if use_compiled() and self.current_field is None:
             uniform = self.current[:, None, :] if self.has_current else None
-            center, pitch, yaw, eta, bound = exact_period_compiled(
+            speed = np.sqrt(np.sum(self.current**2, axis=-1)) if self.has_current else np.zeros(len(s.pitch))
+            center, pitch, yaw, eta, bound, travel, near = exact_period_compiled(
                 coeffs,
                 weights,
                 s.center,
@@ -202,6 +204,8 @@ class Integrator:
                 uniform,
                 T,
                 self._damping_rate_diag,
+                speed,
+                self.params.pitch_limit,
             )
             field = None
         else:
@@ -210,14 +214,14 @@ class Integrator:
             center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
                 coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
             )
-        speed = np.sqrt(np.sum(self.current**2, axis=-1))[:, None] if self.has_current else 0.0
-        if field is not None:
-            speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
-        travel = T * (bound[..., 0] + speed)
-        # Vehicles whose pitch may reach its envelope within the period: the envelope's
-        # projection makes their motion piecewise, so they go substep by substep.
-        near = np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit
-        piecewise = np.any(near)
+            speed = np.sqrt(np.sum(self.current**2, axis=-1))[:, None] if self.has_current else 0.0
+            if field is not None:
+                speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
+            travel = T * (bound[..., 0] + speed)
+            # Vehicles whose pitch may reach its envelope within the period: the envelope's
+            # projection makes their motion piecewise, so they go substep by substep.
+            near = np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit
+        piecewise = bool(near.any())
         if piecewise:
             x, lim, centers = self._exact_substeps(s, near, tau, applied0)
             center[near], pitch[near], yaw[near], eta[near] = unpack(x)

@@ -206,18 +206,18 @@ class ObstacleField:
 
     def centers(self, t: Array) -> Array:
         """Obstacle centres at per-scene times t (B,), shape (B, K, 3) [m]."""
-        t = np.asarray(t, dtype=float)[:, None, None]
         if self._static:
             return self.center0
+        t = np.asarray(t, dtype=float)[:, None, None]
         w = self.angular_frequency[..., None]
         osc = self.amplitude * (np.sin(w * t + self.phase) - np.sin(self.phase))
         return self.center0 + self.velocity * t + osc
 
     def velocities(self, t: Array) -> Array:
         """Obstacle velocities at per-scene times t (B,), shape (B, K, 3) [m/s]."""
-        t = np.asarray(t, dtype=float)[:, None, None]
         if self._static:
-            return np.zeros_like(self.center0)
+            return np.zeros(self.center0.shape)  # not zeros_like: a few µs more, per planner step
+        t = np.asarray(t, dtype=float)[:, None, None]
         w = self.angular_frequency[..., None]
         return self.velocity + self.amplitude * w * np.cos(w * t + self.phase)
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from .compiled import enabled as use_compiled
 from .compiled import hand_kinematics as hand_kinematics_compiled
+from .compiled import outside_envelope as outside_envelope_compiled
 from .contacts import Contacts
 from .disturbances import CurrentField
 from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
@@ -329,9 +330,10 @@ class Sim:
 
     def water_velocity(self, center: Array, time: Array) -> Array:
         """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""
-        out = np.broadcast_to(self.current[:, None, :], center.shape)
         if self.current_field is not None:
-            out = out + self.current_field.velocity(center, time)
+            return self.current[:, None, :] + self.current_field.velocity(center, time)
+        out = np.empty(center.shape)  # a filled array: np.broadcast_to costs more, and kernels want it contiguous
+        out[:] = self.current[:, None, :]
         return out
 
     @property
@@ -348,24 +350,24 @@ class Sim:
             raise ValueError(
                 f"tau_bar must have shape {expected} (scenes, vehicles, [surge N, pitch N·m, yaw N·m]), got {arr.shape}"
             )
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             bad = np.argwhere(~np.isfinite(arr))[0].tolist()
             raise ValueError(f"tau_bar must be finite; found {arr[tuple(bad)]} at index {bad}")
         return arr
 
     def step(self, tau_bar: Array) -> SimState:
         """Advance every scene by one control period under the held input ``tau_bar`` (B, n, 3)."""
-        tau = np.clip(self.validate_input(tau_bar), -self._limits, self._limits)
+        # minimum/maximum rather than np.clip: the same values (τ̄ is finite here), half the overhead
+        tau = np.minimum(np.maximum(self.validate_input(tau_bar), -self._limits), self._limits)
         s = self.state
         T = self.params.control_dt
         applied0 = s.applied_input if self.actuator_lag > 0 else tau
-        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is caught below, per scene
+        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is caught here, per scene
             motion = self.integrator.advance(s, tau, applied0)
-        out = self._outside_envelope(motion.center, motion.body_velocity, motion.pitch, motion.yaw)
-        diverging = bool(np.any(out))
-        if diverging:
-            motion = self._hold_still(motion, s, out)
-        with np.errstate(over="ignore", invalid="ignore"):
+            out = self._outside_envelope(motion.center, motion.body_velocity, motion.pitch, motion.yaw)
+            diverging = bool(out.any())
+            if diverging:
+                motion = self._hold_still(motion, s, out)
             obstacle_contact, vehicle_contact, clearance = self.contacts.during_step(
                 s.time, motion.center, motion.travel, motion.intermediate
             )
@@ -374,7 +376,7 @@ class Sim:
             obstacle_contact[out], vehicle_contact[out], clearance[out] = False, False, s.obstacle_clearance[out]
             applied = applied.copy()
             applied[out] = 0.0
-        any_contact = np.any(obstacle_contact | vehicle_contact, axis=-1)
+        any_contact = (obstacle_contact | vehicle_contact).any(axis=-1)
         self.state = SimState(
             time=s.time + T,
             steps=s.steps + 1,
@@ -398,6 +400,9 @@ class Sim:
 
     def _outside_envelope(self, center: Array, eta: Array, pitch: Array, yaw: Array) -> Array:
         """(B,) True where any vehicle of the scene is non-finite or outside ``ENVELOPE``."""
+        if use_compiled():
+            e = self.ENVELOPE
+            return outside_envelope_compiled(center, eta, pitch, yaw, e["position"], e["speed"], e["rate"])
         with np.errstate(invalid="ignore"):
             bad = ~(np.abs(center) <= self.ENVELOPE["position"]).all(axis=(1, 2))
             bad |= ~(np.abs(eta[..., 0]) <= self.ENVELOPE["speed"]).all(axis=1)

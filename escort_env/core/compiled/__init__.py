@@ -20,9 +20,17 @@ only path.
 from __future__ import annotations
 
 from .control import adaptive_tick, formation_reference, tracking_input
-from .geometry import edge_deviation, inside_hull, observe, obstacle_clearance, obstacle_distance, vehicle_gaps
-from .physics import exact_period, hand_kinematics
-from .planning import planner_step
+from .geometry import (
+    edge_deviation,
+    inside_hull,
+    near_contact,
+    observe,
+    obstacle_clearance,
+    obstacle_distance,
+    vehicle_gaps,
+)
+from .physics import exact_period, hand_kinematics, outside_envelope
+from .planning import planner_step, scale_step
 from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
@@ -35,11 +43,14 @@ __all__ = [
     "obstacle_clearance",
     "observe",
     "vehicle_gaps",
+    "near_contact",
     "edge_deviation",
     "formation_reference",
     "tracking_input",
     "adaptive_tick",
     "exact_period",
     "hand_kinematics",
+    "outside_envelope",
     "planner_step",
+    "scale_step",
 ]

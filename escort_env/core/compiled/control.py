@@ -4,6 +4,8 @@ with eq. 10's regressor (references: ``baselines.rg_sapf.formation_reference``,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .switch import as_rows
@@ -269,7 +271,7 @@ _zero_arrays: dict[tuple, Array] = {}
 
 def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
     """A read-only array of zeros, kept per shape: the kernels' stand-in for an absent input."""
-    key = (shape, np.dtype(dtype).str)
+    key = (shape, dtype)
     out = _zero_arrays.get(key)
     if out is None:
         if len(_zero_arrays) > 256:
@@ -285,7 +287,7 @@ def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
     shape = np.shape(pitch)
     if np.shape(yaw) != shape or np.shape(hand_length) != shape or np.shape(v_ref)[:-1] != shape:
         shape = np.broadcast_shapes(shape, np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
-    N = int(np.prod(shape, dtype=np.int64))
+    N = math.prod(shape)  # not np.prod: 3 µs a call, this runs twice per control step
 
     def flat(x: Array, tail: tuple[int, ...] = (), dtype=np.float64) -> Array:
         return as_rows(x, shape + tail, dtype).reshape((N,) + tail)
@@ -298,20 +300,24 @@ def _tracking_inputs(pitch, yaw, body_velocity, hand_velocity, hand_length, v_re
     kernel arguments from cos θ to the extra term). The trigonometry is numpy's, so that the
     kernels and their references start from the same cos and sin."""
     shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
-    theta, phi = flat(pitch), flat(yaw)
+    scalar, vector = (N,), (N, 3)
+    lead3 = shape + (3,)
+    # as_rows and reshape inline (this runs twice per control step, a dozen arrays each)
+    theta = as_rows(pitch, shape).reshape(scalar)
+    phi = as_rows(yaw, shape).reshape(scalar)
     inputs = (
         np.cos(theta),
         np.sin(theta),
         np.cos(phi),
         np.sin(phi),
-        flat(body_velocity, (3,)),
-        flat(hand_velocity, (3,)),
-        flat(hand_length),
-        flat(v_ref, (3,)),
-        flat(v_ref_dot, (3,)),
-        flat(phi_hat, (12,)),
+        as_rows(body_velocity, lead3).reshape(vector),
+        as_rows(hand_velocity, lead3).reshape(vector),
+        as_rows(hand_length, shape).reshape(scalar),
+        as_rows(v_ref, lead3).reshape(vector),
+        as_rows(v_ref_dot, lead3).reshape(vector),
+        as_rows(phi_hat, shape + (12,)).reshape((N, 12)),
         float(k_a),
-        _zeros((N, 3)) if extra is None else flat(extra, (3,)),
+        _zeros(vector) if extra is None else as_rows(extra, lead3).reshape(vector),
     )
     return shape, N, flat, theta, inputs
 

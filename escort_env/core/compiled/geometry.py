@@ -420,3 +420,36 @@ def edge_deviation(position: Array, edges: Array, distance: Array) -> Array:
         out,
     )
     return out
+
+
+@_jit
+def _near_contact(clearance, travel, obstacle_travel, gap, first, second):  # pragma: no cover - compiled
+    near_obstacle = False
+    near_vehicle = False
+    B, n = travel.shape
+    for b in range(B):
+        for i in range(n):
+            if clearance[b, i] - travel[b, i] - obstacle_travel[b] <= 0.0:
+                near_obstacle = True
+        for q in range(first.shape[0]):
+            if gap[b, q] - travel[b, first[q]] - travel[b, second[q]] <= 0.0:
+                near_vehicle = True
+    return near_obstacle, near_vehicle
+
+
+def near_contact(
+    clearance: Array, travel: Array, obstacle_travel: Array, gap: Array, first: Array, second: Array
+) -> tuple[bool, bool]:
+    """``Contacts.during_step``'s broad phase: whether any vehicle may have touched an obstacle,
+    and whether any pair may have touched, during the period (clearance (B, n), travel (B, n),
+    obstacle travel (B,), pair gaps (B, P) [m], pairs ``first``, ``second`` (P,))."""
+    c = np.ascontiguousarray
+    near_obstacle, near_vehicle = _near_contact(
+        c(clearance, dtype=np.float64),
+        c(travel, dtype=np.float64),
+        c(obstacle_travel, dtype=np.float64),
+        c(gap, dtype=np.float64),
+        first,
+        second,
+    )
+    return bool(near_obstacle), bool(near_vehicle)

@@ -12,7 +12,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["exact_period", "hand_kinematics"]
+__all__ = ["exact_period", "hand_kinematics", "outside_envelope"]
 
 
 @_rows
@@ -36,11 +36,15 @@ def _exact_period(
     has_uniform,
     length,
     rate,
+    speed,
+    pitch_limit,
     out_center,
     out_pitch,
     out_yaw,
     out_eta,
     bound,
+    travel,
+    near,
 ):  # pragma: no cover - compiled
     n = pitch.shape[1]
     G = weights.shape[0]
@@ -96,17 +100,32 @@ def _exact_period(
                     bound[b, i, ch] = min(hull, drift)
                 else:
                     bound[b, i, ch] = min(np.inf, drift)
+            # Integrator._exact_period's path-length bound and its test for the pitch envelope
+            travel[b, i] = length * (bound[b, i, 0] + speed[b])
+            near[b, i] = np.abs(pitch[b, i]) + length * bound[b, i, 1] > pitch_limit
 
 
 _DUMMY = np.zeros((1, 1, 1, 1))
 
 
+_laid_out: dict[tuple[int, tuple[int, ...]], tuple] = {}
+
+
 def _coefficient_rows(coeffs, shape: tuple[int, ...]) -> tuple[Array, ...]:
     """The closed form's five coefficient arrays as the kernel reads them, (B, n, 3, G + 1) each
-    (the integrator lays them out so already: no copy), the lag's two a placeholder without lag."""
+    (the integrator lays them out so already: no copy), the lag's two a placeholder without lag.
+    Kept per coefficient set: the integrator caches its coefficients, and this runs every period."""
+    key = (id(coeffs), shape)
+    seen = _laid_out.get(key)
+    if seen is not None and seen[0] is coeffs:  # the set itself is held, so its id is not reused
+        return seen[1]
     names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
     rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
-    return rows + (_DUMMY,) * (5 - len(rows))
+    rows = rows + (_DUMMY,) * (5 - len(rows))
+    if len(_laid_out) > 64:
+        _laid_out.clear()
+    _laid_out[key] = (coeffs, rows)
+    return rows
 
 
 def exact_period(
@@ -121,14 +140,26 @@ def exact_period(
     uniform: Array | None,
     length: float,
     rate: Array,
+    speed: Array,
+    pitch_limit: float,
 ) -> tuple[Array, ...]:
     """One control period of ``length`` [s] in closed form for every vehicle, no current field:
-    (center (B, n, 3), pitch, yaw (B, n), η (B, n, 3), rate bound (B, n, 3)). ``coeffs`` holds
-    the closed form's coefficients at the G nodes and the end (``exact.ResponseCoefficients``),
-    ``rate`` the damping rates (B, n, 3) [1/s], ``uniform`` the current (B, 1, 3) or None."""
+    (center (B, n, 3), pitch, yaw (B, n), η (B, n, 3), rate bound (B, n, 3), path-length bound
+    (B, n) [m], whether the pitch may reach ±``pitch_limit`` (B, n)). ``coeffs`` holds the
+    closed form's coefficients at the G nodes and the end (``exact.ResponseCoefficients``),
+    ``rate`` the damping rates (B, n, 3) [1/s], ``uniform`` the current (B, 1, 3) or None,
+    ``speed`` its speed (B,) [m/s]."""
     c = np.ascontiguousarray
     lagged = coeffs.r is not None
-    out = (np.empty_like(center), np.empty_like(pitch), np.empty_like(yaw), np.empty_like(eta0), np.empty_like(eta0))
+    out = (
+        np.empty_like(center),
+        np.empty_like(pitch),
+        np.empty_like(yaw),
+        np.empty_like(eta0),
+        np.empty_like(eta0),
+        np.empty_like(pitch),
+        np.empty(pitch.shape, dtype=np.bool_),
+    )
     _exact_period(
         pitch.shape[0],
         *_coefficient_rows(coeffs, eta0.shape),
@@ -144,6 +175,8 @@ def exact_period(
         uniform is not None,
         float(length),
         as_rows(rate, eta0.shape),
+        as_rows(speed, pitch.shape[:1]),
+        float(pitch_limit),
         *out,
     )
     return out
@@ -174,3 +207,36 @@ def hand_kinematics(center: Array, pitch: Array, yaw: Array, eta: Array, L: Arra
     position, velocity = np.empty_like(center), np.empty_like(center)
     _hand_kinematics(pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), c(water), position, velocity)
     return position, velocity
+
+
+@_rows(light=True)
+def _outside_envelope(lo, hi, center, eta, pitch, yaw, position, speed, rate, out):  # pragma: no cover - compiled
+    n = pitch.shape[1]
+    for b in range(lo, hi):
+        bad = False
+        for i in range(n):
+            # written as "not (|x| <= bound)" so that NaN counts as outside
+            for c in range(3):
+                if not np.abs(center[b, i, c]) <= position:
+                    bad = True
+            if not np.abs(eta[b, i, 0]) <= speed:
+                bad = True
+            if not (np.abs(eta[b, i, 1]) <= rate and np.abs(eta[b, i, 2]) <= rate):
+                bad = True
+            if not (np.isfinite(pitch[b, i]) and np.isfinite(yaw[b, i])):
+                bad = True
+        out[b] = bad
+
+
+def outside_envelope(
+    center: Array, eta: Array, pitch: Array, yaw: Array, position: float, speed: float, rate: float
+) -> Array:
+    """(B,) True where any vehicle of the scene is non-finite or outside the envelope (reference:
+    ``Sim._outside_envelope``): |centre| ≤ ``position`` [m] per axis, |surge| ≤ ``speed`` [m/s],
+    |pitch and yaw rates| ≤ ``rate`` [rad/s]."""
+    c = np.ascontiguousarray
+    out = np.empty(pitch.shape[0], dtype=np.bool_)
+    _outside_envelope(
+        pitch.shape[0], c(center), c(eta), c(pitch), c(yaw), float(position), float(speed), float(rate), out
+    )
+    return out

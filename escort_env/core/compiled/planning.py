@@ -14,7 +14,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["planner_step"]
+__all__ = ["planner_step", "scale_step"]
 
 
 @_jit
@@ -384,3 +384,48 @@ def planner_step(
         *out.values(),
     )
     return out
+
+
+@_jit
+def _scale_step(scale, rate, accel, target, rows, w, dt, min_scale):  # pragma: no cover - compiled
+    for b in range(scale.shape[0]):
+        if not rows[b]:
+            continue
+        a = w * w * (target[b] - scale[b]) - 2 * w * rate[b]
+        new_rate = rate[b] + dt * a
+        new_scale = scale[b] + dt * new_rate
+        if new_scale < min_scale:
+            new_scale = min_scale
+            if new_rate < 0:
+                new_rate = 0.0
+        accel[b] = (new_rate - rate[b]) / dt
+        scale[b] = new_scale
+        rate[b] = new_rate
+
+
+def scale_step(
+    scale: Array,
+    rate: Array,
+    accel: Array,
+    target: Array,
+    rows: Array | None,
+    bandwidth: float,
+    dt: float,
+    min_scale: float,
+) -> tuple[Array, Array, Array]:
+    """``Guidance.step``'s second-order filter of the formation scale towards ``target`` (B,):
+    the new (scale, rate, acceleration), each (B,), for the scenes in ``rows`` (B,) (all when
+    None); the others keep theirs."""
+    scale, rate, accel = scale.copy(), rate.copy(), accel.copy()
+    B = scale.shape[0]
+    _scale_step(
+        scale,
+        rate,
+        accel,
+        as_rows(target, (B,)),
+        np.ones(B, dtype=np.bool_) if rows is None else as_rows(rows, (B,), np.bool_),
+        float(bandwidth),
+        float(dt),
+        float(min_scale),
+    )
+    return scale, rate, accel
