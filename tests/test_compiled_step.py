@@ -1,0 +1,99 @@
+"""The step's small kernels against their numpy references: the envelope check, the contact
+broad phase and the formation-scale filter (the rest: ``test_compiled.py``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from escort_env.core import compiled
+from escort_env.core.obstacles import Obstacle, ObstacleField
+from escort_env.core.state import SimParams
+from tests.test_compiled import both
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
+
+
+def test_envelope_check_equals_reference_with_nan_inf_and_out_of_range():
+    from escort_env.core.sim import InitialConditions, Sim
+
+    rng = np.random.default_rng(11)
+    B, n = 40, 4
+    sim = Sim(B, InitialConditions(hand_positions=tuple(map(tuple, rng.normal(size=(n, 3))))), SimParams())
+    env = Sim.ENVELOPE
+    center = rng.normal(size=(B, n, 3)) * 10
+    eta = rng.normal(size=(B, n, 3))
+    pitch, yaw = rng.uniform(-1, 1, (B, n)), rng.uniform(-3, 3, (B, n))
+    # one fault per scene from 1 on: each kind of value the check must catch, and a value on its bound
+    center[1, 0, 2] = np.nan
+    center[2, 3, 0] = -np.inf
+    center[3, 1, 1] = 1.01 * env["position"]
+    center[4, 1, 1] = env["position"]  # on the bound: inside
+    eta[5, 2, 0] = 2 * env["speed"]
+    eta[6, 0, 1] = -2 * env["rate"]
+    eta[7, 3, 2] = np.nan
+    pitch[8, 1] = np.inf
+    yaw[9, 2] = np.nan
+    eta[10, 1, 0] = env["rate"]  # a surge between the rate bound and the speed bound: inside
+    ref, fast = both(sim._outside_envelope, center, eta, pitch, yaw)
+    np.testing.assert_array_equal(fast, ref)
+    assert fast.dtype == np.bool_ and fast.shape == (B,)
+    assert fast[[1, 2, 3, 5, 6, 7, 8, 9]].all() and not fast[[0, 4, 10]].any() and not fast[11:].any()
+
+
+@pytest.mark.parametrize("pairs", [True, False])
+def test_contact_broad_phase_equals_reference(pairs):
+    from escort_env.core.sim import InitialConditions, Sim
+
+    rng = np.random.default_rng(12)
+    B, n = 30, 5 if pairs else 1
+    sim = Sim(B, InitialConditions(hand_positions=tuple(map(tuple, rng.normal(size=(n, 3)) * 4))), SimParams())
+    contacts = sim.contacts
+    i, j = contacts._pairs
+    seen = set()
+    for _ in range(200):
+        # the least clearance and gap drawn per trial, so that both answers come up
+        clearance = rng.uniform(-0.3, 1.5) + rng.uniform(0, 3.0, (B, n))
+        travel = rng.uniform(0, 0.3, (B, n))
+        obstacle_travel = rng.uniform(0, 0.2, B)
+        gap = rng.uniform(-0.3, 1.5) + rng.uniform(0, 4.0, (B, len(i)))
+        ref = (
+            bool(np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)),
+            bool(len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)),
+        )
+        fast = compiled.near_contact(clearance, travel, obstacle_travel, gap, i, j)
+        assert fast == ref
+        seen.add(ref)
+    assert len(seen) >= (3 if pairs else 2)  # both answers of each test were exercised
+
+
+def test_formation_scale_filter_equals_reference():
+    """Guidance.step's scale filter, kernel against numpy: masked scenes, the floor, obstacles
+    near and far (the target scale moves between the floor and 1)."""
+    from escort_env.core.formation import cube_formation
+    from escort_env.core.guidance import Guidance, ReconfigParams, Route
+    from escort_env.core.planner import PlannerParams
+
+    rng = np.random.default_rng(13)
+    B = 16
+    formation = cube_formation()
+    field = ObstacleField.build([[Obstacle(center=(float(x), 0.0, 0.0), radius=2.0)] for x in rng.uniform(3, 30, B)], B)
+
+    def run():
+        g = Guidance(formation, Route(goal=(60.0, 0.0, 0.0)), PlannerParams(), ReconfigParams(), B, 0.01, 0.5)
+        g.reset(np.zeros((B, 3)), np.zeros(B))
+        time = np.zeros(B)
+        out = []
+        for k in range(300):
+            mask = rng_masks[k]
+            o = g.step(time, field, mask)
+            time = time + 0.01
+            out += [o.scale, o.scale_rate, o.scale_accel, o.waypoint]
+        return out
+
+    rng_masks = [None if k % 3 else rng.uniform(size=B) < 0.7 for k in range(300)]
+    ref, fast = both(run)
+    for r, f in zip(ref, fast):
+        np.testing.assert_array_equal(f, r)
+    scales = np.array(ref[0::4])
+    assert scales.min() < 0.999 and scales.max() == 1.0  # the filter moved
