@@ -165,7 +165,8 @@ class EscortParallelEnv(ParallelEnv):
                     raise ValueError(f"action of {agent!r} must be finite, got {a.tolist()}")
             stacked = np.stack([np.asarray(actions[agent], dtype=float) for agent in self.agents])
         normalised = np.zeros((1, len(self.possible_agents), 3))
-        normalised[0, [self._index[agent] for agent in self.agents]] = np.clip(stacked, -1.0, 1.0)
+        rows = slice(None) if len(self.agents) == len(self.possible_agents) else [self._index[a] for a in self.agents]
+        normalised[0, rows] = np.minimum(np.maximum(stacked, -1.0), 1.0)  # np.clip's values, less overhead
         return normalised
 
     def step(self, actions: Mapping[str, Any]):
@@ -175,14 +176,20 @@ class EscortParallelEnv(ParallelEnv):
         r = self.task.step(self._to_actions(actions))
         terminated, truncated = bool(r.terminated[0]), bool(r.truncated[0])
         obs = self._as_dict(r.observation)
-        rew = {a: float(r.reward[0, self._index[a]]) for a in self.agents}
+        reward = r.reward[0].tolist()
+        rew = {a: reward[self._index[a]] for a in self.agents}
+        # each array to Python scalars once (tolist), not one float() per agent and term
+        terms = {k: v[0].tolist() for k, v in r.reward_terms.items()}
+        contact = r.contact[0].tolist()
+        edge_error_max, tracking = float(r.edge_error_max[0]), float(r.tracking_error[0])
+        reached = bool(r.goal_reached[0])
         infos = {
             a: {
-                "reward_terms": {k: float(v[0, self._index[a]]) for k, v in r.reward_terms.items()},
-                "edge_error_max_m": float(r.edge_error_max[0]),
-                "tracking_error_m": float(r.tracking_error[0]),
-                "contact": bool(r.contact[0, self._index[a]]),
-                "goal_reached": bool(r.goal_reached[0]),
+                "reward_terms": {k: v[self._index[a]] for k, v in terms.items()},
+                "edge_error_max_m": edge_error_max,
+                "tracking_error_m": tracking,
+                "contact": contact[self._index[a]],
+                "goal_reached": reached,
             }
             for a in self.agents
         }

@@ -171,7 +171,7 @@ class EscortTask:
         )
         if self.record_metrics:
             self.history.record(w)
-        any_contact = np.any(touched, axis=-1)
+        any_contact = touched.any(axis=-1)
         reached = goal_reached(p[:, w.hov], w.goal, spec.scenario.route.goal_tolerance)
         broken = edge_error.max(axis=-1) > spec.max_edge_error
         ends_by_contact = any_contact & spec.terminate_on_contact

@@ -254,8 +254,11 @@ def target_inside_hull(escorts: Array, target: Array, margin: float = 0.0) -> Ar
         return np.zeros(batch, dtype=bool)
     tri = _triples(k)
     if use_compiled():
-        flat_escorts = np.broadcast_to(escorts, batch + (k, 3)).reshape(-1, k, 3)
-        flat_target = np.broadcast_to(target, batch + (3,)).reshape(-1, 3)
+        if escorts.shape[:-2] != batch:  # broadcast_to only where needed: it costs µs per call
+            escorts = np.broadcast_to(escorts, batch + (k, 3))
+        if target.shape[:-1] != batch:
+            target = np.broadcast_to(target, batch + (3,))
+        flat_escorts, flat_target = escorts.reshape(-1, k, 3), target.reshape(-1, 3)
         return inside_hull_compiled(flat_escorts, flat_target, tri, margin).reshape(batch)
     a, b, c = (escorts[..., tri[:, m], :] for m in range(3))
     normal = np.cross(b - a, c - a)

@@ -45,7 +45,8 @@ def edge_errors(hand_position: Array, distance: Array, edges: Array) -> Array:
 
 def tracking_error(waypoint: Array, hov_position: Array) -> Array:
     """‖p_t − p_n‖, the HOV's distance from its waypoint, (...) [m] for (..., 3) inputs."""
-    return np.linalg.norm(waypoint - hov_position, axis=-1)
+    d = waypoint - hov_position
+    return np.sqrt(np.add.reduce(d * d, axis=-1))  # np.linalg.norm's own sum, without its overhead
 
 
 def goal_reached(hov_position: Array, goal: Array | None, tolerance: float) -> Array:

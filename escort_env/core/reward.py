@@ -63,11 +63,14 @@ def agent_rewards(
         escorted: HOV inside the hull (B,).
     """
     degree = np.maximum(incidence.sum(axis=-1), 1.0)
+    agents = contact.shape[-1]
+    # the per-scene terms weighted first, then repeated per agent: the same products as weighting
+    # the broadcast array, without np.broadcast_to's per-call cost
     terms = {
         "formation": -weights.formation * (edge_error**2 @ incidence.T) / degree,
-        "tracking": -weights.tracking * np.broadcast_to((tracking_error**2)[:, None], contact.shape),
-        "control": -weights.control * np.sum(actions**2, axis=-1),
+        "tracking": np.repeat((-weights.tracking * tracking_error**2)[:, None], agents, axis=-1),
+        "control": -weights.control * np.add.reduce(actions**2, axis=-1),
         "collision": -weights.collision * contact.astype(float),
-        "escort": weights.escort * np.broadcast_to(escorted.astype(float)[:, None], contact.shape),
+        "escort": np.repeat((weights.escort * escorted.astype(float))[:, None], agents, axis=-1),
     }
     return sum(terms.values()), terms
