@@ -97,3 +97,41 @@ def test_formation_scale_filter_equals_reference():
         np.testing.assert_array_equal(f, r)
     scales = np.array(ref[0::4])
     assert scales.min() < 0.999 and scales.max() == 1.0  # the filter moved
+
+
+def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit():
+    """The lane kernel (LANES scenes per block, scenes innermost) does each scene's arithmetic in
+    the scalar kernel's order: whole blocks, the tail after them and a scene whose Cholesky
+    fails (coincident vehicles, no damping: the LU fallback) all give the same bits."""
+    from baselines.rg_sapf import _controlled_incidence
+    from escort_env.core.compiled import control
+    from escort_env.core.rigidity import minimally_rigid_edges
+
+    rng = np.random.default_rng(14)
+    B, n = 2 * control.LANES + 5, 9
+    nominal = rng.normal(size=(n, 3)) * 4
+    edges = minimally_rigid_edges(nominal).astype(np.int64)
+    l = len(edges)
+    for damping in (0.05, 0.0):
+        p = nominal + rng.normal(size=(B, n, 3)) * 0.3
+        p[3] = p[3, 0]  # every vehicle of scene 3 at one point: G = 0
+        args = [
+            p,
+            rng.normal(size=(B, n, 3)),
+            edges,
+            *_controlled_incidence(edges, np.arange(n - 1), n),
+            np.linalg.norm(nominal[edges[:, 0]] - nominal[edges[:, 1]], axis=-1) * rng.uniform(0.9, 1.1, (B, 1)),
+            rng.normal(size=(B, l)) * 0.1,
+            rng.normal(size=(B, l)) * 0.1,
+            rng.normal(size=(B, 3)),
+            rng.normal(size=(B, 3)),
+            0.4,
+            damping,
+        ]
+        outs = [[np.empty((B, n - 1, 3)) for _ in range(3)] + [np.empty((B, l))] for _ in range(2)]
+        with np.errstate(all="ignore"):
+            control._formation_reference(B, *args, *outs[0])
+            control._formation_reference_lanes(B, *args, *outs[1])
+        for scalar, lanes in zip(*outs):
+            np.testing.assert_array_equal(lanes, scalar)
+        assert np.isfinite(outs[0][0][np.arange(B) != 3]).all()

@@ -97,8 +97,8 @@ def _cholesky_solve(L, x):  # pragma: no cover - compiled
         x[r] = acc / L[r, r]
 
 
-@_rows
-def _formation_reference(
+@_jit
+def _formation_reference_rows(
     lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
 ):  # pragma: no cover
     l = edges.shape[0]
@@ -176,6 +176,204 @@ def _formation_reference(
                 rt_beta[b, q, c] = a2
 
 
+_formation_reference = _rows(_formation_reference_rows)
+
+#: Scenes per block of the lane kernel. Measured at B = 1024 on one core (AVX-512): 8 lanes
+#: made the kernel 1.4x faster than scene by scene, 16 1.5x, 32 1.3x, 64 2.2x, 128 1.9-2.2x
+#: (the short inner loops pay the vectoriser's alias checks; 64 amortises them).
+LANES = 64
+
+
+@_rows
+def _formation_reference_lanes(
+    lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
+):  # pragma: no cover - compiled
+    """``_formation_reference_rows`` for LANES scenes at a time, each scene's arithmetic in the
+    same order (the same bits), the scenes innermost so that the loops run on vector registers.
+    The rows after the last whole block, and a scene whose Cholesky pivot is not positive (the
+    LU fallback), go through the scalar kernel."""
+    l = edges.shape[0]
+    m = hc_t.shape[0]
+    W = LANES
+    P = np.empty((l, 3, W))
+    Pd = np.empty((l, 3, W))
+    G = np.empty((l, l, W))
+    Gd = np.empty((l, l, W))
+    g = np.empty((l, W))
+    g_dot = np.empty((l, W))
+    beta = np.empty((l, W))
+    acc = np.empty(W)
+    root = np.empty(W)
+    bad = np.empty(W)
+    a0 = np.empty(W)
+    a1 = np.empty(W)
+    a2 = np.empty(W)
+    ridge = damping * damping
+    whole = lo + (hi - lo) // W * W
+    for b0 in range(lo, whole, W):
+        for e in range(l):
+            i, j = edges[e, 0], edges[e, 1]
+            for x in range(W):
+                b = b0 + x
+                for c in range(3):
+                    P[e, c, x] = p[b, i, c] - p[b, j, c]
+                    Pd[e, c, x] = p_dot[b, i, c] - p_dot[b, j, c]
+                be = P[e, 0, x] * P[e, 0, x] + P[e, 1, x] * P[e, 1, x] + P[e, 2, x] * P[e, 2, x] - d[b, e] * d[b, e]
+                dv = d[b, e] * d_dot[b, e]
+                beta[e, x] = be
+                g[e, x] = -k_v * be + dv
+                be_dot = 2.0 * (P[e, 0, x] * Pd[e, 0, x] + P[e, 1, x] * Pd[e, 1, x] + P[e, 2, x] * Pd[e, 2, x] - dv)
+                g_dot[e, x] = -k_v * be_dot + dv_dot[b, e]
+        for e in range(l):
+            for f in range(e, l):
+                s = S[e, f]
+                if s == 0.0:
+                    for x in range(W):
+                        G[e, f, x] = 0.0
+                        G[f, e, x] = 0.0
+                        Gd[e, f, x] = 0.0
+                        Gd[f, e, x] = 0.0
+                    continue
+                for x in range(W):
+                    v = s * (P[e, 0, x] * P[f, 0, x] + P[e, 1, x] * P[f, 1, x] + P[e, 2, x] * P[f, 2, x])
+                    G[e, f, x] = v
+                    G[f, e, x] = v
+                    cross = Pd[e, 0, x] * P[f, 0, x] + Pd[e, 1, x] * P[f, 1, x] + Pd[e, 2, x] * P[f, 2, x]
+                    cross_t = Pd[f, 0, x] * P[e, 0, x] + Pd[f, 1, x] * P[e, 1, x] + Pd[f, 2, x] * P[e, 2, x]
+                    vd = s * (cross + cross_t)
+                    Gd[e, f, x] = vd
+                    Gd[f, e, x] = vd
+            for x in range(W):
+                G[e, e, x] += ridge
+        # Cholesky (_cholesky), lane by lane in the same order
+        for x in range(W):
+            bad[x] = 0.0
+        for jj in range(l):
+            for x in range(W):
+                acc[x] = G[jj, jj, x]
+            for k in range(jj):
+                for x in range(W):
+                    acc[x] -= G[jj, k, x] * G[jj, k, x]
+            for x in range(W):
+                bad[x] = max(bad[x], 0.0 if acc[x] > 0.0 else 1.0)
+                root[x] = np.sqrt(acc[x])
+                G[jj, jj, x] = root[x]
+            for r in range(jj + 1, l):
+                for x in range(W):
+                    acc[x] = G[r, jj, x]
+                for k in range(jj):
+                    for x in range(W):
+                        acc[x] -= G[r, k, x] * G[jj, k, x]
+                for x in range(W):
+                    G[r, jj, x] = acc[x] / root[x]
+        # λ: G λ = g (_cholesky_solve), in g's place
+        for r in range(l):
+            for x in range(W):
+                acc[x] = g[r, x]
+            for q in range(r):
+                for x in range(W):
+                    acc[x] -= G[r, q, x] * g[q, x]
+            for x in range(W):
+                g[r, x] = acc[x] / G[r, r, x]
+        for r in range(l - 1, -1, -1):
+            for x in range(W):
+                acc[x] = g[r, x]
+            for q in range(r + 1, l):
+                for x in range(W):
+                    acc[x] -= G[q, r, x] * g[q, x]
+            for x in range(W):
+                g[r, x] = acc[x] / G[r, r, x]
+        # λ̇: G λ̇ = ġ − Ġ λ, with the same factor
+        for e in range(l):
+            for x in range(W):
+                acc[x] = 0.0
+            for f in range(l):
+                for x in range(W):
+                    acc[x] += Gd[e, f, x] * g[f, x]
+            for x in range(W):
+                g_dot[e, x] -= acc[x]
+        for r in range(l):
+            for x in range(W):
+                acc[x] = g_dot[r, x]
+            for q in range(r):
+                for x in range(W):
+                    acc[x] -= G[r, q, x] * g_dot[q, x]
+            for x in range(W):
+                g_dot[r, x] = acc[x] / G[r, r, x]
+        for r in range(l - 1, -1, -1):
+            for x in range(W):
+                acc[x] = g_dot[r, x]
+            for q in range(r + 1, l):
+                for x in range(W):
+                    acc[x] -= G[q, r, x] * g_dot[q, x]
+            for x in range(W):
+                g_dot[r, x] = acc[x] / G[r, r, x]
+        for q in range(m):
+            for c in range(3):
+                for x in range(W):
+                    a0[x] = 0.0
+                    a1[x] = 0.0
+                    a2[x] = 0.0
+                for e in range(l):
+                    h = hc_t[q, e]
+                    if h != 0.0:
+                        for x in range(W):
+                            a0[x] += h * (g[e, x] * P[e, c, x])
+                            a1[x] += h * (g_dot[e, x] * P[e, c, x] + g[e, x] * Pd[e, c, x])
+                            a2[x] += h * (beta[e, x] * P[e, c, x])
+                for x in range(W):
+                    b = b0 + x
+                    v_f[b, q, c] = a0[x] + w[b, c]
+                    v_f_dot[b, q, c] = a1[x] + w_dot[b, c]
+                    rt_beta[b, q, c] = a2[x]
+        for x in range(W):
+            b = b0 + x
+            for e in range(l):
+                beta_out[b, e] = beta[e, x]
+            if bad[x] != 0.0:
+                _formation_reference_rows(
+                    b,
+                    b + 1,
+                    p,
+                    p_dot,
+                    edges,
+                    hc_t,
+                    S,
+                    d,
+                    d_dot,
+                    dv_dot,
+                    w,
+                    w_dot,
+                    k_v,
+                    damping,
+                    v_f,
+                    v_f_dot,
+                    rt_beta,
+                    beta_out,
+                )
+    if whole < hi:
+        _formation_reference_rows(
+            whole,
+            hi,
+            p,
+            p_dot,
+            edges,
+            hc_t,
+            S,
+            d,
+            d_dot,
+            dv_dot,
+            w,
+            w_dot,
+            k_v,
+            damping,
+            v_f,
+            v_f_dot,
+            rt_beta,
+            beta_out,
+        )
+
+
 def formation_reference(
     p: Array,
     p_dot: Array,
@@ -196,7 +394,8 @@ def formation_reference(
     v_f, v_f_dot, rt_beta = (np.empty((B, m, 3)) for _ in range(3))
     beta = np.empty((B, len(edges)))
     c = np.ascontiguousarray
-    _formation_reference(
+    kernel = _formation_reference_lanes if B >= LANES else _formation_reference
+    kernel(
         B,
         c(p, dtype=np.float64),
         c(p_dot, dtype=np.float64),
