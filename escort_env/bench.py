@@ -124,16 +124,27 @@ def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, 
         physics[0] += time.perf_counter() - start
         return out
 
+    act = policy.act
+    acting = [0.0]
+
+    def timed_act(obs):  # the control law's own share: eq. 46 for every escort
+        start = time.perf_counter()
+        out = act(obs)
+        acting[0] += time.perf_counter() - start
+        return out
+
     sim.step = timed_step
+    policy.act = timed_act
     step_policy(world, policy)  # warm-up
-    physics[0] = 0.0
+    physics[0] = acting[0] = 0.0
     seconds, steps = _time(lambda: step_policy(world, policy), min_time)
-    physics_share = physics[0] / (steps + 1)  # _time makes one more (warm-up) call
+    calls = steps + 1  # _time makes one more (warm-up) call
     return {
         "seconds_per_step": seconds,
         "steps_timed": steps,
         "vehicles": sim.num_vehicles,
-        "physics_seconds_per_step": physics_share,
+        "physics_seconds_per_step": physics[0] / calls,
+        "act_seconds_per_step": acting[0] / calls,
     }
 
 
@@ -329,6 +340,7 @@ def run_bench(
             "vehicle_steps_per_s": B * n / expert["seconds_per_step"],
             "physics_vehicle_steps_per_s": B * n / ps,
             "cost_over_physics": expert["seconds_per_step"] / ps - 1.0,
+            "act_over_physics": expert["act_seconds_per_step"] / ps,
         }
         row["vec_env"] = _rate(bench_vec_env(B, min_time), B)
         if make_residual_env is not None:
@@ -396,9 +408,12 @@ def format_report(report: dict) -> str:
         + (f", torch {torch_info.get('version')} ({torch_info.get('threads')} threads)" if torch_info else "")
         + (f", compiled kernels {'on' if m.get('compiled_kernels') else 'off'} ({m.get('kernel_threads')} threads)"),
         "one control step (10 ms); rates per second. physics: Sim.step in the expert's closed loop (spiral);",
+        "loop/phys: the rest of that loop (the expert, guidance, the HOV's autopilot, sensing) over the physics;",
+        "act/phys: the expert's own act() over the physics;",
         "env: the whole EscortVecEnv.step (static_obstacles: observations, rewards, resets); residual: the",
         "residual environment's whole step (expert inside); ratios: our whole env step's agent-steps/s over the peer's",
-        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'expert/phys':>11} {'env ms':>8} {'env ag-st/s':>12} "
+        f"{'B':>5} {'physics ms':>10} {'veh-steps/s':>12} {'loop/phys':>9} {'act/phys':>8} {'env ms':>8} "
+        f"{'env ag-st/s':>12} "
         f"{'resid. ms':>9} {'VMAS nav':>10} {'VMAS spread':>11} {'env÷nav':>7} {'env÷spr':>7} {'resid÷nav':>9} "
         f"{'RSS/scene':>10}",
     ]
@@ -409,7 +424,8 @@ def format_report(report: dict) -> str:
         ours, resid = rate(v), rate(res)
         lines.append(
             f"{r['num_scenes']:>5} {1e3 * e['physics_seconds_per_step']:>10.3f} "
-            f"{e['physics_vehicle_steps_per_s']:>12,.0f} {e['cost_over_physics']:>11.2f} "
+            f"{e['physics_vehicle_steps_per_s']:>12,.0f} {e['cost_over_physics']:>9.2f} "
+            f"{e.get('act_over_physics', nan):>8.2f} "
             f"{1e3 * v['seconds_per_step']:>8.2f} {ours:>12,.0f} "
             f"{1e3 * res['seconds_per_step'] if res else nan:>9.2f} {nav:>10,.0f} {spread:>11,.0f} "
             f"{ours / nav:>7.2f} {ours / spread:>7.2f} {resid / nav:>9.2f} "

@@ -27,6 +27,7 @@ def test_bench_reports_rates(tmp_path, capsys):
     assert report["single_env"]["parallel_env"]["seconds_per_step"] > 0 and report["machine"]["blas"]
     out = capsys.readouterr().out
     assert "veh-steps/s" in out and "EscortParallelEnv.step" in out
+    assert "loop/phys" in out and "act/phys" in out  # the expert's own share beside the whole loop's
     # like with like: our whole environment step, and the residual environment's, beside the peers'
     for r in report["results"]:
         assert r["vec_env"]["agent_steps_per_s"] > 0 and r["residual_env"]["agent_steps_per_s"] > 0
