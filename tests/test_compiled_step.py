@@ -135,3 +135,26 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
         for scalar, lanes in zip(*outs):
             np.testing.assert_array_equal(lanes, scalar)
         assert np.isfinite(outs[0][0][np.arange(B) != 3]).all()
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.3])
+def test_hull_lanes_equal_the_row_by_row_kernel(margin):
+    """The hull test's lane kernel gives the row-by-row kernel's answers: whole blocks and the
+    tail, targets in and out, coincident escorts, a flat hull, a NaN target."""
+    from escort_env.core.compiled import geometry
+    from escort_env.core.formation import _triples, cube_formation
+
+    rng = np.random.default_rng(15)
+    N, k = 2 * geometry.HULL_LANES + 7, 8
+    escorts = cube_formation().offsets[:k][None] + rng.normal(size=(N, k, 3)) * 0.5
+    target = rng.normal(size=(N, 3)) * 3
+    escorts[5] = escorts[5, 0]
+    escorts[7, :, 2] = 0.0
+    target[9] = np.nan
+    triples = _triples(k)
+    scalar, lanes = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+    with np.errstate(all="ignore"):
+        geometry._inside_hull(N, escorts, target, triples, margin, scalar)
+        geometry._inside_hull_lanes(N, escorts, target, triples, margin, lanes)
+    np.testing.assert_array_equal(lanes, scalar)
+    assert 0.3 < scalar.mean() < 0.95 and not scalar[[5, 7, 9]].any()
