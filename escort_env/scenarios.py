@@ -117,6 +117,14 @@ class Scenario:
             a preset name is accepted: ``none``, ``mild``, ``pool``, ``realistic``, ``harsh``).
         navigation: each vehicle's navigation filter on its noisy sensors
             (``core.estimation.NavigationParams``; it acts only where there is sensor noise).
+        disturbance_magnitude: (low, high): at every reset each scene draws a factor m
+            uniformly in [low, high] from its own generator, and its episode runs with the
+            disturbances scaled by m: the current (all of its field), the sensor noise's σ, the
+            model-mismatch spreads (at most 0.95) and the acoustic link's delay and dropout (at
+            most 0.95); the thruster lag and what the controllers and navigation filters assume
+            stay the preset's. (1, 1), the default: the disturbances as they are. Domain
+            randomisation: ``disturbances=harsh`` with ``disturbance_magnitude=[0, 1]`` spans
+            calm water to harsh, ``mild`` and ``realistic`` on the way.
     """
 
     name: str
@@ -132,9 +140,29 @@ class Scenario:
     autopilot: Gains = field(default_factory=Gains)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     navigation: NavigationParams = field(default_factory=NavigationParams)
+    disturbance_magnitude: tuple[float, float] = (1.0, 1.0)
+
+    #: the largest factor ``disturbance_magnitude`` may draw (five times ``harsh`` is already
+    #: messages 2.5 s late and a 2 m/s current)
+    MAX_MAGNITUDE = 5.0
 
     def __post_init__(self) -> None:
         coerce_fields(self)
+        try:
+            magnitude = np.asarray(self.disturbance_magnitude, dtype=float)
+        except (TypeError, ValueError):
+            magnitude = None
+        if (
+            magnitude is None
+            or magnitude.shape != (2,)
+            or not np.all(np.isfinite(magnitude))
+            or not 0.0 <= magnitude[0] <= magnitude[1] <= self.MAX_MAGNITUDE
+        ):
+            raise ValueError(
+                "Scenario.disturbance_magnitude must be (low, high) factors with "
+                f"0 <= low <= high <= {self.MAX_MAGNITUDE:g}, got {self.disturbance_magnitude!r}"
+            )
+        object.__setattr__(self, "disturbance_magnitude", (float(magnitude[0]), float(magnitude[1])))
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"Scenario.duration must be positive seconds, got {self.duration!r}")
         require_at_most(self, "duration", 1.0e7, "s", "an episode of four months")
@@ -148,6 +176,11 @@ class Scenario:
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "disturbances", make_disturbances(self.disturbances))
         object.__setattr__(self, "autopilot", _gains(self.autopilot))
+
+    @property
+    def randomises_disturbances(self) -> bool:
+        """Whether each episode draws its own disturbance magnitude (``disturbance_magnitude``)."""
+        return self.disturbance_magnitude != (1.0, 1.0)
 
     def with_config(self) -> EscortConfig:
         """The configuration with the HOV's start filled in."""
@@ -180,7 +213,7 @@ class Scenario:
                 scenario = scenario.replace(disturbances=_override_disturbances(scenario.disturbances, rest, value))
             elif head == "autopilot" and not rest:
                 scenario = scenario.replace(autopilot=value)
-            elif head in ("duration", "start", "description") and not rest:
+            elif head in ("duration", "start", "description", "disturbance_magnitude") and not rest:
                 scenario = scenario.replace(**{head: value})
             elif head in sections and rest:
                 current = getattr(scenario, head)
@@ -195,7 +228,8 @@ class Scenario:
                 config_items[key] = value
             else:
                 raise ValueError(
-                    f"unknown override {key!r}; expected duration, start, {', '.join(s + '.*' for s in sections)} "
+                    f"unknown override {key!r}; expected duration, start, disturbance_magnitude, "
+                    f"{', '.join(s + '.*' for s in sections)} "
                     f"or a configuration key (vehicle.*, sim.*, formation.*, initial.*)"
                 )
         if config_items:
@@ -233,7 +267,7 @@ class Scenario:
         if data.get("autopilot") is not None:
             a = data["autopilot"]
             kwargs["autopilot"] = a if isinstance(a, str) else from_dict(Gains, a, "autopilot")
-        for key in ("description", "duration", "start"):
+        for key in ("description", "duration", "start", "disturbance_magnitude"):
             if key in data:
                 kwargs[key] = data[key]
         return cls(**kwargs)

@@ -66,6 +66,8 @@ class World:
         #: (``training.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
         self.waypoint_gain: Array | None = None
         self.disturbances = d = scenario.disturbances
+        #: each scene's disturbance magnitude this episode (B,) (``Scenario.disturbance_magnitude``)
+        self.magnitude = np.ones(B)
         self.channel = AcousticChannel(d.acoustic, dt) if d.acoustic.active else None
         self.navigation = None
         if d.noise.active and scenario.navigation.enabled:
@@ -112,12 +114,18 @@ class World:
         # a partly seeded batch is reset unseeded, as a wholly unseeded one
         given = seed if all(s is not None for s in seeds.values()) else None
         self.sim.reset(seed=given, mask=None if mask is None else rows)
+        randomised = self.scenario.randomises_disturbances
+        if randomised:
+            low, high = self.scenario.disturbance_magnitude
+            for b in np.flatnonzero(rows):  # each scene's own generator: reproducible per seed
+                self.magnitude[b] = low + (high - low) * self.sim.rng(b).random()
         mismatch = self.disturbances.mismatch
         if mismatch.active:
             for b in np.flatnonzero(rows):
                 one = np.zeros(B, dtype=bool)
                 one[b] = True
-                drawn = [mismatch.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
+                spread = mismatch.scaled(self.magnitude[b]) if randomised else mismatch
+                drawn = [spread.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
                 self.sim.set_vehicle_params(drawn, one)
         self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
         self.autopilot.reset(None if mask is None else rows)
@@ -130,8 +138,12 @@ class World:
             self._hov_accel = np.full((B, 3), np.nan)
         self._hov_velocity[rows] = np.nan
         self._hov_accel[rows] = np.nan
+        if randomised:
+            self.sim.set_current_scale(self.magnitude)
         if self.channel is not None:
             self.channel.reset(None if mask is None else rows)
+            if randomised:
+                self.channel.set_scale(self.magnitude, rows)
         self._sense(restart=rows)
 
     # ------------------------------------------------------------------ sensing
@@ -139,7 +151,8 @@ class World:
         """Read the sensors (and run each vehicle's navigation filter on them; ``restart``: the
         scenes whose filters start afresh), then exchange this tick's messages."""
         sim = self.sim
-        reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, sim.rngs)
+        scale = self.magnitude if self.scenario.randomises_disturbances else None
+        reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, sim.rngs, scale)
         if self.navigation is not None:
             if restart is not None:
                 self.navigation.reset(*reading, mask=restart)

@@ -66,11 +66,16 @@ class SensorNoise:
     def active(self) -> bool:
         return self.position_std > 0 or self.velocity_std > 0
 
-    def apply(self, position: Array, velocity: Array, rngs: Sequence[np.random.Generator]) -> tuple[Array, Array]:
-        """Noisy copies of (B, n, 3) positions and velocities, scene b drawing from rngs[b]."""
+    def apply(
+        self, position: Array, velocity: Array, rngs: Sequence[np.random.Generator], scale: Array | None = None
+    ) -> tuple[Array, Array]:
+        """Noisy copies of (B, n, 3) positions and velocities, scene b drawing from rngs[b];
+        ``scale`` (B,): a per-scene factor on both σ (None: the σ as they are)."""
         if not self.active:
             return position, velocity
         noise = np.stack([rng.standard_normal((2,) + position.shape[1:]) for rng in rngs], axis=1)  # (2, B, n, 3)
+        if scale is not None:
+            noise = noise * np.asarray(scale, dtype=float)[None, :, None, None]
         return position + self.position_std * noise[0], velocity + self.velocity_std * noise[1]
 
 
@@ -175,6 +180,15 @@ class ModelMismatch:
     def active(self) -> bool:
         return bool(self.mass or self.inertia or self.damping)
 
+    def scaled(self, factor: float) -> "ModelMismatch":
+        """Every spread times ``factor`` (at most ``MAX_SCALED``, a spread stays below 1)."""
+        return ModelMismatch(
+            *(min(getattr(self, name) * factor, self.MAX_SCALED) for name in ("mass", "inertia", "damping"))
+        )
+
+    #: the largest spread ``scaled`` gives
+    MAX_SCALED = 0.95
+
     def draw(self, nominal: VehicleParams, n: int, rng: np.random.Generator) -> list[VehicleParams]:
         """n perturbed copies of ``nominal``."""
         out = []
@@ -240,7 +254,12 @@ class AcousticChannel:
 
     def __init__(self, link: AcousticLink, control_dt: float) -> None:
         self.link = link
+        self.control_dt = control_dt
         self.delay = link.periods(control_dt)  # [control periods]
+        #: per-scene delays [control periods] and dropouts (B,) once ``set_scale`` was called;
+        #: None: every scene has the link's own
+        self.delays: Array | None = None
+        self.dropouts: Array | None = None
         self._sent: list[Array] = []
         self._held: Array | None = None
         self._ever: Array | None = None
@@ -258,12 +277,30 @@ class AcousticChannel:
         self.age[rows] = 0
         self._count[rows] = 0
 
+    #: the largest dropout ``set_scale`` gives (a link that still carries something)
+    MAX_DROPOUT = 0.95
+
+    def set_scale(self, scale: Array, mask: Array | None = None) -> None:
+        """Scale the link per scene: scene b's messages ``scale[b]`` × the delay late (rounded to
+        whole periods) and lost with ``scale[b]`` × the dropout (at most ``MAX_DROPOUT``), for
+        the scenes of the boolean ``mask`` (B,) (all by default); call it after ``reset``."""
+        scale = np.asarray(scale, dtype=float)
+        B = len(scale)
+        if self.delays is None or len(self.delays) != B:
+            self.delays = np.full(B, self.delay, dtype=np.int64)
+            self.dropouts = np.full(B, self.link.dropout)
+        rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.delays[rows] = np.round(self.link.delay * scale[rows] / self.control_dt).astype(np.int64)
+        self.dropouts[rows] = np.minimum(self.link.dropout * scale[rows], self.MAX_DROPOUT)
+
     #: ages [control periods] of the held messages (B, n, n) after the last ``transmit``
     #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
     age: Array | None = None
 
     def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
         B, n, m = message.shape
+        if self.delays is not None:
+            return self._transmit_per_scene(message, rngs)
         self._sent.append(np.array(message, copy=True))
         self._sent = self._sent[-(self.delay + 1) :]
         if self._held is None:
@@ -285,6 +322,37 @@ class AcousticChannel:
         self.age = np.where(arrived, self.delay, self.age + 1)
         self.age[:, eye] = 0
         arrived |= eye  # a vehicle always knows its own state
+        self._ever |= arrived
+        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
+        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
+
+    def _transmit_per_scene(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
+        """``transmit`` with each scene's own delay and dropout (``set_scale``)."""
+        B, n, m = message.shape
+        delays, dropouts = self.delays, self.dropouts
+        self._sent.append(np.array(message, copy=True))
+        self._sent = self._sent[-(int(delays.max()) + 1) :]
+        if self._held is None:
+            self._held = np.zeros((B, n, n, m))
+            self._ever = np.zeros((B, n, n), dtype=bool)
+            self.age = np.zeros((B, n, n), dtype=np.int64)
+            self._count = np.zeros(B, dtype=np.int64)
+        self._count += 1
+        arrived = np.zeros((B, n, n), dtype=bool)
+        due_rows = self._count > delays  # since its reset, scene b has sent a message delays[b] periods ago
+        if np.any(due_rows):
+            arrived[due_rows] = True
+            for b in np.flatnonzero(due_rows & (dropouts > 0)):
+                arrived[b] = rngs[b].random((n, n)) >= dropouts[b]
+            due = np.zeros((B, n, m))
+            for d in np.unique(delays[due_rows]):
+                scenes = due_rows & (delays == d)
+                due[scenes] = self._sent[-(int(d) + 1)][scenes]
+            self._held = np.where(arrived[..., None], due[:, None, :, :], self._held)
+        eye = np.eye(n, dtype=bool)
+        self.age = np.where(arrived, delays[:, None, None], self.age + 1)
+        self.age[:, eye] = 0
+        arrived |= eye
         self._ever |= arrived
         held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
         return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)

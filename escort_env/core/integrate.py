@@ -135,6 +135,8 @@ class Integrator:
         self.damping = np.zeros((B, n, 3, 3))
         self.set_current(np.zeros((B, 3)))
         self.current_field: CurrentField | None = None
+        #: a per-scene factor (B,) on the field's velocity (``Sim.set_current_scale``), or None
+        self.field_scale: Array | None = None
         self.actuator_lag = 0.0
         self._params_version = 0
         self._exact_cache: dict = {}
@@ -159,6 +161,14 @@ class Integrator:
         """The uniform current (B, 3) [m/s] (validated by the caller)."""
         self.current = current
         self.has_current = bool(np.any(current != 0.0))
+
+    def field_velocity(self, position: Array, time: Array, scale: Array | None = None) -> Array:
+        """The current field's velocity at ``position`` (b, n, 3), times ``scale`` (broadcast
+        to (b, n, 1); None: the scenes' own ``field_scale``, for positions of all B scenes)."""
+        v = self.current_field.velocity(position, time)
+        if scale is None and self.field_scale is not None:
+            scale = self.field_scale[:, None, None]
+        return v if scale is None else v * scale
 
     def applied_at(self, tau: Array, applied0: Array, offset: float) -> Array:
         """τ̄ actually applied ``offset`` seconds into the step: exact first-order lag, or τ̄."""
@@ -252,7 +262,7 @@ class Integrator:
         if self.has_current:
             velocity += self.current[:, None, :]
         if self.current_field is not None:
-            velocity += self.current_field.velocity(x[..., CENTER], time)
+            velocity += self.field_velocity(x[..., CENTER], time)
         out[..., ATTITUDE] = eta[..., 1:3]
         if self._diagonal_damping:
             out[..., BODY_VELOCITY] = accel_input - self._damping_rate_diag * eta  # eq. 3b
@@ -296,7 +306,7 @@ class Integrator:
         if self.has_current:
             center += h * self.current[:, None, :]
         if self.current_field is not None:
-            center += h * self.current_field.velocity(start, time)
+            center += h * self.field_velocity(start, time)
         return out
 
     def substep_path(self, s: SimState, tau: Array, applied0: Array) -> tuple[Array, Array, list[Array]]:
@@ -347,13 +357,15 @@ class Integrator:
         time: Array,
         coarse_field: bool = False,
         uniform: Array | None = None,
+        field_scale: Array | None = None,
     ) -> tuple[Array, Array, Array, Array, tuple[Array, Array] | None]:
         """(center, pitch, yaw, η, field) after one interval of the closed form (eq. 3 under a
         held τ̄). A current field is integrated by the same Gauss rule, sampled along the cubic
         Hermite interpolant of the path between the start and the predicted end (error O(T⁴));
         ``field`` is then the field's sampled speed bound (b, n) and mean velocity (b, n, 3).
         ``coarse_field``: the trapezoidal rule from the start to the predicted end instead (for
-        1 ms substeps, where its O(h³) error per substep is below 1e-9 m)."""
+        1 ms substeps, where its O(h³) error per substep is below 1e-9 m). ``field_scale``: the
+        factor on the field per row of ``center`` (``field_velocity``)."""
         G = len(weights)
         rates, angle = exact_rates(c, a_c, a_0, eta0)
         start = center
@@ -364,26 +376,29 @@ class Integrator:
             center = center + uniform * length
         end_pitch, end_yaw, end_eta = pitch + angle[..., 0, G], yaw + angle[..., 1, G], rates[..., G]
         field = None
+
+        def velocity(position: Array, t: Array) -> Array:
+            return self.field_velocity(position, t, field_scale)
+
         if self.current_field is not None and coarse_field:
-            v0 = self.current_field.velocity(start, time)
-            mean = 0.5 * (v0 + self.current_field.velocity(center + v0 * length, time + length))
+            v0 = velocity(start, time)
+            mean = 0.5 * (v0 + velocity(center + v0 * length, time + length))
             center = center + mean * length
             field = (np.sqrt(np.sum(mean * mean, axis=-1)), mean)
         elif self.current_field is not None:
-            f = self.current_field
             uniform = 0.0 if uniform is None else uniform
-            field_start = f.velocity(start, time)
+            field_start = velocity(start, time)
             v_start = eta0[..., 0, None] * heading(pitch, yaw) + uniform + field_start
             own_end = end_eta[..., 0, None] * heading(end_pitch, end_yaw) + uniform
             mean = field_start
             for _ in range(2):  # predictor, then one corrector: the end's error drops to O(T³)
                 predicted = center + mean * length
-                v_end = own_end + f.velocity(predicted, time + length)
+                v_end = own_end + velocity(predicted, time + length)
                 samples = []
                 for x in c.instants[:G] / length:
                     h00, h10, h01, h11 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x, -2 * x**3 + 3 * x**2, x**3 - x**2
                     on_path = h00 * start + h10 * length * v_start + h01 * predicted + h11 * length * v_end
-                    samples.append(f.velocity(on_path, time + x * length))
+                    samples.append(velocity(on_path, time + x * length))
                 mean = sum(w * v for w, v in zip(weights, samples)) / length
             center = center + mean * length
             field = (np.max([np.linalg.norm(v, axis=-1) for v in samples], axis=0), mean)
@@ -441,13 +456,27 @@ class Integrator:
         center, pitch, yaw, eta = pick(s.center), pick(s.pitch), pick(s.yaw), pick(s.body_velocity)
         uniform = pick(np.broadcast_to(self.current[:, None, :], s.center.shape)) if self.has_current else None
         t0 = np.broadcast_to(s.time[:, None], s.pitch.shape)[vehicles]
+        scale = None if self.field_scale is None else pick(np.broadcast_to(self.field_scale[:, None], s.pitch.shape))
+        scale = None if scale is None else scale[..., None]  # (k, 1, 1): one factor per picked vehicle
         limited = np.zeros(pitch.shape, dtype=bool)
         a_c = tau / inertia
         centers = []
         for k in range(self.params.substeps):
             a_0 = self.applied_at(tau, applied0, k * h) / inertia
             center, pitch, yaw, eta, _ = self._exact_interval(
-                coeffs, weights, center, pitch, yaw, eta, a_c, a_0, h, t0 + k * h, coarse_field=True, uniform=uniform
+                coeffs,
+                weights,
+                center,
+                pitch,
+                yaw,
+                eta,
+                a_c,
+                a_0,
+                h,
+                t0 + k * h,
+                coarse_field=True,
+                uniform=uniform,
+                field_scale=scale,
             )
             pitch, rate, over = pitch_envelope(pitch, eta[..., 1], self.params.pitch_limit)
             if np.any(over):

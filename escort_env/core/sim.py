@@ -183,6 +183,17 @@ class Sim:
         self.integrator.current_field = None if field is None or field == CurrentField() else field
         self._derived = {}
 
+    def set_current_scale(self, scale: Array | None) -> None:
+        """A per-scene factor (B,) on the current field's velocity (None: the field as it is);
+        the uniform part set by ``set_current`` is not scaled."""
+        if scale is not None:
+            scale = np.asarray(scale, dtype=float)
+            if scale.shape != (self.num_scenes,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
+                raise ValueError(f"current scale must be {self.num_scenes} finite factors >= 0, got {scale!r}")
+            scale = scale.copy()
+        self.integrator.field_scale = scale
+        self._derived = {}
+
     def set_actuator_lag(self, lag: float) -> None:
         """First-order thruster lag [s]: the applied τ̄ follows the command with this time constant."""
         if not (np.isfinite(lag) and lag >= 0):
@@ -331,7 +342,7 @@ class Sim:
     def water_velocity(self, center: Array, time: Array) -> Array:
         """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""
         if self.current_field is not None:
-            return self.current[:, None, :] + self.current_field.velocity(center, time)
+            return self.current[:, None, :] + self.integrator.field_velocity(center, time)
         out = np.empty(center.shape)  # a filled array: np.broadcast_to costs more, and kernels want it contiguous
         out[:] = self.current[:, None, :]
         return out
