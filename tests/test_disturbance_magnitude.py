@@ -161,3 +161,23 @@ def test_a_randomised_episode_runs_under_the_expert_without_nan():
     metrics, arrays = run_scenario(scenario, make_expert, [0, 1, 2], progress=False)
     assert all(np.all(np.isfinite(a)) for a in arrays.values())
     assert all(np.isfinite(m["tracking_rmse_m"]) and m["collisions"] == 0 for m in metrics)
+
+
+def test_training_randomises_its_scenes_and_keeps_the_evaluation_on_the_preset():
+    from training.config import TrainConfig
+    from training.train import _train_venv
+
+    cfg = TrainConfig(
+        mixture=("spiral:harsh", "static_obstacles:mild"), disturbance_magnitude=[0, 1.1], num_scenes=4, n_steps=8
+    )
+    assert cfg.disturbance_magnitude == (0.0, 1.1)
+    venv = _train_venv(cfg)
+    for part in venv.venv.parts:
+        world = part.task.world
+        assert world.scenario.disturbance_magnitude == (0.0, 1.1)
+        part.seed(3)
+        part.reset()
+        assert np.all((world.magnitude >= 0) & (world.magnitude <= 1.1)) and np.all(world.magnitude != 1.0)
+    assert not make_scenario(cfg.scenario).with_overrides(cfg.overrides).randomises_disturbances
+    with pytest.raises(ValueError, match="disturbance_magnitude"):
+        TrainConfig(disturbance_magnitude=(2.0, 1.0))

@@ -60,6 +60,10 @@ class TrainConfig(JsonConfig):
         mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
             periodic evaluation stays on ``scenario`` with ``overrides``.
+        disturbance_magnitude: (low, high): the training scenes draw their disturbance
+            magnitude per episode in this range (``Scenario.disturbance_magnitude``: domain
+            randomisation over the preset's, or each mixture part's, scale); empty: the presets
+            as they are. The periodic evaluation stays on ``scenario`` with ``overrides``.
         safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
         hov_policy: with ``hov_residual``, how the HOV's rows are read by the one shared model:
             ``shared`` (the same weights as the escorts', the agent-type flag moving only the
@@ -117,6 +121,7 @@ class TrainConfig(JsonConfig):
     hov_gain_scale: float | None = None
     escort_policy: str | None = None
     mixture: tuple[str, ...] = ()
+    disturbance_magnitude: tuple[float, ...] = ()
     safety_margin: float = 0.0
     message_ages: bool = False
     hov_policy: str = "shared"
@@ -185,6 +190,12 @@ class TrainConfig(JsonConfig):
                 )
         for name in ("overrides", "eval_seeds", "net_arch", "mixture"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        if self.disturbance_magnitude:
+            from escort_env.scenarios import make_scenario
+
+            magnitude = tuple(float(x) for x in self.disturbance_magnitude)
+            make_scenario(self.scenario).replace(disturbance_magnitude=magnitude)  # the scenario's own check
+            object.__setattr__(self, "disturbance_magnitude", magnitude)
         from escort_env.core.reward import RewardWeights
 
         known = {f.name for f in dataclasses.fields(RewardWeights)}

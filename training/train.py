@@ -85,14 +85,16 @@ def _train_venv(cfg: TrainConfig):
             **residual_options(cfg),
         )
 
+    # domain randomisation over the magnitudes: the training scenes only (the evaluation stays on the preset)
+    drawn = () if not cfg.disturbance_magnitude else (f"disturbance_magnitude={list(cfg.disturbance_magnitude)}",)
     if cfg.mixture:
         from .mixture import MixtureVecEnv, parse_mixture
 
         parts = parse_mixture(cfg.mixture)
         each = cfg.num_scenes // len(parts)
-        venv = MixtureVecEnv([part(s, (*cfg.overrides, f"disturbances={p}"), each) for s, p in parts])
+        venv = MixtureVecEnv([part(s, (*cfg.overrides, f"disturbances={p}", *drawn), each) for s, p in parts])
     else:
-        venv = part(cfg.scenario, cfg.overrides, cfg.num_scenes)
+        venv = part(cfg.scenario, (*cfg.overrides, *drawn), cfg.num_scenes)
     return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
 
 
@@ -338,6 +340,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             extra = {"nargs": "+", "metavar": "SCENARIO:PRESET"}
         elif f.name == "net_arch":
             extra = {"type": int, "nargs": "*", "metavar": "WIDTH"}  # none: a linear policy
+        elif f.name == "disturbance_magnitude":
+            extra = {"type": float, "nargs": 2, "metavar": ("LOW", "HIGH")}
         elif isinstance(default, tuple):
             extra = {"type": int, "nargs": "+"}
         else:
