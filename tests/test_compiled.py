@@ -365,7 +365,7 @@ def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
 
 
 def test_cholesky_and_lu_fallback_solve_like_numpy():
-    from escort_env.core.compiled import control
+    from escort_env.core.compiled import formation as control
 
     rng = np.random.default_rng(9)
     A = rng.normal(size=(21, 21))

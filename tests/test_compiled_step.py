@@ -104,7 +104,7 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
     the scalar kernel's order: whole blocks, the tail after them and a scene whose Cholesky
     fails (coincident vehicles, no damping: the LU fallback) all give the same bits."""
     from baselines.rg_sapf import _controlled_incidence
-    from escort_env.core.compiled import control
+    from escort_env.core.compiled import formation as control
     from escort_env.core.rigidity import minimally_rigid_edges
 
     rng = np.random.default_rng(14)
@@ -141,7 +141,7 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
 def test_hull_lanes_equal_the_row_by_row_kernel(margin):
     """The hull test's lane kernel gives the row-by-row kernel's answers: whole blocks and the
     tail, targets in and out, coincident escorts, a flat hull, a NaN target."""
-    from escort_env.core.compiled import geometry
+    from escort_env.core.compiled import hull as geometry
     from escort_env.core.formation import _triples, cube_formation
 
     rng = np.random.default_rng(15)

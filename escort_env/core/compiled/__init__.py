@@ -19,16 +19,17 @@ only path.
 
 from __future__ import annotations
 
-from .control import adaptive_tick, formation_reference, tracking_input
+from .control import adaptive_tick, tracking_input
+from .formation import formation_reference
 from .geometry import (
     edge_deviation,
-    inside_hull,
     near_contact,
     observe,
     obstacle_clearance,
     obstacle_distance,
     vehicle_gaps,
 )
+from .hull import inside_hull
 from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
 from .switch import available, disabled, enabled, set_enabled
