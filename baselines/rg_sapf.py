@@ -74,6 +74,7 @@ def formation_reference(
     w_dot: Array,
     k_v: float,
     damping: float,
+    incidence: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array, Array]:
     """v_f, v̇_f and R_cᵀβ of the controlled vehicles, and β.
 
@@ -84,11 +85,13 @@ def formation_reference(
         d, d_dot, dv_dot: desired distances, their rates, and d/dt(d ḋ) (B, l).
         w, w_dot: common translation velocity and its rate (B, 3).
         k_v: distance gain; damping: λ_d of the regularised solve [m].
+        incidence: ``_controlled_incidence(edges, controlled, n)`` when the caller keeps it
+            (the expert does: its graph is fixed), else looked up.
 
     Returns:
         v_f (B, m, 3), v̇_f (B, m, 3), R_cᵀβ (B, m, 3), β (B, l).
     """
-    Hc_t, S = _controlled_incidence(np.asarray(edges), np.asarray(controlled), p.shape[-2])
+    Hc_t, S = incidence or _controlled_incidence(np.asarray(edges), np.asarray(controlled), p.shape[-2])
     if compiled.enabled():
         return compiled.formation_reference(p, p_dot, edges, Hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping)
     i, j = edges[:, 0], edges[:, 1]
@@ -155,6 +158,7 @@ class RGSAPFExpert:
         self.controlled = np.arange(n) if control_target else np.arange(n - 1)
         # the controlled vehicles are the first m: a slice selects their rows without a copy
         self._rows = slice(0, len(self.controlled))
+        self._incidence = _controlled_incidence(np.asarray(formation.edges), self.controlled, n)
         self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
         nominal = parameter_vector(vehicle if vehicle is not None else VehicleParams())
         self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)
@@ -203,6 +207,7 @@ class RGSAPFExpert:
             w_dot,
             g.k_v,
             g.pinv_damping,
+            self._incidence,
         )
         self.last_beta = beta
         c = self._rows

@@ -178,7 +178,10 @@ class EscortTask:
         diverged = w.sim.diverged.copy()  # the simulator held these scenes still (Sim.ENVELOPE)
         terminated = ends_by_contact | reached | broken | diverged
         truncated = ~terminated & (self.steps >= spec.max_cycles)
-        reason = np.where(diverged, 4, np.where(ends_by_contact, 1, np.where(reached, 2, np.where(broken, 3, 0))))
+        if terminated.any():
+            reason = np.where(diverged, 4, np.where(ends_by_contact, 1, np.where(reached, 2, np.where(broken, 3, 0))))
+        else:  # the common step: no episode ends, and four nested np.where cost more than the rest of this block
+            reason = np.zeros(self.num_scenes, dtype=np.int64)
         return StepResult(
             observation=self.observe(),
             reward=rewards,

@@ -241,6 +241,12 @@ def _observe(
                 row[q] = 0.0  # slots beyond the field's obstacles
 
 
+#: the kernel's stand-ins for the messages and the broadcast where there is no acoustic link
+#: (it only reads them; left writable so that the kernel keeps one signature)
+_NO_MESSAGES = (np.zeros((1, 1, 1, 12)), np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.bool_))
+_NO_BROADCAST = np.zeros((1, 6))
+
+
 def observe(
     agents: Array,
     pitch: Array,
@@ -263,32 +269,34 @@ def observe(
     """``observation.observe``: (B, A, size) float32, written in one pass; the trigonometry
     is numpy's, so that both paths start from the same sines and cosines."""
     B, n = hand_position.shape[:2]
-    c = np.ascontiguousarray
+
+    def c(x, dtype=np.float64):  # as_rows' no-copy test first: np.ascontiguousarray with a dtype costs more
+        return as_rows(x, np.shape(x), dtype)
+
     trig = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)))
     out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
     if received is None:
-        held = np.zeros((1, 1, 1, 12))
-        arrived = ever = np.zeros((1, 1, 1), dtype=np.bool_)
+        held, arrived, ever = _NO_MESSAGES
         broadcast = np.concatenate((tracking_error, desired_velocity), axis=-1)
     else:
-        held, arrived, ever = c(received.held, dtype=np.float64), c(received.arrived), c(received.ever)
-        broadcast = np.zeros((1, 6))
-    centers = c(obstacles.centers(time), dtype=np.float64)
-    velocities = c(obstacles.velocities(time), dtype=np.float64)
+        held, arrived, ever = c(received.held), c(received.arrived, np.bool_), c(received.ever, np.bool_)
+        broadcast = _NO_BROADCAST
+    centers = c(obstacles.centers(time))
+    velocities = c(obstacles.velocities(time))
     nbr, edge, mask = table
     _observe(
         B,
-        c(agents, dtype=np.int64),
+        c(agents, np.int64),
         trig,
-        c(body_velocity, dtype=np.float64),
-        c(hand_position, dtype=np.float64),
-        c(hand_velocity, dtype=np.float64),
-        c(distance, dtype=np.float64),
-        c(distance_rate, dtype=np.float64),
-        c(broadcast, dtype=np.float64),
-        c(nbr, dtype=np.int64),
-        c(edge, dtype=np.int64),
-        c(mask, dtype=np.bool_),
+        c(body_velocity),
+        c(hand_position),
+        c(hand_velocity),
+        c(distance),
+        c(distance_rate),
+        c(broadcast),
+        c(nbr, np.int64),
+        c(edge, np.int64),
+        c(mask, np.bool_),
         received is not None,
         held,
         arrived,

@@ -70,7 +70,7 @@ def _inside_hull_rows(lo, hi, escorts, target, triples, margin, out):  # pragma:
 
 _inside_hull = _rows(_inside_hull_rows)
 
-#: Rows per block of the hull test's lane kernel (as ``control.LANES``: 64 amortises the
+#: Rows per block of the hull test's lane kernel (as ``formation.LANES``: 64 amortises the
 #: vectoriser's checks on the short inner loops).
 HULL_LANES = 64
 
