@@ -329,7 +329,58 @@ def planner_step(
 ) -> dict[str, Array]:
     """``Planner.step``'s new state as a dict of ``PlannerState``'s fields (B, ...)."""
     B = state.position.shape[0]
-    c = np.ascontiguousarray
+
+    def c(x, dtype=np.float64):  # as_rows' no-copy test first: np.ascontiguousarray with a dtype costs more
+        return as_rows(x, np.shape(x), dtype)
+
+    values = _parameter_rows.get(id(params))
+    if values is None or values[0] is not params:
+        if len(_parameter_rows) > 64:
+            _parameter_rows.clear()
+        values = _parameter_rows[id(params)] = (params, _parameter_row(params))
+    values = values[1]
+    out = {
+        "position": np.empty((B, 3)),
+        "velocity": np.empty((B, 3)),
+        "acceleration": np.empty((B, 3)),
+        "k_rep": np.empty(B),
+        "stall_timer": np.empty(B),
+        "stalls": np.empty(B, dtype=np.int64),
+        "escaping": np.empty(B, dtype=np.bool_),
+    }
+    _planner_step(
+        B,
+        c(state.position),
+        c(state.velocity),
+        c(state.acceleration),
+        c(state.k_rep),
+        c(state.stall_timer),
+        c(state.stalls, np.int64),
+        c(state.escaping, np.bool_),
+        as_rows(goal, (B, 3)),
+        as_rows(reference_velocity, (B, 3)),
+        as_rows(envelope, (B,)),
+        np.ones(B, dtype=np.bool_) if mask is None else c(mask, np.bool_),
+        c(obstacles.centers(time)),
+        c(obstacles.velocities(time)),
+        obstacles.radius,
+        obstacles.half_height,
+        obstacles.is_cylinder,
+        obstacles.active,
+        values,
+        params.method == "sapf",
+        float(params.exponent),
+        float(dt),
+        *out.values(),
+    )
+    return out
+
+
+#: each PlannerParams' numbers as the kernel reads them, kept per parameter set (it is frozen)
+_parameter_rows: dict[int, tuple] = {}
+
+
+def _parameter_row(params) -> Array:
     values = (
         params.attraction_gain,
         params.goal_radius,
@@ -349,41 +400,9 @@ def planner_step(
         params.stall_speed,
         params.stall_time,
     )
-    out = {
-        "position": np.empty((B, 3)),
-        "velocity": np.empty((B, 3)),
-        "acceleration": np.empty((B, 3)),
-        "k_rep": np.empty(B),
-        "stall_timer": np.empty(B),
-        "stalls": np.empty(B, dtype=np.int64),
-        "escaping": np.empty(B, dtype=np.bool_),
-    }
-    _planner_step(
-        B,
-        c(state.position),
-        c(state.velocity),
-        c(state.acceleration),
-        c(state.k_rep),
-        c(state.stall_timer),
-        c(state.stalls, dtype=np.int64),
-        c(state.escaping, dtype=np.bool_),
-        as_rows(goal, (B, 3)),
-        as_rows(reference_velocity, (B, 3)),
-        as_rows(envelope, (B,)),
-        np.ones(B, dtype=np.bool_) if mask is None else c(mask, dtype=np.bool_),
-        c(obstacles.centers(time), dtype=np.float64),
-        c(obstacles.velocities(time), dtype=np.float64),
-        obstacles.radius,
-        obstacles.half_height,
-        obstacles.is_cylinder,
-        obstacles.active,
-        np.array(values, dtype=np.float64),
-        params.method == "sapf",
-        float(params.exponent),
-        float(dt),
-        *out.values(),
-    )
-    return out
+    row = np.array(values, dtype=np.float64)
+    row.setflags(write=False)
+    return row
 
 
 @_jit
