@@ -115,36 +115,29 @@ def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, 
     world.reset(seed=seed)
     policy.reset()
     sim = world.sim
-    physics = [0.0]
-    step = sim.step
+    spent = {"physics": 0.0, "act": 0.0}
 
-    def timed_step(tau):  # the physics' share of the closed loop, under the expert's own τ̄
-        start = time.perf_counter()
-        out = step(tau)
-        physics[0] += time.perf_counter() - start
-        return out
+    def timed(name: str, fn: Callable) -> Callable:
+        def call(*args):
+            start = time.perf_counter()
+            out = fn(*args)
+            spent[name] += time.perf_counter() - start
+            return out
 
-    act = policy.act
-    acting = [0.0]
+        return call
 
-    def timed_act(obs):  # the control law's own share: eq. 46 for every escort
-        start = time.perf_counter()
-        out = act(obs)
-        acting[0] += time.perf_counter() - start
-        return out
-
-    sim.step = timed_step
-    policy.act = timed_act
+    # the physics' share of the closed loop (under the expert's own τ̄), and the control law's own
+    sim.step, policy.act = timed("physics", sim.step), timed("act", policy.act)
     step_policy(world, policy)  # warm-up
-    physics[0] = acting[0] = 0.0
+    spent.update(physics=0.0, act=0.0)
     seconds, steps = _time(lambda: step_policy(world, policy), min_time)
     calls = steps + 1  # _time makes one more (warm-up) call
     return {
         "seconds_per_step": seconds,
         "steps_timed": steps,
         "vehicles": sim.num_vehicles,
-        "physics_seconds_per_step": physics[0] / calls,
-        "act_seconds_per_step": acting[0] / calls,
+        "physics_seconds_per_step": spent["physics"] / calls,
+        "act_seconds_per_step": spent["act"] / calls,
     }
 
 

@@ -299,10 +299,12 @@ class AcousticChannel:
 
     def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
         B, n, m = message.shape
-        if self.delays is not None:
-            return self._transmit_per_scene(message, rngs)
+        # one delay and dropout for every scene, or each scene's own (set_scale): the same steps
+        per_scene = self.delays is not None
+        delay = self.delays if per_scene else self.delay
+        dropout = self.dropouts if per_scene else np.full(B, self.link.dropout)
         self._sent.append(np.array(message, copy=True))
-        self._sent = self._sent[-(self.delay + 1) :]
+        self._sent = self._sent[-(int(np.max(delay)) + 1) :]
         if self._held is None:
             self._held = np.zeros((B, n, n, m))
             self._ever = np.zeros((B, n, n), dtype=bool)
@@ -310,49 +312,24 @@ class AcousticChannel:
             self._count = np.zeros(B, dtype=np.int64)
         self._count += 1  # messages sent since each scene's reset
         arrived = np.zeros((B, n, n), dtype=bool)
-        due_rows = self._count > self.delay  # a message sent `delay` periods ago is due now
+        due_rows = self._count > delay  # a message sent `delay` periods ago is due now
         if np.any(due_rows):
             arrived[due_rows] = True
-            if self.link.dropout > 0:
-                for b in np.flatnonzero(due_rows):  # each scene's own generator, for reproducible scenes
-                    arrived[b] = rngs[b].random((n, n)) >= self.link.dropout
-            due = self._sent[0][:, None, :, :]  # (B, 1, n, m): sender j's message, for every receiver
-            self._held = np.where(arrived[..., None], due, self._held)
-        eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, self.delay, self.age + 1)
-        self.age[:, eye] = 0
-        arrived |= eye  # a vehicle always knows its own state
-        self._ever |= arrived
-        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
-        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
-
-    def _transmit_per_scene(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
-        """``transmit`` with each scene's own delay and dropout (``set_scale``)."""
-        B, n, m = message.shape
-        delays, dropouts = self.delays, self.dropouts
-        self._sent.append(np.array(message, copy=True))
-        self._sent = self._sent[-(int(delays.max()) + 1) :]
-        if self._held is None:
-            self._held = np.zeros((B, n, n, m))
-            self._ever = np.zeros((B, n, n), dtype=bool)
-            self.age = np.zeros((B, n, n), dtype=np.int64)
-            self._count = np.zeros(B, dtype=np.int64)
-        self._count += 1
-        arrived = np.zeros((B, n, n), dtype=bool)
-        due_rows = self._count > delays  # since its reset, scene b has sent a message delays[b] periods ago
-        if np.any(due_rows):
-            arrived[due_rows] = True
-            for b in np.flatnonzero(due_rows & (dropouts > 0)):
-                arrived[b] = rngs[b].random((n, n)) >= dropouts[b]
-            due = np.zeros((B, n, m))
-            for d in np.unique(delays[due_rows]):
-                scenes = due_rows & (delays == d)
-                due[scenes] = self._sent[-(int(d) + 1)][scenes]
+            for b in np.flatnonzero(due_rows & (dropout > 0)):  # each scene's own generator, for reproducible scenes
+                arrived[b] = rngs[b].random((n, n)) >= dropout[b]
+            if per_scene:  # each scene's message from its own delay ago
+                due = np.zeros((B, n, m))
+                for d in np.unique(delay[due_rows]):
+                    scenes = due_rows & (delay == d)
+                    due[scenes] = self._sent[-(int(d) + 1)][scenes]
+            else:
+                due = self._sent[0]
+            # (B, 1, n, m): sender j's message, for every receiver
             self._held = np.where(arrived[..., None], due[:, None, :, :], self._held)
         eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, delays[:, None, None], self.age + 1)
+        self.age = np.where(arrived, delay[:, None, None] if per_scene else delay, self.age + 1)
         self.age[:, eye] = 0
-        arrived |= eye
+        arrived |= eye  # a vehicle always knows its own state
         self._ever |= arrived
         held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
         return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)

@@ -199,9 +199,10 @@ class Integrator:
         a_c = tau / self.inertia_diag
         a_0 = a_c if applied0 is tau else applied0 / self.inertia_diag
         coeffs, weights = self._exact_coefficients(T, QUADRATURE)
+        # the uniform current's speed per scene (B,) [m/s]: part of the path-length bound
+        speed = np.sqrt(np.sum(self.current**2, axis=-1)) if self.has_current else np.zeros(len(s.pitch))
         if use_compiled() and self.current_field is None:
             uniform = self.current[:, None, :] if self.has_current else None
-            speed = np.sqrt(np.sum(self.current**2, axis=-1)) if self.has_current else np.zeros(len(s.pitch))
             center, pitch, yaw, eta, bound, travel, near = exact_period_compiled(
                 coeffs,
                 weights,
@@ -224,7 +225,7 @@ class Integrator:
             center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
                 coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
             )
-            speed = np.sqrt(np.sum(self.current**2, axis=-1))[:, None] if self.has_current else 0.0
+            speed = speed[:, None]
             if field is not None:
                 speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
             travel = T * (bound[..., 0] + speed)
@@ -456,8 +457,12 @@ class Integrator:
         center, pitch, yaw, eta = pick(s.center), pick(s.pitch), pick(s.yaw), pick(s.body_velocity)
         uniform = pick(np.broadcast_to(self.current[:, None, :], s.center.shape)) if self.has_current else None
         t0 = np.broadcast_to(s.time[:, None], s.pitch.shape)[vehicles]
-        scale = None if self.field_scale is None else pick(np.broadcast_to(self.field_scale[:, None], s.pitch.shape))
-        scale = None if scale is None else scale[..., None]  # (k, 1, 1): one factor per picked vehicle
+        # the field's factor per picked vehicle, (k, 1, 1)
+        scale = (
+            None
+            if self.field_scale is None
+            else pick(np.broadcast_to(self.field_scale[:, None], s.pitch.shape))[..., None]
+        )
         limited = np.zeros(pitch.shape, dtype=bool)
         a_c = tau / inertia
         centers = []

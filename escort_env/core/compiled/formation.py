@@ -182,6 +182,28 @@ _formation_reference = _rows(_formation_reference_rows)
 LANES = 64
 
 
+@_jit
+def _cholesky_solve_lanes(L, x, acc):  # pragma: no cover - compiled
+    """``_cholesky_solve`` lane by lane: L (l, l, W) the factors, x (l, W) solved in place, acc (W,) scratch."""
+    n, W = x.shape[0], LANES  # the block size as a constant: the compiler unrolls and vectorises by it
+    for r in range(n):
+        for w in range(W):
+            acc[w] = x[r, w]
+        for q in range(r):
+            for w in range(W):
+                acc[w] -= L[r, q, w] * x[q, w]
+        for w in range(W):
+            x[r, w] = acc[w] / L[r, r, w]
+    for r in range(n - 1, -1, -1):
+        for w in range(W):
+            acc[w] = x[r, w]
+        for q in range(r + 1, n):
+            for w in range(W):
+                acc[w] -= L[q, r, w] * x[q, w]
+        for w in range(W):
+            x[r, w] = acc[w] / L[r, r, w]
+
+
 @_rows
 def _formation_reference_lanes(
     lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
@@ -265,22 +287,7 @@ def _formation_reference_lanes(
                 for x in range(W):
                     G[r, jj, x] = acc[x] / root[x]
         # λ: G λ = g (_cholesky_solve), in g's place
-        for r in range(l):
-            for x in range(W):
-                acc[x] = g[r, x]
-            for q in range(r):
-                for x in range(W):
-                    acc[x] -= G[r, q, x] * g[q, x]
-            for x in range(W):
-                g[r, x] = acc[x] / G[r, r, x]
-        for r in range(l - 1, -1, -1):
-            for x in range(W):
-                acc[x] = g[r, x]
-            for q in range(r + 1, l):
-                for x in range(W):
-                    acc[x] -= G[q, r, x] * g[q, x]
-            for x in range(W):
-                g[r, x] = acc[x] / G[r, r, x]
+        _cholesky_solve_lanes(G, g, acc)
         # λ̇: G λ̇ = ġ − Ġ λ, with the same factor
         for e in range(l):
             for x in range(W):
@@ -290,22 +297,7 @@ def _formation_reference_lanes(
                     acc[x] += Gd[e, f, x] * g[f, x]
             for x in range(W):
                 g_dot[e, x] -= acc[x]
-        for r in range(l):
-            for x in range(W):
-                acc[x] = g_dot[r, x]
-            for q in range(r):
-                for x in range(W):
-                    acc[x] -= G[r, q, x] * g_dot[q, x]
-            for x in range(W):
-                g_dot[r, x] = acc[x] / G[r, r, x]
-        for r in range(l - 1, -1, -1):
-            for x in range(W):
-                acc[x] = g_dot[r, x]
-            for q in range(r + 1, l):
-                for x in range(W):
-                    acc[x] -= G[q, r, x] * g_dot[q, x]
-            for x in range(W):
-                g_dot[r, x] = acc[x] / G[r, r, x]
+        _cholesky_solve_lanes(G, g_dot, acc)
         for q in range(m):
             for c in range(3):
                 for x in range(W):

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows
+from .switch import as_rows, contiguous
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
@@ -270,9 +270,7 @@ def observe(
     is numpy's, so that both paths start from the same sines and cosines."""
     B, n = hand_position.shape[:2]
 
-    def c(x, dtype=np.float64):  # as_rows' no-copy test first: np.ascontiguousarray with a dtype costs more
-        return as_rows(x, np.shape(x), dtype)
-
+    c = contiguous
     trig = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)))
     out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
     if received is None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows
+from .switch import as_rows, contiguous
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
@@ -330,9 +330,7 @@ def planner_step(
     """``Planner.step``'s new state as a dict of ``PlannerState``'s fields (B, ...)."""
     B = state.position.shape[0]
 
-    def c(x, dtype=np.float64):  # as_rows' no-copy test first: np.ascontiguousarray with a dtype costs more
-        return as_rows(x, np.shape(x), dtype)
-
+    c = contiguous
     values = _parameter_rows.get(id(params))
     if values is None or values[0] is not params:
         if len(_parameter_rows) > 64:

@@ -25,6 +25,7 @@ __all__ = [
     "PARALLEL_ROWS",
     "LIGHT_PARALLEL_ROWS",
     "as_rows",
+    "contiguous",
 ]
 
 _ENABLED = numba is not None and os.environ.get("ESCORT_ENV_COMPILED", "1") != "0"
@@ -140,3 +141,9 @@ def as_rows(x, shape: tuple[int, ...], dtype=np.float64):
     if a.shape != shape:
         a = np.broadcast_to(a, shape)
     return np.ascontiguousarray(a)
+
+
+def contiguous(x, dtype=np.float64):
+    """``x`` as a C-contiguous array of ``dtype``, its shape kept: ``as_rows`` with the shape it
+    has (no copy when it is one already; ``np.ascontiguousarray`` with a dtype costs more)."""
+    return as_rows(x, np.shape(x), dtype)
