@@ -224,6 +224,7 @@ class RGSAPFExpert:
             extra=-kappa * rt_beta,
             limits=self.limits,
             message_age=obs.message_age,
+            trig=None if obs.attitude_trig is None else obs.attitude_trig[:, c],
         )
         if self.limits is not None:
             tau_bar = np.minimum(np.maximum(tau_bar, -self.limits), self.limits)  # np.clip's values, less overhead

@@ -127,6 +127,7 @@ class EscortTask:
             self.layout,
             self.spec.sensor_range,
             w.received,
+            w.sim.attitude_trig,
         )
 
     def state(self) -> Array:

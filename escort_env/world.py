@@ -199,6 +199,7 @@ class World:
             distance_rate=g.distance_rate,
             dv_rate=g.dv_rate,
             target_accel=None if np.isnan(self._hov_accel).all() else self._hov_accel,
+            attitude_trig=self.sim.attitude_trig,
         )
 
     def receivers(self, control_target: bool) -> int:
@@ -250,6 +251,7 @@ class World:
                 g.waypoint_velocity,
                 g.waypoint_accel,
                 self.waypoint_gain,
+                sim.attitude_trig[:, hov],
             )
             if control_target:
                 tau[:, hov] += self.autopilot_tau  # Sim.step saturates the sum

@@ -15,6 +15,7 @@ from baselines.rg_sapf import formation_reference
 from escort_env.core import compiled
 from escort_env.core.adaptive import tracking_input
 from escort_env.core.contacts import Contacts
+from escort_env.core.dynamics import attitude_trig
 from escort_env.core.formation import target_inside_hull
 from escort_env.core.messages import MESSAGE_SIZE, MessageField, Received
 from escort_env.core.observation import ObservationLayout, neighbour_table, observe
@@ -146,6 +147,10 @@ def test_observation_obstacle_block_equals_reference():
         )
         ref, fast = both(observe, *args)
         np.testing.assert_array_equal(fast, ref)
+        # with the simulator's shared trigonometry (Sim.attitude_trig) the rows do not change
+        shared = both(observe, *args, None, attitude_trig(args[1], args[2]))
+        for rows in shared:
+            np.testing.assert_array_equal(rows, ref)
         # behind the acoustic link: held, stale and never-heard neighbours (the kernel reads
         # the message fields at these offsets)
         assert (MessageField.POSITION, MessageField.VELOCITY) == (slice(0, 3), slice(3, 6))
@@ -203,8 +208,14 @@ def test_tracking_input_equals_reference():
         phi_hat=rng.normal(size=shape + (12,)) * 50,
         k_a=30.0,
     )
-    ref, fast = both(tracking_input, **args, extra=rng.normal(size=shape + (3,)))
+    extra = rng.normal(size=shape + (3,))
+    ref, fast = both(tracking_input, **args, extra=extra)
     assert_close(ref, fast)
+    # the simulator's shared trigonometry gives the kernel's own values, bit for bit
+    shared = both(tracking_input, **args, extra=extra, trig=attitude_trig(args["pitch"], args["yaw"]))
+    for got, want in zip(shared, (ref, fast)):
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
     ref, fast = both(tracking_input, **args)
     assert_close(ref, fast)
     # one vehicle per scene, as the HOV's autopilot calls it
@@ -351,9 +362,14 @@ def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
 
     def kinematics():
         sim.state = sim.state  # drop what was derived from it
-        return sim.hand_position, sim.hand_velocity
+        return sim.hand_position, sim.hand_velocity, sim.attitude_trig
 
     ref, fast = both(kinematics)
+    # the shared trigonometry is the state's own, to the bit
+    s = sim.state
+    np.testing.assert_array_equal(
+        ref[2], np.stack((np.cos(s.pitch), np.sin(s.pitch), np.cos(s.yaw), np.sin(s.yaw)), -1)
+    )
     for r, f in zip(ref, fast):
         np.testing.assert_array_equal(f, r)
         assert not f.flags.writeable
@@ -392,7 +408,7 @@ def test_adaptive_tick_equals_reference(preset):
     rng = np.random.default_rng(10)
     shape = (30, 8)
     gains = GAIN_PRESETS[preset]
-    estimators = [ParameterEstimator(shape, parameter_vector(VehicleParams()), gains) for _ in range(2)]
+    estimators = [ParameterEstimator(shape, parameter_vector(VehicleParams()), gains) for _ in range(3)]
     limits = np.array(SimParams().actuator_limits)
     for step in range(5):
         args = dict(
@@ -413,9 +429,12 @@ def test_adaptive_tick_equals_reference(preset):
         compiled.set_enabled(True)
         try:
             fast = estimators[1].tick(**args)
+            shared = estimators[2].tick(**args, trig=attitude_trig(args["pitch"], args["yaw"]))
         finally:
             compiled.set_enabled(compiled.available())
         np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(shared, fast)  # the shared trigonometry: the same bits
+        np.testing.assert_array_equal(estimators[2].phi_hat, estimators[1].phi_hat)
         np.testing.assert_allclose(estimators[1].phi_hat, estimators[0].phi_hat, rtol=1e-12, atol=1e-12)
     moved = estimators[0].phi_hat != estimators[0].start
     assert moved.any() and (not gains.adapt_freeze or not moved.all())

@@ -69,6 +69,7 @@ def tracking_input(
     phi_hat: Array,
     k_a: float,
     extra: Array | None = None,
+    trig: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """τ̄ of eq. 46a for a set of vehicles, with what eq. 46d needs.
 
@@ -81,13 +82,16 @@ def tracking_input(
         phi_hat: ϕ̂ (..., 12).
         k_a: velocity-error gain [kg/s].
         extra: optional additional hand-level force (..., 3) [N], e.g. −κ Rᵀβ.
+        trig: optional (..., 4) cos θ, sin θ, cos φ, sin φ of ``pitch`` and ``yaw``, when the
+            caller has them (``Sim.attitude_trig``): the compiled kernel reads them instead of
+            taking them again; the numpy reference always takes its own.
 
     Returns:
         (τ̄ (..., 3) body input before saturation, the regressor Y (..., 3, 12), ṽ (..., 3)).
     """
     if use_compiled():
         return tracking_input_compiled(
-            pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+            pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
         )
     v_err = hand_velocity - v_ref
     Y = regressor(pitch, yaw, body_velocity[..., 1], body_velocity[..., 2], hand_velocity, v_ref, v_ref_dot)
@@ -140,9 +144,10 @@ class ParameterEstimator:
         extra: Array | None = None,
         limits: Array | None = None,
         message_age: Array | None = None,
+        trig: Array | None = None,
     ) -> Array:
         """One control tick of a set of vehicles: τ̄ of eq. 46a (``tracking_input``; arguments as
-        there) through the ``pitch_guard``, then ϕ̂ adapted over ``dt`` [s] by eq. 46d unless
+        there, ``trig`` included) through the ``pitch_guard``, then ϕ̂ adapted over ``dt`` [s] by eq. 46d unless
         ``adaptation_frozen`` (``limits``, ``message_age`` as there). Returns τ̄ (..., 3) before
         saturation. The escorts' law and the HOV's autopilot both run this."""
         g = self.gains
@@ -170,6 +175,7 @@ class ParameterEstimator:
                 self.nominal,
                 self.lower,
                 self.upper,
+                trig,
             )
             return tau_bar
         tau_bar, Y, v_err = tracking_input(

@@ -28,6 +28,7 @@ Array = np.ndarray
 __all__ = [
     "VehicleParams",
     "heading",
+    "attitude_trig",
     "hand_position",
     "hand_jacobian",
     "inverse_hand_jacobian",
@@ -98,6 +99,12 @@ def _trig(theta: Array, phi: Array) -> tuple[Array, Array, Array, Array]:
     theta = np.asarray(theta, dtype=float)
     phi = np.asarray(phi, dtype=float)
     return np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+
+
+def attitude_trig(theta: Array, phi: Array) -> Array:
+    """cos θ, sin θ, cos φ, sin φ stacked last, (..., 4): what every attitude-dependent quantity
+    of a state (eq. 5-6, eq. 10's Y, the observations) is built from."""
+    return np.stack(_trig(theta, phi), axis=-1)
 
 
 def heading(theta: Array, phi: Array) -> Array:

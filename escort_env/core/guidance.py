@@ -300,6 +300,8 @@ class ExpertInput:
             with e_t), or None; escorts use it as the feed-forward of the HOV's motion.
         message_age: how old each vehicle's data in this view is (B, n) [s] (0: fresh), or None
             when every datum is fresh (no acoustic link).
+        attitude_trig: cos θ, sin θ, cos φ, sin φ of ``pitch`` and ``yaw`` (B, n, 4), when the
+            simulator has them (``Sim.attitude_trig``), or None; it must match them.
     """
 
     pitch: Array
@@ -316,3 +318,4 @@ class ExpertInput:
     dv_rate: Array
     target_accel: Array | None = None
     message_age: Array | None = None
+    attitude_trig: Array | None = None

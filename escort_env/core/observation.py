@@ -106,6 +106,7 @@ def observe(
     layout: ObservationLayout,
     sensor_range: float,
     received: Received | None = None,
+    attitude_trig: Array | None = None,
 ) -> Array:
     """Observations (B, A, size) float32 for the vehicles ``agents`` (A,) of every scene.
 
@@ -114,7 +115,9 @@ def observe(
     ``received`` — what each receiver holds of each sender after the acoustic channel
     (``messages.Received``) — replaces the neighbours' positions and velocities and the broadcast; a neighbour
     whose message did not arrive keeps its last values and gets mask 0; one never heard from is
-    all zeros.
+    all zeros. ``attitude_trig`` (B, n, 4): cos θ, sin θ, cos φ, sin φ of ``pitch`` and ``yaw``
+    if the caller has them (``Sim.attitude_trig``; the compiled path reads them, the numpy
+    reference takes its own).
     """
     if use_compiled():
         return observe_compiled(
@@ -135,6 +138,7 @@ def observe(
             layout.num_obstacles,
             sensor_range,
             received,
+            attitude_trig,
         )
     nbr, edge, mask = (t[agents] for t in table)  # (A, D)
     B, A = hand_position.shape[0], len(agents)

@@ -37,7 +37,7 @@ from .compiled import hand_kinematics as hand_kinematics_compiled
 from .compiled import outside_envelope as outside_envelope_compiled
 from .contacts import Contacts
 from .disturbances import CurrentField
-from .dynamics import VehicleParams, hand_position, hand_velocity, heading, kinetic_energy
+from .dynamics import VehicleParams, attitude_trig, hand_position, hand_velocity, heading, kinetic_energy
 from .integrate import Integrator
 from .obstacles import Obstacle, ObstacleField
 from .state import (
@@ -317,11 +317,12 @@ class Sim:
         s = self.state
         water = self.water_velocity(s.center, s.time)
         if use_compiled():
-            p, v = hand_kinematics_compiled(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
+            p, v, trig = hand_kinematics_compiled(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
         else:
             p = hand_position(s.center, s.pitch, s.yaw, self.hand_length)
             v = hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + water
-        for name, value in (("hand_position", p), ("hand_velocity", v)):
+            trig = attitude_trig(s.pitch, s.yaw)
+        for name, value in (("hand_position", p), ("hand_velocity", v), ("attitude_trig", trig)):
             value.setflags(write=False)
             self._derived[name] = value
 
@@ -338,6 +339,14 @@ class Sim:
         if "hand_velocity" not in self._derived:
             self._hand_kinematics()
         return self._derived["hand_velocity"]
+
+    @property
+    def attitude_trig(self) -> Array:
+        """cos θ, sin θ, cos φ, sin φ of every vehicle (B, n, 4), read-only: computed once per
+        state with the hand kinematics and shared by the controllers and the observations."""
+        if "attitude_trig" not in self._derived:
+            self._hand_kinematics()
+        return self._derived["attitude_trig"]
 
     def water_velocity(self, center: Array, time: Array) -> Array:
         """Current at the vehicles' centres (B, n, 3) [m/s]: the uniform part plus the field."""

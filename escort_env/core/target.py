@@ -82,13 +82,24 @@ class TargetAutopilot:
         waypoint_velocity: Array,
         waypoint_accel: Array,
         waypoint_gain: Array | None = None,
+        attitude_trig: Array | None = None,
     ) -> Array:
         """Body input τ̄ (B, 3) of the HOV; all arguments are the HOV's own (B, ...) quantities.
-        ``waypoint_gain`` (B,): a per-scene factor on k_t (None: the gains' k_t)."""
+        ``waypoint_gain`` (B,): a per-scene factor on k_t (None: the gains' k_t);
+        ``attitude_trig`` (B, 4): its cos θ, sin θ, cos φ, sin φ if known (``Sim.attitude_trig``)."""
         g = self.gains
         k_t = g.k_t if waypoint_gain is None else g.k_t * np.asarray(waypoint_gain, dtype=float)[:, None]
         v_d, v_d_dot = desired_velocity(waypoint, waypoint_velocity, waypoint_accel, hand_position, hand_velocity, k_t)
         tau_bar = self.estimator.tick(
-            pitch, yaw, body_velocity, hand_velocity, hand_length, v_d, v_d_dot, self.control_dt, limits=self.limits
+            pitch,
+            yaw,
+            body_velocity,
+            hand_velocity,
+            hand_length,
+            v_d,
+            v_d_dot,
+            self.control_dt,
+            limits=self.limits,
+            trig=attitude_trig,
         )
         return self.compensator.command(tau_bar)

@@ -20,13 +20,16 @@ __all__ = ["tracking_input", "adaptive_tick"]
 # ---------------------------------------------------------------------------- eq. 46a with eq. 10's Y
 @_jit
 def _tracking_rows(
-    lo, hi, ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
+    lo, hi, theta, phi, trig, given, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
 ):  # pragma: no cover
     rows = np.empty((3, 3))
     rates = np.empty((3, 3))
     tau = np.empty(3)
     for r in range(lo, hi):
-        c_t, s_t, c_p, s_p = ct[r], st[r], cp[r], sp[r]
+        if given:  # the simulator's (cos θ, sin θ, cos φ, sin φ) of this state
+            c_t, s_t, c_p, s_p = trig[r, 0], trig[r, 1], trig[r, 2], trig[r, 3]
+        else:
+            c_t, s_t, c_p, s_p = np.cos(theta[r]), np.sin(theta[r]), np.cos(phi[r]), np.sin(phi[r])
         td, pd = eta[r, 1], eta[r, 2]
         rows[0, 0], rows[0, 1], rows[0, 2] = c_t * c_p, c_t * s_p, s_t
         rows[1, 0], rows[1, 1], rows[1, 2] = -s_t * c_p, -s_t * s_p, c_t
@@ -94,21 +97,24 @@ def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
     return shape, N, flat
 
 
-def _tracking_inputs(pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra):
-    """What both eq. 46a kernels read, laid out: (leading shape, N, ``flat``, θ (N,), and the
-    kernel arguments from cos θ to the extra term). The trigonometry is numpy's, so that the
-    kernels and their references start from the same cos and sin."""
+def _tracking_inputs(
+    pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig=None
+):
+    """What both eq. 46a kernels read, laid out: (leading shape, N, ``flat``, and the kernel
+    arguments from θ to the extra term). ``trig`` (..., 4): cos θ, sin θ, cos φ, sin φ when the
+    caller has them (``Sim.attitude_trig``); else the kernel takes them itself (libm's, as
+    numpy's)."""
     shape, N, flat = _vehicle_rows(pitch, yaw, hand_length, v_ref)
     scalar, vector = (N,), (N, 3)
     lead3 = shape + (3,)
     # as_rows and reshape inline (this runs twice per control step, a dozen arrays each)
     theta = as_rows(pitch, shape).reshape(scalar)
-    phi = as_rows(yaw, shape).reshape(scalar)
+    phi = theta if trig is not None else as_rows(yaw, shape).reshape(scalar)  # φ only for its trigonometry
     inputs = (
-        np.cos(theta),
-        np.sin(theta),
-        np.cos(phi),
-        np.sin(phi),
+        theta,
+        phi,
+        _NO_TRIG if trig is None else as_rows(trig, shape + (4,)).reshape((N, 4)),
+        trig is not None,
         as_rows(body_velocity, lead3).reshape(vector),
         as_rows(hand_velocity, lead3).reshape(vector),
         as_rows(hand_length, shape).reshape(scalar),
@@ -118,9 +124,10 @@ def _tracking_inputs(pitch, yaw, body_velocity, hand_velocity, hand_length, v_re
         float(k_a),
         _zeros(vector) if extra is None else as_rows(extra, lead3).reshape(vector),
     )
-    return shape, N, flat, theta, inputs
+    return shape, N, flat, inputs
 
 
+_NO_TRIG = np.zeros((1, 4))  # the kernels' stand-in when they take the trigonometry themselves
 _tracking_input = _rows(_tracking_rows, light=True)
 
 
@@ -135,10 +142,12 @@ def tracking_input(
     phi_hat: Array,
     k_a: float,
     extra: Array | None,
+    trig: Array | None = None,
 ) -> tuple[Array, Array, Array]:
-    """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3))."""
-    shape, N, _, _, inputs = _tracking_inputs(
-        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+    """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3)); ``trig`` (..., 4):
+    cos θ, sin θ, cos φ, sin φ of ``pitch`` and ``yaw`` when the caller has them."""
+    shape, N, _, inputs = _tracking_inputs(
+        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
     )
     tau_bar, v_err = np.empty((N, 3)), np.empty((N, 3))
     Y = np.empty((N, 3, 12))
@@ -151,10 +160,9 @@ def _adaptive_tick(
     lo,
     hi,
     pitch_,
-    ct,
-    st,
-    cp,
-    sp,
+    phi,
+    trig,
+    given,
     eta,
     p_dot,
     L,
@@ -180,7 +188,7 @@ def _adaptive_tick(
     phi_next,
 ):  # pragma: no cover - compiled
     guard_angle, stiffness, damping = guard[0], guard[1], guard[2]
-    _tracking_rows(lo, hi, ct, st, cp, sp, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err)
+    _tracking_rows(lo, hi, pitch_, phi, trig, given, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err)
     for r in range(lo, hi):
         # the pitch guard (adaptive.pitch_guard)
         pitch = pitch_[r]
@@ -229,17 +237,18 @@ def adaptive_tick(
     nominal: Array,
     lower: Array | None,
     upper: Array | None,
+    trig: Array | None = None,
 ) -> tuple[Array, Array]:
     """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
-    ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d)."""
-    shape, N, flat, theta, inputs = _tracking_inputs(
-        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra
+    ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d);
+    ``trig`` (..., 4) as in ``tracking_input``."""
+    shape, N, flat, inputs = _tracking_inputs(
+        pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
     )
     tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))
     Y = np.empty((N, 3, 12))
     _adaptive_tick(
         N,
-        theta,
         *inputs,
         as_rows(guard, (3,)),
         bool(freeze),

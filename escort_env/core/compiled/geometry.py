@@ -155,7 +155,10 @@ def _observe(
     lo,
     hi,
     agents,
+    pitch,
+    yaw,
     trig,
+    given,
     eta,
     pos,
     vel,
@@ -191,8 +194,11 @@ def _observe(
         for a in range(A):
             i = agents[a]
             row = out[b, a]
-            for c in range(4):
-                row[c] = trig[c, b, i]
+            if given:  # the simulator's (cos θ, sin θ, cos φ, sin φ); the row wants sin, cos
+                row[0], row[1], row[2], row[3] = trig[b, i, 1], trig[b, i, 0], trig[b, i, 3], trig[b, i, 2]
+            else:
+                row[0], row[1] = np.sin(pitch[b, i]), np.cos(pitch[b, i])
+                row[2], row[3] = np.sin(yaw[b, i]), np.cos(yaw[b, i])
             for c in range(3):
                 row[4 + c] = eta[b, i, c]
                 row[7 + c] = vel[b, i, c]
@@ -245,6 +251,7 @@ def _observe(
 #: (it only reads them; left writable so that the kernel keeps one signature)
 _NO_MESSAGES = (np.zeros((1, 1, 1, 12)), np.zeros((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.bool_))
 _NO_BROADCAST = np.zeros((1, 6))
+_NO_TRIG = np.zeros((1, 1, 4))
 
 
 def observe(
@@ -265,13 +272,14 @@ def observe(
     num_obstacles: int,
     sensor_range: float,
     received,
+    attitude_trig: Array | None = None,
 ) -> Array:
-    """``observation.observe``: (B, A, size) float32, written in one pass; the trigonometry
-    is numpy's, so that both paths start from the same sines and cosines."""
+    """``observation.observe``: (B, A, size) float32, written in one pass. ``attitude_trig``
+    (B, n, 4): the state's cos θ, sin θ, cos φ, sin φ if known, else the kernel takes them
+    (libm's sines, as numpy's)."""
     B, n = hand_position.shape[:2]
 
     c = contiguous
-    trig = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)))
     out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
     if received is None:
         held, arrived, ever = _NO_MESSAGES
@@ -285,7 +293,10 @@ def observe(
     _observe(
         B,
         c(agents, np.int64),
-        trig,
+        c(pitch),
+        c(yaw),
+        _NO_TRIG if attitude_trig is None else c(attitude_trig),
+        attitude_trig is not None,
         c(body_velocity),
         c(hand_position),
         c(hand_velocity),

@@ -183,12 +183,13 @@ def exact_period(
 
 
 @_rows
-def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, velocity):  # pragma: no cover
+def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, velocity, trig):  # pragma: no cover
     n = pitch.shape[1]
     for b in range(lo, hi):
         for i in range(n):
             ct, st = np.cos(pitch[b, i]), np.sin(pitch[b, i])
             cp, sp = np.cos(yaw[b, i]), np.sin(yaw[b, i])
+            trig[b, i, 0], trig[b, i, 1], trig[b, i, 2], trig[b, i, 3] = ct, st, cp, sp
             length = L[b, i]
             position[b, i, 0] = center[b, i, 0] + length * (ct * cp)
             position[b, i, 1] = center[b, i, 1] + length * (ct * sp)
@@ -199,14 +200,18 @@ def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, veloci
             velocity[b, i, 2] = (st * v + length * ct * wt + 0.0 * wp) + water[b, i, 2]
 
 
-def hand_kinematics(center: Array, pitch: Array, yaw: Array, eta: Array, L: Array, water: Array) -> tuple[Array, Array]:
+def hand_kinematics(
+    center: Array, pitch: Array, yaw: Array, eta: Array, L: Array, water: Array
+) -> tuple[Array, Array, Array]:
     """Hand positions p = c + L u (eq. 5) and velocities ṗ = T η + water (eq. 6 plus the current
-    at the centres, (B, n, 3)), each (B, n, 3) (references: ``dynamics.hand_position``, and
-    ``dynamics.hand_velocity`` plus the water's velocity)."""
+    at the centres, (B, n, 3)), each (B, n, 3), and the attitude's cos θ, sin θ, cos φ, sin φ
+    (B, n, 4) they were built from (references: ``dynamics.hand_position``, and
+    ``dynamics.hand_velocity`` plus the water's velocity; ``dynamics.attitude_trig``)."""
     c = np.ascontiguousarray
     position, velocity = np.empty_like(center), np.empty_like(center)
-    _hand_kinematics(pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), c(water), position, velocity)
-    return position, velocity
+    trig = np.empty(pitch.shape + (4,))
+    _hand_kinematics(pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), c(water), position, velocity, trig)
+    return position, velocity, trig
 
 
 @_rows(light=True)
