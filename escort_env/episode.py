@@ -94,4 +94,5 @@ def run_scenario(
             if np.all(goal_reached(world.sim.hand_position[:, world.hov], world.goal, scenario.route.goal_tolerance)):
                 break
     wall = _time.perf_counter() - wall
-    return history.metrics(world, wall, metric_params), history.arrays()
+    arrays = history.arrays()
+    return history.metrics(world, wall, metric_params, arrays=arrays), arrays

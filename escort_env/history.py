@@ -57,7 +57,7 @@ class History:
 
     def arrays(self) -> dict[str, Array]:
         """Stacked (T, B, ...) arrays of every record that holds anything."""
-        return {k: np.stack(v) for k, v in self.__dict__.items() if v}
+        return {k: _stack(v) for k, v in self.__dict__.items() if v}
 
     def scene(self, b: int, start: int = 0) -> "History":
         """Scene b's records from step ``start`` on, as a one-scene history."""
@@ -69,12 +69,18 @@ class History:
             del values[:first]
 
     def metrics(
-        self, world: World, wall_time: float = 0.0, params: MetricParams | None = None, num_scenes: int | None = None
+        self,
+        world: World,
+        wall_time: float = 0.0,
+        params: MetricParams | None = None,
+        num_scenes: int | None = None,
+        arrays: dict[str, Array] | None = None,
     ) -> list[dict]:
         """Episode metrics (the keys of ``core.metrics.METRIC_KEYS``, docs/equations.md §7) of every
         scene recorded, from ``world``'s formation, route and obstacles; ``num_scenes``: how many
-        scenes the records hold (default: the world's)."""
-        a = self.arrays()
+        scenes the records hold (default: the world's); ``arrays``: ``self.arrays()`` if the
+        caller has them already."""
+        a = self.arrays() if arrays is None else arrays
         route = world.scenario.route
         count = world.num_scenes if num_scenes is None else int(num_scenes)
         goal = np.broadcast_to(np.array(route.goal), (count, 3)) if route.has_goal else None
@@ -95,3 +101,12 @@ class History:
             wall_time,
             params,
         )
+
+
+def _stack(steps: list[Array]) -> Array:
+    """``np.stack(steps)`` for a list of equal-shaped arrays: one concatenation and a reshape,
+    about 3x faster on the 10⁴ steps of a long episode (stack expands every step first)."""
+    first = np.asarray(steps[0])
+    if first.ndim == 0:
+        return np.stack(steps)
+    return np.concatenate(steps).reshape((len(steps),) + first.shape)

@@ -125,6 +125,7 @@ class ObstacleField:
     phase: Array
     active: Array
     _static: bool = field(init=False, default=True)
+    _rest: Array | None = field(init=False, default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -216,7 +217,11 @@ class ObstacleField:
     def velocities(self, t: Array) -> Array:
         """Obstacle velocities at per-scene times t (B,), shape (B, K, 3) [m/s]."""
         if self._static:
-            return np.zeros(self.center0.shape)  # not zeros_like: a few µs more, per planner step
+            # one read-only array of zeros per field: this runs several times per control period
+            if self._rest is None or self._rest.shape != self.center0.shape:
+                self._rest = np.zeros(self.center0.shape)
+                self._rest.setflags(write=False)
+            return self._rest
         t = np.asarray(t, dtype=float)[:, None, None]
         w = self.angular_frequency[..., None]
         return self.velocity + self.amplitude * w * np.cos(w * t + self.phase)

@@ -86,8 +86,15 @@ def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
 def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):
     """(leading shape, its row count N, ``flat``) of a set of vehicles' inputs: ``flat(x, tail,
     dtype)`` lays ``x`` out as the kernels read it, (N, *tail) C-contiguous (no copy when it is)."""
-    shape = np.shape(pitch)
-    if np.shape(yaw) != shape or np.shape(hand_length) != shape or np.shape(v_ref)[:-1] != shape:
+    shape = pitch.shape if type(pitch) is np.ndarray else np.shape(pitch)  # np.shape: a µs a call
+    if (
+        type(yaw) is not np.ndarray
+        or type(hand_length) is not np.ndarray
+        or type(v_ref) is not np.ndarray
+        or yaw.shape != shape
+        or hand_length.shape != shape
+        or v_ref.shape[:-1] != shape
+    ):
         shape = np.broadcast_shapes(shape, np.shape(yaw), np.shape(hand_length), np.shape(v_ref)[:-1])
     N = math.prod(shape)  # not np.prod: 3 µs a call, this runs twice per control step
 

@@ -316,6 +316,20 @@ def _planner_step(
             out_escaping[b] = escaping[b]
 
 
+_all_true: dict[int, Array] = {}
+
+
+def _every_scene(B: int) -> Array:
+    """A read-only all-True mask (B,), kept per B (the planner steps every scene most periods)."""
+    out = _all_true.get(B)
+    if out is None:
+        if len(_all_true) > 64:
+            _all_true.clear()
+        out = _all_true[B] = np.ones(B, dtype=np.bool_)
+        out.setflags(write=False)
+    return out
+
+
 def planner_step(
     params,
     state,
@@ -358,7 +372,7 @@ def planner_step(
         as_rows(goal, (B, 3)),
         as_rows(reference_velocity, (B, 3)),
         as_rows(envelope, (B,)),
-        np.ones(B, dtype=np.bool_) if mask is None else c(mask, np.bool_),
+        _every_scene(B) if mask is None else c(mask, np.bool_),
         c(obstacles.centers(time)),
         c(obstacles.velocities(time)),
         obstacles.radius,

@@ -146,4 +146,6 @@ def as_rows(x, shape: tuple[int, ...], dtype=np.float64):
 def contiguous(x, dtype=np.float64):
     """``x`` as a C-contiguous array of ``dtype``, its shape kept: ``as_rows`` with the shape it
     has (no copy when it is one already; ``np.ascontiguousarray`` with a dtype costs more)."""
+    if type(x) is np.ndarray and x.dtype == dtype and x.flags.c_contiguous:  # the common case, inline
+        return x
     return as_rows(x, np.shape(x), dtype)
