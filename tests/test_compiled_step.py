@@ -158,3 +158,32 @@ def test_hull_lanes_equal_the_row_by_row_kernel(margin):
         geometry._inside_hull_lanes(N, escorts, target, triples, margin, lanes)
     np.testing.assert_array_equal(lanes, scalar)
     assert 0.3 < scalar.mean() < 0.95 and not scalar[[5, 7, 9]].any()
+
+
+def test_reward_edge_sums_equal_the_product():
+    """The rewards' formation term: each agent's own edges summed in a kernel (no BLAS call)
+    equals the reference's product with the incidence, also for an agent without edges; an
+    incidence that is not 0/1 goes to the product."""
+    from escort_env.core.reward import RewardWeights, agent_rewards
+
+    rng = np.random.default_rng(21)
+    B, A, l = 300, 8, 21
+    incidence = (rng.uniform(size=(A, l)) < 0.3).astype(float)
+    incidence[3] = 0.0  # an agent that touches no edge
+    args = (
+        RewardWeights(),
+        rng.uniform(0, 3, (B, l)),
+        incidence,
+        rng.uniform(0, 2, B),
+        rng.uniform(-1, 1, (B, A, 3)),
+        rng.uniform(size=(B, A)) < 0.1,
+        rng.uniform(size=B) < 0.5,
+    )
+    (ref, ref_terms), (fast, fast_terms) = both(agent_rewards, *args)
+    np.testing.assert_allclose(fast_terms["formation"], ref_terms["formation"], rtol=1e-14, atol=0)
+    np.testing.assert_allclose(fast, ref, rtol=1e-14, atol=1e-15)
+    assert (fast_terms["formation"][:, 3] == 0).all()
+    weighted = incidence * 0.5  # not 0/1: the product, in both paths
+    (ref, _), (fast, _) = both(agent_rewards, args[0], args[1], weighted, *args[3:])
+    np.testing.assert_array_equal(fast, ref)
+    assert compiled.edge_sums(args[1], weighted) is None

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import edge_sums as edge_sums_compiled
+from .compiled import enabled as use_compiled
 from .validation import coerce_fields, require_nonnegative
 
 Array = np.ndarray
@@ -63,11 +65,16 @@ def agent_rewards(
         escorted: HOV inside the hull (B,).
     """
     degree = np.maximum(incidence.sum(axis=-1), 1.0)
+    per_agent = None
+    if use_compiled() and incidence.ndim == 2 and edge_error.ndim == 2:
+        per_agent = edge_sums_compiled(edge_error, incidence)  # None unless the incidence is 0/1
+    if per_agent is None:
+        per_agent = edge_error**2 @ incidence.T
     agents = contact.shape[-1]
     # the per-scene terms weighted first, then repeated per agent: the same products as weighting
     # the broadcast array, without np.broadcast_to's per-call cost
     terms = {
-        "formation": -weights.formation * (edge_error**2 @ incidence.T) / degree,
+        "formation": -weights.formation * per_agent / degree,
         "tracking": np.repeat((-weights.tracking * tracking_error**2)[:, None], agents, axis=-1),
         "control": -weights.control * np.add.reduce(actions**2, axis=-1),
         "collision": -weights.collision * contact.astype(float),

@@ -32,6 +32,7 @@ from .geometry import (
 from .hull import inside_hull
 from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
+from .reward import edge_sums
 from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
@@ -54,4 +55,5 @@ __all__ = [
     "outside_envelope",
     "planner_step",
     "scale_step",
+    "edge_sums",
 ]
