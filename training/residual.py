@@ -233,16 +233,22 @@ class ResidualVecEnv(BatchVecEnv):
             return escorts
         return np.concatenate((escorts, (world.autopilot_tau / self.task.limits)[:, None]), axis=1)
 
-    def _single(self, per_agent: Array, expert_tau: Array) -> Array:
-        """One decision's observation (B, A, size / history)."""
-        parts = [per_agent]
+    def _single(self, per_agent: Array, expert_tau: Array, out: Array | None = None) -> Array:
+        """One decision's observation (B, A, size / history), written into ``out`` if given
+        (a window slot: no concatenated temporary)."""
+        if out is None:
+            out = np.empty(per_agent.shape[:2] + (self._window.shape[-1],), dtype=np.float32)
+        col = per_agent.shape[-1]
+        out[..., :col] = per_agent
         if self.config.include_expert_action:
-            parts.append(expert_tau.astype(np.float32))
+            out[..., col : col + 3] = expert_tau
+            col += 3
         if self.config.hov_residual:
-            parts.append(self._agent_type)
+            out[..., col : col + 1] = self._agent_type
+            col += 1
         if self.config.message_ages:
-            parts.append(self._message_ages())
-        return np.concatenate(parts, axis=-1) if len(parts) > 1 else per_agent
+            out[..., col:] = self._message_ages()
+        return out
 
     def _message_ages(self) -> Array:
         """(B, A, n − 1) float32 [s]: the age of each agent's held message from every other
@@ -254,18 +260,21 @@ class ResidualVecEnv(BatchVecEnv):
         age = received.age[:, self._age_index[0], self._age_index[1]] * self.task.world.control_dt
         return np.minimum(age, OBSERVATION_BOUND).astype(np.float32)
 
-    def _observation(self, single: Array, restart: Array | None = None) -> Array:
+    def _observation(self, per_agent: Array, expert_tau: Array, restart: Array | None = None) -> Array:
         """Push one decision's observation into the window (``restart``: the scenes whose
-        window starts afresh, filled with it) and return the rows (num_envs, size)."""
-        w = self._window
-        if w.shape[2] == 1:
-            w[:, :, 0] = single
-        else:
-            w[:, :, :-1] = w[:, :, 1:]
-            w[:, :, -1] = single
-            if restart is not None:
-                w[restart] = single[restart][:, :, None]
-        return w.reshape(self.num_envs, -1).copy()
+        window starts afresh, filled with it) and return the rows (num_envs, size). The window
+        is a new array each decision, written once and never changed afterwards; with one
+        observation per row it is handed out as the rows themselves (nothing reads it back),
+        with a longer window a copy is (the next decision reads its older part)."""
+        old = self._window
+        w = np.empty_like(old)
+        w[:, :, :-1] = old[:, :, 1:]
+        single = self._single(per_agent, expert_tau, out=w[:, :, -1])
+        if restart is not None and w.shape[2] > 1:
+            w[restart] = single[restart][:, :, None]
+        self._window = w
+        rows = w.reshape(self.num_envs, -1)
+        return rows if w.shape[2] == 1 else rows.copy()
 
     def _terminal(self, single: Array) -> Array:
         """What the window would hold after this last observation (B, A, size), not stored."""
@@ -298,9 +307,7 @@ class ResidualVecEnv(BatchVecEnv):
         # The expert's act integrates its adaptive estimates: it is called exactly once per
         # control tick, and the call for the observation serves the next decision's first tick.
         self._pending = self._expert_tau()
-        self._last_rows = self._observation(
-            self._single(obs, self._pending), restart=np.ones(self.num_scenes, dtype=bool)
-        )
+        self._last_rows = self._observation(obs, self._pending, restart=np.ones(self.num_scenes, dtype=bool))
         return self._last_rows
 
     def step_wait(self):
@@ -341,7 +348,7 @@ class ResidualVecEnv(BatchVecEnv):
             obs[ended] = self.task.reset(mask=ended)[ended]
             self.expert.reset(ended)
         self._pending = self._expert_tau()
-        observation = self._observation(self._single(obs, self._pending), restart=ended)
+        observation = self._observation(obs, self._pending, restart=ended)
         self._last_rows = observation
         return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended & ~forced, A), infos
 
