@@ -6,7 +6,7 @@
                    [--full-law] [--set key=value ...] [--json OUT] [--out DIR]
     escort-env compare [--scenario apf_vs_sapf]   RG-APF against RG-SAPF, beside the paper's §5.6 table
     escort-env bench [--scenes 1 64 1024] [--json OUT]   simulator throughput
-    escort-env train [--algo ppo|sac] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
+    escort-env train [--algo ppo|sac|td3] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
     escort-env train --engine rllib [--num-env-runners N] [--address auto] [--out DIR] [--resume] ...   RLlib PPO
     escort-env evaluate [--residual DIR] [--scratch DIR] [--episodes N] ...   learned policies against the expert
 

@@ -28,7 +28,7 @@ def _roll(venv, act, decisions=12):
     return venv.task.world.sim.hand_position.copy()
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
 def test_zero_initialised_residual_is_exactly_the_expert(algo):
     venv = _venv(hov_residual=True)
     model = new_model(TrainConfig(algo=algo, buffer_size=1000), venv)

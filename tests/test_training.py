@@ -137,11 +137,12 @@ def test_train_is_killed_resumes_with_the_same_step_count_and_evaluates(tmp_path
     assert "| - |" in table or "| - " in table
 
 
-def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_off_policy_checkpoint_restores_replay_buffer_and_normalisation(tmp_path, algo):
     cfg = tiny(
         tmp_path,
-        "sac",
-        algo="sac",
+        algo,
+        algo=algo,
         total_steps=160,
         learning_starts=32,
         batch_size=32,
@@ -159,9 +160,9 @@ def test_sac_checkpoint_restores_replay_buffer_and_normalisation(tmp_path):
 
     state = train(replace(cfg, total_steps=240), resume=True)
     assert state["num_timesteps"] == 240
-    from stable_baselines3 import SAC
+    from training.runs import algo_class
 
-    model = SAC.load(Path(cfg.out) / "final" / "model.zip")
+    model = algo_class(algo).load(Path(cfg.out) / "final" / "model.zip")
     model.load_replay_buffer(Path(cfg.out) / "final" / "replay_buffer.pkl")
     assert model.replay_buffer.size() == 240 // 8  # every transition kept across the resume, 8 rows a step
     with np.load(Path(cfg.out) / "final" / "vecnormalize.npz", allow_pickle=False) as f:
@@ -191,6 +192,10 @@ def test_a_checkpoint_that_fails_midway_leaves_no_partial_folder(tmp_path, monke
 def test_configuration_errors_are_clear(tmp_path):
     with pytest.raises(ValueError, match="algo"):
         TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="TD3 has no state-dependent exploration"):
+        TrainConfig(algo="td3", use_sde=True)
+    with pytest.raises(ValueError, match="action_noise"):
+        TrainConfig(algo="td3", action_noise=-0.1)
     with pytest.raises(ValueError, match="mode"):
         TrainConfig(mode="imitation")
     with pytest.raises(ValueError, match="unknown TrainConfig keys"):

@@ -40,7 +40,7 @@ class TrainConfig(JsonConfig):
     """What a training run is.
 
     Attributes:
-        algo: ``ppo`` or ``sac`` (stable-baselines3).
+        algo: ``ppo``, ``sac`` or ``td3`` (stable-baselines3).
         mode: ``residual`` (``training.residual.ResidualVecEnv``: expert + held, scaled residual)
             or ``scratch`` (``EscortVecEnv``: the policy's τ̄ alone, one decision per control tick).
         scenario: a named scenario.
@@ -98,7 +98,9 @@ class TrainConfig(JsonConfig):
         net_arch: hidden layer sizes of the actor and critic (none: linear in the observation).
         learning_rate, gamma, batch_size: the algorithm's.
         n_steps, n_epochs, gae_lambda, clip_range, log_std_init: PPO's.
-        buffer_size, learning_starts, train_freq, gradient_steps: SAC's.
+        buffer_size, learning_starts, train_freq, gradient_steps: SAC's and TD3's.
+        action_noise: TD3's Gaussian exploration noise, the std as a fraction of the action's
+            range [−1, 1] (so ``residual_scale`` × it of the limits, or of the expert's gain).
         use_sde, sde_sample_freq: SB3's generalised state-dependent exploration: noise held for
             ``sde_sample_freq`` decisions (-1: a whole rollout) instead of drawn afresh at each; a
             residual's effect builds up through the vehicles' dynamics, so noise that changes every
@@ -152,6 +154,7 @@ class TrainConfig(JsonConfig):
     learning_starts: int = 5_000
     train_freq: int = 1
     gradient_steps: int = 1
+    action_noise: float = 0.1
     use_sde: bool = False
     sde_sample_freq: int = -1
     torch_threads: int | None = None
@@ -243,6 +246,10 @@ class TrainConfig(JsonConfig):
             raise bad("learning_starts", "an integer >= 0")
         if self.sde_sample_freq < -1:
             raise bad("sde_sample_freq", "an integer >= -1 (-1: once per rollout)")
+        if not (np.isfinite(self.action_noise) and 0 <= self.action_noise <= 1):
+            raise bad("action_noise", "in [0, 1] (TD3's noise std, a fraction of the action's range)")
+        if self.algo == "td3" and self.use_sde:
+            raise ValueError("TrainConfig.use_sde: TD3 has no state-dependent exploration (use action_noise)")
         if self.torch_threads is not None and (
             isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 1
         ):

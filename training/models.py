@@ -75,6 +75,12 @@ def new_model(cfg: TrainConfig, venv):
             "train_freq": cfg.train_freq,
             "gradient_steps": cfg.gradient_steps,
         }
+    if cfg.algo == "td3":  # deterministic actor: Gaussian noise on its actions, no gSDE
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        del common["use_sde"], common["sde_sample_freq"]
+        dim = int(np.prod(venv.action_space.shape))
+        specific["action_noise"] = NormalActionNoise(np.zeros(dim), np.full(dim, cfg.action_noise))
     model = algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=policy_kwargs, **specific, **common)
     if cfg.mode == "residual" and cfg.zero_init:
         zero_mean_residual(model)
@@ -82,8 +88,11 @@ def new_model(cfg: TrainConfig, venv):
 
 
 def _actor_layers(model) -> list:
-    """The layers whose output is the action's mean (PPO) or pre-squash mean (SAC)."""
-    if hasattr(model, "actor"):  # SAC: its actor and (TD3-like) target share the layer names
+    """The layers whose output is the action's mean (PPO), pre-squash mean (SAC) or pre-tanh
+    action (TD3: its actor and its target actor, which start equal)."""
+    if hasattr(model, "actor_target"):
+        return [model.actor.mu, model.actor_target.mu]
+    if hasattr(model, "actor"):
         return [model.actor.mu]
     return [model.policy.action_net]
 
@@ -96,8 +105,8 @@ def zero_mean_residual(model) -> None:
 
     with torch.no_grad():
         for layer in _actor_layers(model):
-            if isinstance(layer, torch.nn.Sequential):  # SAC with gSDE: Linear, then a clip
-                layer = next(m for m in layer if isinstance(m, torch.nn.Linear))
+            if isinstance(layer, torch.nn.Sequential):  # SAC with gSDE: Linear, clip; TD3: MLP, tanh
+                layer = [m for m in layer if isinstance(m, torch.nn.Linear)][-1]
             layer.weight.zero_()
             layer.bias.zero_()
 
@@ -123,6 +132,8 @@ def exploration_report(cfg: TrainConfig) -> str:
     unit = "of the expert's gain" if gain else "of the limits"
     if cfg.algo == "ppo":
         std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} {unit}"
+    elif cfg.algo == "td3":
+        std = f"exploration noise std {cfg.action_noise * cfg.residual_scale:.3f} {unit}"
     else:
         std = "exploration: SAC's learned entropy (squashed to the bound)"
     if gain:

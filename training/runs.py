@@ -56,16 +56,16 @@ __all__ = [
     "write_json_atomic",
 ]
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "td3")
 
 
 def algo_class(algo: str):
-    """The stable-baselines3 class of ``ppo`` or ``sac``."""
+    """The stable-baselines3 class of ``ppo``, ``sac`` or ``td3``."""
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
-    from stable_baselines3 import PPO, SAC
+    from stable_baselines3 import PPO, SAC, TD3
 
-    return {"ppo": PPO, "sac": SAC}[algo]
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
 
 
 def _fsync(path: Path) -> None:

@@ -1,4 +1,4 @@
-"""``escort-env train``: SB3 PPO or SAC, residual on top of the expert or from scratch.
+"""``escort-env train``: SB3 PPO, SAC or TD3, residual on top of the expert or from scratch.
 
 One policy is shared by every escort (parameter sharing: each (scene, escort) is a row of one
 ``VecEnv``). ``TrainConfig`` says what is trained; a run writes into ``TrainConfig.out``::
@@ -7,12 +7,12 @@ One policy is shared by every escort (parameter sharing: each (scene, escort) is
     logs/                       progress*.csv and TensorBoard events (SB3's logger)
     evaluations.csv             the periodic evaluation on fixed seeds (the learning curve)
     expert_baseline.json        the expert on the same evaluation episodes
-    checkpoints/step_*/         model.zip, vecnormalize.npz, replay_buffer.pkl (SAC), state.json
+    checkpoints/step_*/         model.zip, vecnormalize.npz, replay_buffer.pkl (SAC, TD3), state.json
     best/, final/               the best evaluated and the last policy, same files
 
 A checkpoint is written into a temporary folder and renamed (an atomic ``os.replace``), so a
 run killed at any instant leaves only complete checkpoints; ``--resume`` continues from the
-newest one with its step count, its VecNormalize statistics and (SAC) its replay buffer.
+newest one with its step count, its VecNormalize statistics and (SAC, TD3) its replay buffer.
 
     escort-env train --algo ppo --mode residual --scenario spiral --set disturbances=realistic \\
         --total-steps 2000000 --out runs/residual
@@ -118,7 +118,7 @@ def _callbacks(cfg: TrainConfig, out: Path, wall_offset: float):
     class Periodic(BaseCallback):
         """Evaluation on fixed seeds and atomic checkpoints, every so many timesteps. PPO's
         checkpoints are taken between rollouts (after an update) so a resumed run starts where
-        the killed one would have gone on; SAC's at any step."""
+        the killed one would have gone on; SAC's and TD3's at any step."""
 
         def __init__(self) -> None:
             super().__init__()
