@@ -225,7 +225,6 @@ class RGSAPFExpert:
             limits=self.limits,
             message_age=obs.message_age,
             trig=None if obs.attitude_trig is None else obs.attitude_trig[:, c],
+            saturate=True,  # to the limits (when set): what the law sends
         )
-        if self.limits is not None:
-            tau_bar = np.minimum(np.maximum(tau_bar, -self.limits), self.limits)  # np.clip's values, less overhead
         return self.compensator.command(tau_bar)

@@ -174,7 +174,8 @@ class EscortTask:
             self.history.record(w)
         any_contact = touched.any(axis=-1)
         reached = goal_reached(p[:, w.hov], w.goal, spec.scenario.route.goal_tolerance)
-        broken = edge_error.max(axis=-1) > spec.max_edge_error
+        worst_edge = edge_error.max(axis=-1)
+        broken = worst_edge > spec.max_edge_error
         ends_by_contact = any_contact & spec.terminate_on_contact
         diverged = w.sim.diverged.copy()  # the simulator held these scenes still (Sim.ENVELOPE)
         terminated = ends_by_contact | reached | broken | diverged
@@ -189,7 +190,7 @@ class EscortTask:
             terminated=terminated,
             truncated=truncated,
             reward_terms=terms,
-            edge_error_max=edge_error.max(axis=-1),
+            edge_error_max=worst_edge,
             tracking_error=tracking,
             contact=contact,
             goal_reached=reached,

@@ -408,7 +408,7 @@ def test_adaptive_tick_equals_reference(preset):
     rng = np.random.default_rng(10)
     shape = (30, 8)
     gains = GAIN_PRESETS[preset]
-    estimators = [ParameterEstimator(shape, parameter_vector(VehicleParams()), gains) for _ in range(3)]
+    estimators = [ParameterEstimator(shape, parameter_vector(VehicleParams()), gains) for _ in range(5)]
     limits = np.array(SimParams().actuator_limits)
     for step in range(5):
         args = dict(
@@ -430,8 +430,19 @@ def test_adaptive_tick_equals_reference(preset):
         try:
             fast = estimators[1].tick(**args)
             shared = estimators[2].tick(**args, trig=attitude_trig(args["pitch"], args["yaw"]))
+            fast_clipped = estimators[3].tick(**args, saturate=True)
         finally:
             compiled.set_enabled(compiled.available())
+        with compiled.disabled():
+            ref_clipped = estimators[4].tick(**args, saturate=True)
+        # saturation inside the kernel: numpy's clip of the same τ̄, and the same adaptation
+        lim = args["limits"]
+        for clipped, plain in ((fast_clipped, fast), (ref_clipped, ref)):
+            np.testing.assert_array_equal(clipped, plain if lim is None else np.minimum(np.maximum(plain, -lim), lim))
+        if lim is not None:
+            assert (np.abs(fast) > lim).any()  # the clip is not vacuous
+        np.testing.assert_array_equal(estimators[3].phi_hat, estimators[1].phi_hat)
+        np.testing.assert_array_equal(estimators[4].phi_hat, estimators[0].phi_hat)
         np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-9)
         np.testing.assert_array_equal(shared, fast)  # the shared trigonometry: the same bits
         np.testing.assert_array_equal(estimators[2].phi_hat, estimators[1].phi_hat)

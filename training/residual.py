@@ -39,7 +39,7 @@ import numpy as np
 from baselines import make_expert
 from escort_env.spec import EscortSpec
 from escort_env.task import OBSERVATION_BOUND, EscortTask
-from escort_env.vector import BatchVecEnv
+from escort_env.vector import BatchVecEnv, empty_infos
 
 from .safety import SafetyLayer
 
@@ -324,7 +324,7 @@ class ResidualVecEnv(BatchVecEnv):
         rewards = np.zeros((B, A))
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
         ended = forced.copy()
-        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        infos = empty_infos(self.num_envs)
         result = None
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick

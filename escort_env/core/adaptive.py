@@ -145,11 +145,13 @@ class ParameterEstimator:
         limits: Array | None = None,
         message_age: Array | None = None,
         trig: Array | None = None,
+        saturate: bool = False,
     ) -> Array:
         """One control tick of a set of vehicles: τ̄ of eq. 46a (``tracking_input``; arguments as
         there, ``trig`` included) through the ``pitch_guard``, then ϕ̂ adapted over ``dt`` [s] by eq. 46d unless
-        ``adaptation_frozen`` (``limits``, ``message_age`` as there). Returns τ̄ (..., 3) before
-        saturation. The escorts' law and the HOV's autopilot both run this."""
+        ``adaptation_frozen`` (``limits``, ``message_age`` as there). Returns τ̄ (..., 3), before
+        saturation, or with ``saturate`` clipped to ``limits`` (the freezing sees it unclipped).
+        The escorts' law and the HOV's autopilot both run this."""
         g = self.gains
         if use_compiled():
             stale = None
@@ -176,6 +178,7 @@ class ParameterEstimator:
                 self.lower,
                 self.upper,
                 trig,
+                saturate,
             )
             return tau_bar
         tau_bar, Y, v_err = tracking_input(
@@ -183,6 +186,8 @@ class ParameterEstimator:
         )
         tau_bar = pitch_guard(tau_bar, pitch, body_velocity[..., 1], g.guard_angle, g.guard_stiffness, g.guard_damping)
         self.update(Y, v_err, dt, adaptation_frozen(g, tau_bar, pitch, limits, message_age))
+        if saturate and limits is not None:
+            tau_bar = np.minimum(np.maximum(tau_bar, -limits), limits)  # np.clip's values, less overhead
         return tau_bar
 
     def update(self, Y: Array, v_err: Array, dt: float, frozen: Array | None = None) -> Array:

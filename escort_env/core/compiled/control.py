@@ -189,6 +189,7 @@ def _adaptive_tick(
     lower,
     upper,
     bounded,
+    saturate,
     tau_bar,
     Y,
     v_err,
@@ -222,6 +223,10 @@ def _adaptive_tick(
             if bounded:
                 value = min(max(value, lower[q]), upper[q])
             phi_next[r, q] = value
+        if saturate:  # np.minimum(np.maximum(τ̄, −limits), limits)'s values, NaN kept as numpy keeps it
+            for c in range(3):
+                x = tau_bar[r, c]
+                tau_bar[r, c] = -limits[c] if x < -limits[c] else limits[c] if x > limits[c] else x
 
 
 def adaptive_tick(
@@ -245,10 +250,11 @@ def adaptive_tick(
     lower: Array | None,
     upper: Array | None,
     trig: Array | None = None,
+    saturate: bool = False,
 ) -> tuple[Array, Array]:
-    """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, before saturation; the new
-    ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the freezing, eq. 46d);
-    ``trig`` (..., 4) as in ``tracking_input``."""
+    """``ParameterEstimator.tick``: (τ̄ (..., 3) after the pitch guard, clipped to ``limits`` if
+    ``saturate``; the new ϕ̂ (..., 12)) in one pass (eq. 46a with eq. 10's Y, the guard, the
+    freezing, eq. 46d, which sees τ̄ before the clip); ``trig`` (..., 4) as in ``tracking_input``."""
     shape, N, flat, inputs = _tracking_inputs(
         pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
     )
@@ -268,6 +274,7 @@ def adaptive_tick(
         _zeros((12,)) if lower is None else as_rows(lower, (12,)),
         _zeros((12,)) if upper is None else as_rows(upper, (12,)),
         lower is not None,
+        bool(saturate) and limits is not None,
         tau_bar,
         Y,
         v_err,
