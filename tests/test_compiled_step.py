@@ -187,3 +187,20 @@ def test_reward_edge_sums_equal_the_product():
     (ref, _), (fast, _) = both(agent_rewards, args[0], args[1], weighted, *args[3:])
     np.testing.assert_array_equal(fast, ref)
     assert compiled.edge_sums(args[1], weighted) is None
+
+
+@pytest.mark.parametrize("ramp_time", [10.0, 0.0])
+def test_spiral_reference_equals_reference(ramp_time):
+    """The spiral route's reference kernel gives the numpy reference's bits: before, at and after
+    the ramp, at t = 0, and at long times (large angles)."""
+    from escort_env.core.guidance import Route
+
+    route = Route(kind="spiral", radius=12.5, angular_rate=0.07, climb_rate=-0.2, phase=0.3, ramp_time=ramp_time)
+    rng = np.random.default_rng(5)
+    t = np.concatenate(([0.0, ramp_time, ramp_time * 0.5, 1e-9], rng.uniform(0, 30, 40), rng.uniform(1e3, 1e5, 8)))
+    ref, fast = both(route.reference, t)
+    for r, f in zip(ref, fast):
+        np.testing.assert_array_equal(f, r)
+    one = both(route.reference, t[5:6])  # B = 1, as the single environment asks
+    for r, f in zip(*one):
+        np.testing.assert_array_equal(f, r)

@@ -26,6 +26,7 @@ import numpy as np
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_clearance as obstacle_clearance_compiled
 from .compiled import scale_step as scale_step_compiled
+from .compiled import spiral_reference as spiral_reference_compiled
 from .formation import Formation, min_safe_scale
 from .obstacles import FAR_DISTANCE, ObstacleField
 from .planner import Planner, PlannerParams
@@ -84,6 +85,8 @@ class Route:
     def reference(self, t: Array) -> tuple[Array, Array, Array]:
         """Reference point, velocity and acceleration at times t (B,), each (B, 3)."""
         t = np.asarray(t, dtype=float)
+        if self.kind == "spiral" and t.ndim == 1 and use_compiled():
+            return spiral_reference_compiled(self, t)
         if self.kind == "goal":
             p = np.broadcast_to(np.array(self.goal), t.shape + (3,)).copy()
             return p, np.zeros_like(p), np.zeros_like(p)

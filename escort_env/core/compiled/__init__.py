@@ -33,6 +33,7 @@ from .hull import inside_hull
 from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
 from .reward import edge_sums
+from .route import spiral_reference
 from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
@@ -56,4 +57,5 @@ __all__ = [
     "planner_step",
     "scale_step",
     "edge_sums",
+    "spiral_reference",
 ]
