@@ -24,6 +24,7 @@ import numpy as np
 
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_distance as obstacle_distance_compiled
+from .compiled.switch import constant
 from .validation import coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
@@ -125,7 +126,6 @@ class ObstacleField:
     phase: Array
     active: Array
     _static: bool = field(init=False, default=True)
-    _rest: Array | None = field(init=False, default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -217,11 +217,7 @@ class ObstacleField:
     def velocities(self, t: Array) -> Array:
         """Obstacle velocities at per-scene times t (B,), shape (B, K, 3) [m/s]."""
         if self._static:
-            # one read-only array of zeros per field: this runs several times per control period
-            if self._rest is None or self._rest.shape != self.center0.shape:
-                self._rest = np.zeros(self.center0.shape)
-                self._rest.setflags(write=False)
-            return self._rest
+            return constant(self.center0.shape)  # read-only, kept: this runs several times a period
         t = np.asarray(t, dtype=float)[:, None, None]
         w = self.angular_frequency[..., None]
         return self.velocity + self.amplitude * w * np.cos(w * t + self.phase)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .switch import as_rows
+from .switch import as_rows, constant
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
@@ -68,19 +68,9 @@ def _tracking_rows(
         tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
 
 
-_zero_arrays: dict[tuple, Array] = {}
-
-
 def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
     """A read-only array of zeros, kept per shape: the kernels' stand-in for an absent input."""
-    key = (shape, dtype)
-    out = _zero_arrays.get(key)
-    if out is None:
-        if len(_zero_arrays) > 256:
-            _zero_arrays.clear()
-        out = _zero_arrays[key] = np.zeros(shape, dtype=dtype)
-        out.setflags(write=False)
-    return out
+    return constant(shape, 0, dtype)
 
 
 def _vehicle_rows(pitch: Array, yaw: Array, hand_length: Array, v_ref: Array):

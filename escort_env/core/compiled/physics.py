@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows
+from .switch import as_rows, kept_per
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -108,24 +108,20 @@ def _exact_period(
 _DUMMY = np.zeros((1, 1, 1, 1))
 
 
-_laid_out: dict[tuple[int, tuple[int, ...]], tuple] = {}
+_laid_out: dict[tuple, tuple] = {}
 
 
 def _coefficient_rows(coeffs, shape: tuple[int, ...]) -> tuple[Array, ...]:
     """The closed form's five coefficient arrays as the kernel reads them, (B, n, 3, G + 1) each
     (the integrator lays them out so already: no copy), the lag's two a placeholder without lag.
     Kept per coefficient set: the integrator caches its coefficients, and this runs every period."""
-    key = (id(coeffs), shape)
-    seen = _laid_out.get(key)
-    if seen is not None and seen[0] is coeffs:  # the set itself is held, so its id is not reused
-        return seen[1]
-    names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
-    rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
-    rows = rows + (_DUMMY,) * (5 - len(rows))
-    if len(_laid_out) > 64:
-        _laid_out.clear()
-    _laid_out[key] = (coeffs, rows)
-    return rows
+
+    def lay_out() -> tuple[Array, ...]:
+        names = ("decay", "p1", "p2") + (("r", "big_r") if coeffs.r is not None else ())
+        rows = tuple(as_rows(getattr(coeffs, name), shape + getattr(coeffs, name).shape[-1:]) for name in names)
+        return rows + (_DUMMY,) * (5 - len(rows))
+
+    return kept_per(_laid_out, coeffs, lay_out, shape)
 
 
 def exact_period(

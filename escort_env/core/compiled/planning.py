@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows, contiguous
+from .switch import as_rows, constant, contiguous, kept_per
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
@@ -316,20 +316,6 @@ def _planner_step(
             out_escaping[b] = escaping[b]
 
 
-_all_true: dict[int, Array] = {}
-
-
-def _every_scene(B: int) -> Array:
-    """A read-only all-True mask (B,), kept per B (the planner steps every scene most periods)."""
-    out = _all_true.get(B)
-    if out is None:
-        if len(_all_true) > 64:
-            _all_true.clear()
-        out = _all_true[B] = np.ones(B, dtype=np.bool_)
-        out.setflags(write=False)
-    return out
-
-
 def planner_step(
     params,
     state,
@@ -345,12 +331,7 @@ def planner_step(
     B = state.position.shape[0]
 
     c = contiguous
-    values = _parameter_rows.get(id(params))
-    if values is None or values[0] is not params:
-        if len(_parameter_rows) > 64:
-            _parameter_rows.clear()
-        values = _parameter_rows[id(params)] = (params, _parameter_row(params))
-    values = values[1]
+    values = kept_per(_parameter_rows, params, lambda: _parameter_row(params))
     out = {
         "position": np.empty((B, 3)),
         "velocity": np.empty((B, 3)),
@@ -372,7 +353,7 @@ def planner_step(
         as_rows(goal, (B, 3)),
         as_rows(reference_velocity, (B, 3)),
         as_rows(envelope, (B,)),
-        _every_scene(B) if mask is None else c(mask, np.bool_),
+        constant((B,), True, np.bool_) if mask is None else c(mask, np.bool_),  # every scene steps
         c(obstacles.centers(time)),
         c(obstacles.velocities(time)),
         obstacles.radius,

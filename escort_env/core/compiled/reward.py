@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .switch import kept_per
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -30,36 +31,29 @@ def _edge_sums(lo, hi, error, edges, count, out):  # pragma: no cover - compiled
             out[b, a] = acc
 
 
-_tables: dict[int, tuple[Array, tuple[Array, Array] | None]] = {}
+_tables: dict[tuple, tuple] = {}
 
 
 def _edge_table(incidence: Array) -> tuple[Array, Array] | None:
     """(A, D) each agent's edges in increasing order (padded), and their counts (A,), or None
-    when ``incidence`` is not 0/1; kept per incidence array (the task holds one for its life,
-    and never changes it)."""
-    seen = _tables.get(id(incidence))
-    if seen is not None and seen[0] is incidence:
-        return seen[1]
-    table = None
+    when ``incidence`` is not 0/1."""
     values = np.asarray(incidence)
-    if np.all((values == 0) | (values == 1)):
-        touches = values == 1
-        count = touches.sum(axis=-1).astype(np.int64)
-        edges = np.zeros((touches.shape[0], max(1, int(count.max(initial=0)))), dtype=np.int64)
-        for a, row in enumerate(touches):
-            found = np.flatnonzero(row)
-            edges[a, : len(found)] = found
-        table = (edges, count)
-    if len(_tables) > 64:
-        _tables.clear()
-    _tables[id(incidence)] = (incidence, table)
-    return table
+    if not np.all((values == 0) | (values == 1)):
+        return None
+    touches = values == 1
+    count = touches.sum(axis=-1).astype(np.int64)
+    edges = np.zeros((touches.shape[0], max(1, int(count.max(initial=0)))), dtype=np.int64)
+    for a, row in enumerate(touches):
+        found = np.flatnonzero(row)
+        edges[a, : len(found)] = found
+    return edges, count
 
 
 def edge_sums(edge_error: Array, incidence: Array) -> Array | None:
     """Σ over agent a's edges of e² (B, A) for ``edge_error`` (B, l) and a 0/1 ``incidence``
     (A, l); None for any other incidence (the caller's product handles it)."""
-    table = _edge_table(incidence)
+    # kept per incidence array: the task holds one for its life and never changes it
+    table = kept_per(_tables, incidence, lambda: _edge_table(incidence))
     if table is None:
         return None
     edges, count = table

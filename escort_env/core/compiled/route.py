@@ -16,9 +16,8 @@ __all__ = ["spiral_reference"]
 
 
 @_jit
-def _spiral(t, x, x3, x4, ramp, tr, phase, w, r, center, climb, coeffs, p, v, acc):  # pragma: no cover
+def _spiral(t, x, x3, x4, ramp, tr, phase, w, r, center, climb, rw, neg_rw, neg_rw2, p, v, acc):  # pragma: no cover
     cx, cy, cz = center[0], center[1], center[2]
-    rw, neg_rw, neg_rw2 = coeffs[0], coeffs[1], coeffs[2]
     for b in range(t.shape[0]):
         if ramp:
             xb = x[b]
@@ -52,8 +51,6 @@ def spiral_reference(route, t: Array) -> tuple[Array, Array, Array]:
     else:
         x = x3 = x4 = t
     r, w = float(route.radius), float(route.angular_rate)
-    # the reference's scalar products, formed as it forms them: (−r·w), (r·w), (−r·w²)
-    coeffs = np.array([r * w, -r * w, -r * w**2])
     p, v, acc = (np.empty(t.shape + (3,)) for _ in range(3))
     _spiral(
         t,
@@ -67,7 +64,10 @@ def spiral_reference(route, t: Array) -> tuple[Array, Array, Array]:
         r,
         np.asarray(route.center, dtype=np.float64),
         float(route.climb_rate),
-        coeffs,
+        # the reference's scalar products, formed as it forms them: r·w, (−r)·w, (−r)·w²
+        r * w,
+        -r * w,
+        -r * w**2,
         p,
         v,
         acc,

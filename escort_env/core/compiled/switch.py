@@ -26,6 +26,8 @@ __all__ = [
     "LIGHT_PARALLEL_ROWS",
     "as_rows",
     "contiguous",
+    "constant",
+    "kept_per",
 ]
 
 _ENABLED = numba is not None and os.environ.get("ESCORT_ENV_COMPILED", "1") != "0"
@@ -149,3 +151,36 @@ def contiguous(x, dtype=np.float64):
     if type(x) is np.ndarray and x.dtype == dtype and x.flags.c_contiguous:  # the common case, inline
         return x
     return as_rows(x, np.shape(x), dtype)
+
+
+_constants: dict[tuple, np.ndarray] = {}
+
+
+def constant(shape: tuple[int, ...], value=0.0, dtype=np.float64) -> np.ndarray:
+    """A read-only array filled with ``value``, kept per (shape, value, dtype): the stand-in
+    for an absent input, an all-True mask, a static field's zero velocities. Rebuilt, these
+    cost a few µs a call, several times per control period at B = 1."""
+    key = (shape, value, np.dtype(dtype))
+    out = _constants.get(key)
+    if out is None:
+        if len(_constants) > 256:
+            _constants.clear()
+        out = _constants[key] = np.full(shape, value, dtype=dtype)
+        out.setflags(write=False)
+    return out
+
+
+def kept_per(store: dict, obj, build, *key):
+    """``build()``, computed once per object ``obj`` (and ``key``) and kept in ``store``: what a
+    kernel's wrapper lays out from a configuration that lives as long as its environment and
+    is never changed (parameter sets, coefficient sets, a task's incidence). The entry holds
+    ``obj`` itself, so its id cannot be reused while the entry stands."""
+    full = (id(obj),) + key
+    seen = store.get(full)
+    if seen is not None and seen[0] is obj:
+        return seen[1]
+    value = build()
+    if len(store) > 64:
+        store.clear()
+    store[full] = (obj, value)
+    return value
