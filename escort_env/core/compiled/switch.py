@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import Iterator
 
 import numpy as np
@@ -69,14 +68,15 @@ def jit(fn):
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
-#: Below this many rows a kernel runs on the calling thread alone: handing work to other
-#: threads costs tens of µs, more than a small batch's whole kernel (B = 1 is all overhead).
+#: Below this many rows a kernel runs on the calling thread alone: a worker starts its share
+#: 15-35 µs after it is posted (``team.Team``), more than a small batch's whole kernel.
 PARALLEL_ROWS = 256
 
 #: A light kernel (a few dozen flops per row: gaps, clearances, the adaptive tick) splits only
-#: from this many rows (their rows are often vehicles, 9 per scene): measured at B = 1024 on
-#: 2 cores, splitting one made it 2-3x slower.
-LIGHT_PARALLEL_ROWS = 128 * PARALLEL_ROWS
+#: from this many rows (often vehicles, 9 per scene). On 2 cores, B = 1024: with a thread
+#: pool's wake-ups splitting one made it 2-3x slower; with the team, splitting from 2048 rows
+#: took another 3-4 % off the whole step.
+LIGHT_PARALLEL_ROWS = 8 * PARALLEL_ROWS
 
 
 def _default_threads() -> int:
@@ -92,17 +92,19 @@ def _default_threads() -> int:
 #: Threads a large batch is split over (``ESCORT_ENV_THREADS``; default: the usable cores, at most 8).
 THREADS = _default_threads()
 
-_pool: ThreadPoolExecutor | None = None
-_pool_pid: int | None = None
+_team = None
+_team_pid: int | None = None
 
 
-def _executor() -> ThreadPoolExecutor:
-    # one pool per process: a forked child (SB3's subprocess environments, process pools)
-    # inherits the parent's pool object but not its threads, so it makes its own
-    global _pool, _pool_pid
-    if _pool is None or _pool_pid != os.getpid():
-        _pool, _pool_pid = ThreadPoolExecutor(max_workers=THREADS - 1, thread_name_prefix="escort-env"), os.getpid()
-    return _pool
+def _workers():
+    # one team per process: a forked child (SB3's subprocess environments, process pools)
+    # inherits the parent's team object but not its threads, so it makes its own
+    global _team, _team_pid
+    if _team is None or _team_pid != os.getpid() or _team.size < THREADS - 1:
+        from .team import Team
+
+        _team, _team_pid = Team(THREADS - 1), os.getpid()
+    return _team
 
 
 def rows_kernel(fn=None, *, light: bool = False):
@@ -113,9 +115,10 @@ def rows_kernel(fn=None, *, light: bool = False):
     interact, so the split changes no result. Use as ``@rows_kernel`` or
     ``@rows_kernel(light=True)``.
 
-    Python threads rather than numba's ``parallel=True``: its fork-safe threading layer
-    (workqueue) was slower than one thread here, and the fast one (GNU OpenMP) aborts a process
-    that forks after using it."""
+    Our own threads (``team.Team``, which start a share within µs) rather than numba's
+    ``parallel=True``: its fork-safe threading layer (workqueue) was slower than one thread
+    here, and the fast one (GNU OpenMP) aborts a process that forks after using it. A second
+    Python thread that runs a kernel while another has the team runs its rows alone."""
     if fn is None:
         return lambda f: rows_kernel(f, light=light)
     serial = fn if hasattr(fn, "py_func") else jit(fn)  # a numba dispatcher already, or to compile
@@ -124,12 +127,14 @@ def rows_kernel(fn=None, *, light: bool = False):
         if rows < (LIGHT_PARALLEL_ROWS if light else PARALLEL_ROWS) or THREADS == 1:
             serial(0, rows, *args)
             return
-        bounds = [rows * c // THREADS for c in range(THREADS + 1)]
-        pool = _executor()
-        others = [pool.submit(serial, bounds[c], bounds[c + 1], *args) for c in range(1, THREADS)]
-        serial(bounds[0], bounds[1], *args)
-        for future in others:
-            future.result()
+        team = _workers()
+        if not team.try_claim():  # another thread's kernel has the team: run on this one alone
+            serial(0, rows, *args)
+            return
+        try:
+            team.run(serial, [(rows * c // THREADS, rows * (c + 1) // THREADS) for c in range(THREADS)], args)
+        finally:
+            team.release()
 
     return run
 

@@ -1,0 +1,205 @@
+"""A team of worker threads that start a kernel's share of rows within a few µs.
+
+Why not ``concurrent.futures.ThreadPoolExecutor``: its workers sleep on a queue, and waking a
+sleeping core took 40-100 µs on the virtual machines we measured (an idle vCPU is halted;
+waking it is an interrupt through the hypervisor), and as long again for the caller to be
+woken when the worker had finished. A step splits five or more kernels, so at B = 1024 those
+wakes cost about 0.5 ms of a 5 ms step. Here a worker, after a job, keeps polling for the next
+one for a while (``ESCORT_ENV_SPIN_US``, default 1000 µs) in compiled code that holds no GIL,
+and only then sleeps on an event; the caller polls for the workers' completion the same way.
+Polling keeps that core busy for at most that long after each kernel: inside an environment
+step it would otherwise idle, between steps it takes up to that much from the learner.
+
+Each worker publishes its completion from code that holds no GIL, so the caller, which polls
+without it too, never has to wait for the GIL after a kernel (CPython's GIL does not spin:
+a thread that finds it taken sleeps, and is woken slowly for the same reason).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+try:
+    import numba
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+
+    # switch.jit's options; imported from there it would close an import circle
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+except ImportError:  # pragma: no cover - numba is a dependency
+    intrinsic = None
+
+__all__ = ["Team", "SPIN_US", "SETTLE_US"]
+
+#: How long a worker (and the caller) polls before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
+SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
+
+#: How long a worker that has seen a job waits before it asks for the GIL [µs]: the caller is
+#: still in Python for a few µs after posting, and a worker that asked then would sleep on the
+#: GIL. Measured at B = 1024: 4 µs left the workers starting 35-95 µs late, 15 µs 22-36 µs.
+SETTLE_US = 12.0
+
+if intrinsic is not None:
+
+    def _first_element(context, builder, array_type, array_value):
+        array = context.make_array(array_type)(context, builder, array_value)
+        return cgutils.get_item_pointer(context, builder, array_type, array, [context.get_constant(types.intp, 0)])
+
+    @intrinsic
+    def _load_acquire(typingctx, counter):
+        """``counter[0]`` read with acquire ordering: another thread's store becomes visible and
+        the compiler cannot hoist the read out of a polling loop."""
+
+        def codegen(context, builder, signature, args):
+            pointer = _first_element(context, builder, signature.args[0], args[0])
+            return builder.load_atomic(pointer, ordering="acquire", align=8)
+
+        return types.int64(counter), codegen
+
+    @intrinsic
+    def _store_release(typingctx, counter, value):
+        """``counter[0] = value`` with release ordering (what was written before is seen first)."""
+
+        def codegen(context, builder, signature, args):
+            pointer = _first_element(context, builder, signature.args[0], args[0])
+            builder.store_atomic(args[1], pointer, ordering="release", align=8)
+            return context.get_dummy_value()
+
+        return types.void(counter, value), codegen
+
+    @intrinsic
+    def _cycles(typingctx):
+        """The CPU's cycle counter (``llvm.readcyclecounter``; 0 on a CPU without one)."""
+
+        def codegen(context, builder, signature, args):
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.IntType(64), []), "llvm.readcyclecounter"
+            )
+            return builder.call(fn, [])
+
+        return types.int64(), codegen
+
+    @jit
+    def _read_cycles():  # pragma: no cover - compiled
+        return _cycles()
+
+    @jit
+    def _poll(counter, value, until_equal, cycles):  # pragma: no cover - compiled
+        """Read ``counter[0]`` until it equals ``value`` (``until_equal``) or differs from it
+        (True), or until ``cycles`` cycles have passed (False)."""
+        start = _cycles()
+        while (_load_acquire(counter) == value) != until_equal:
+            if _cycles() - start > cycles:
+                return False
+        return True
+
+    @jit
+    def _finish_and_poll(finished, number, posted, cycles, settle):  # pragma: no cover - compiled
+        """A worker's turn between jobs, all without the GIL: publish job ``number`` as done,
+        poll for the next (True when one is posted), and having seen it wait ``settle`` cycles."""
+        _store_release(finished, number)
+        if not _poll(posted, number, False, cycles):
+            return False
+        start = _cycles()
+        while _cycles() - start < settle:
+            pass
+        return True
+
+else:  # pragma: no cover
+    _read_cycles = _poll = _finish_and_poll = None
+
+
+def cycles_per_us() -> float:
+    """The cycle counter's rate [cycles/µs], measured over 2 ms; 0 where there is none."""
+    if _read_cycles is None:
+        return 0.0
+    c0, t0 = _read_cycles(), time.perf_counter()
+    time.sleep(0.002)
+    c1, t1 = _read_cycles(), time.perf_counter()
+    return max(c1 - c0, 0) / ((t1 - t0) * 1e6)
+
+
+class Team:
+    """``workers`` threads that each run one share of a kernel's rows. ``run(kernel, shares,
+    args)`` runs ``kernel(lo, hi, *args)`` for each (lo, hi) of ``shares``: the first on the
+    calling thread, the others on the workers, and returns when all are done (re-raising a
+    worker's exception). One caller at a time: ``try_claim`` says whether the team is free."""
+
+    def __init__(self, workers: int, spin_us: float = SPIN_US):
+        rate = cycles_per_us() if spin_us > 0 else 0.0
+        self.size = workers
+        self.polls = rate > 0  # else the threads only sleep and wake, as a thread pool's do
+        self._cycles, self._settle = int(spin_us * rate), int(SETTLE_US * rate)
+        self._claim = threading.Lock()
+        # one 64-byte line per worker, so that one's polling does not slow another's stores
+        self._posted = np.zeros((workers, 8), dtype=np.int64)
+        self._finished = np.zeros((workers, 8), dtype=np.int64)
+        self._jobs: list = [None] * workers
+        self._errors: list = [None] * workers
+        self._wake = [threading.Event() for _ in range(workers)]
+        self._done = threading.Event()
+        self._number = 0
+        for w in range(workers):
+            threading.Thread(target=self._work, args=(w,), name=f"escort-env-{w}", daemon=True).start()
+
+    def try_claim(self) -> bool:
+        """Take the team (False, without waiting, when another caller has it)."""
+        return self._claim.acquire(blocking=False)
+
+    def release(self) -> None:
+        self._claim.release()
+
+    def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> None:
+        """Run the shares (the caller holds the claim); at most ``size + 1`` of them."""
+        self._number += 1
+        number = self._number
+        self._done.clear()
+        helpers = len(shares) - 1
+        for w in range(helpers):
+            self._jobs[w] = (kernel, shares[w + 1], args)
+            self._posted[w, 0] = number  # a plain store; the worker's acquiring read sees it
+            self._wake[w].set()
+        lo, hi = shares[0]
+        try:
+            kernel(lo, hi, *args)
+        finally:
+            for w in range(helpers):
+                self._wait_finished(w, number)
+        for w in range(helpers):
+            error, self._errors[w] = self._errors[w], None
+            if error is not None:
+                raise error
+
+    def _wait_finished(self, w: int, number: int) -> None:
+        view = self._finished[w]
+        while not (self.polls and _poll(view, number, True, self._cycles)):
+            if view[0] == number:
+                return
+            # a worker sets _done just before it publishes its number: look again then
+            self._done.wait(0.002)
+            self._done.clear()
+
+    def _work(self, w: int) -> None:
+        seen = 0
+        finished, posted, wake = self._finished[w], self._posted[w], self._wake[w]
+        while True:
+            if not (self.polls and _finish_and_poll(finished, seen, posted, self._cycles, self._settle)):
+                while posted[0] == seen:
+                    wake.wait()
+                    wake.clear()
+            seen = int(posted[0])
+            kernel, (lo, hi), args = self._jobs[w]
+            self._jobs[w] = None
+            try:
+                kernel(lo, hi, *args)
+            except BaseException as error:  # handed to the caller, which re-raises it
+                self._errors[w] = error
+            if not self.polls:
+                finished[0] = seen
+            self._done.set()

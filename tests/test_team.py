@@ -1,0 +1,84 @@
+"""The worker team that runs the kernels' shares of rows (escort_env.core.compiled.team)."""
+
+import multiprocessing
+import threading
+
+import numpy as np
+import pytest
+
+from escort_env.core.compiled import switch
+from escort_env.core.compiled.team import Team, cycles_per_us
+
+pytestmark = pytest.mark.skipif(not switch.available(), reason="needs numba")
+
+
+def _fill(lo, hi, out, value):
+    out[lo:hi] = value + np.arange(lo, hi)
+
+
+@pytest.mark.parametrize("spin_us", [0.0, 200.0])
+def test_team_runs_every_share_once(spin_us):
+    team = Team(2, spin_us=spin_us)
+    assert team.polls == (spin_us > 0 and cycles_per_us() > 0)
+    for k in range(200):  # many posts in a row: each one seen once, none lost
+        out = np.full(30, -1.0)
+        assert team.try_claim()
+        try:
+            team.run(_fill, [(0, 10), (10, 20), (20, 30)], (out, float(k)))
+        finally:
+            team.release()
+        np.testing.assert_array_equal(out, k + np.arange(30.0))
+
+
+def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
+    team = Team(1, spin_us=100.0)
+
+    def kernel(lo, hi, out):
+        if lo > 0:
+            raise ValueError(f"rows {lo}:{hi} are bad")
+        out[lo:hi] = 1.0
+
+    out = np.zeros(4)
+    with pytest.raises(ValueError, match="rows 2:4 are bad"):
+        team.run(kernel, [(0, 2), (2, 4)], (out,))
+    team.run(_fill, [(0, 2), (2, 4)], (out, 0.0))  # the worker still serves
+    np.testing.assert_array_equal(out, np.arange(4.0))
+
+
+def test_a_second_caller_runs_its_rows_alone_while_the_team_is_taken():
+    team = Team(1, spin_us=100.0)
+    assert team.try_claim()
+    seen = []
+    other = threading.Thread(target=lambda: seen.append(team.try_claim()))
+    other.start()
+    other.join()
+    team.release()
+    assert seen == [False]
+
+
+def _split_in_child(queue):
+    # a kernel large enough to be split, in a process forked after the parent used the team
+    from escort_env.core.predicates import target_inside_hull
+
+    rng = np.random.default_rng(3)
+    N = 2 * switch.PARALLEL_ROWS
+    escorts, target = rng.normal(size=(N, 8, 3)), rng.normal(size=(N, 3)) * 0.5
+    queue.put(target_inside_hull(escorts, target).tolist())
+
+
+def test_a_forked_child_gets_its_own_team():
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    from escort_env.core.predicates import target_inside_hull
+
+    rng = np.random.default_rng(3)
+    N = 2 * switch.PARALLEL_ROWS
+    escorts, target = rng.normal(size=(N, 8, 3)), rng.normal(size=(N, 3)) * 0.5
+    expected = target_inside_hull(escorts, target).tolist()  # the parent's team exists now
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    child = context.Process(target=_split_in_child, args=(queue,))
+    child.start()
+    got = queue.get(timeout=60)
+    child.join(timeout=60)
+    assert child.exitcode == 0 and got == expected
