@@ -189,6 +189,40 @@ def test_reward_edge_sums_equal_the_product():
     assert compiled.edge_sums(args[1], weighted) is None
 
 
+def test_fused_rewards_give_the_references_bits_and_step_aside_for_other_inputs():
+    """All five terms and the total in one kernel: the numpy reference's bits (its sums in its
+    order), for every term; float32 actions (a user's own front) go to the numpy path."""
+    from escort_env.core.reward import RewardWeights, agent_rewards
+
+    rng = np.random.default_rng(22)
+    B, A, l = 257, 8, 21
+    incidence = (rng.uniform(size=(A, l)) < 0.3).astype(float)
+    incidence[5] = 0.0
+    weights = RewardWeights(formation=1.3, tracking=0.07, control=0.011, collision=9.0, escort=0.2)
+    actions = rng.uniform(-1, 1, (B, A, 3))
+    actions[0] = 0.0
+    actions[1] = -0.0
+    args = (
+        weights,
+        rng.uniform(0, 3, (B, l)) * rng.uniform(0, 1, (B, 1)) ** 4,
+        incidence,
+        rng.uniform(0, 2, B),
+        actions,
+        rng.uniform(size=(B, A)) < 0.1,
+        rng.uniform(size=B) < 0.5,
+    )
+    assert compiled.agent_rewards((1.0,) * 5, *args[1:]) is not None  # the kernel is what runs
+    (ref, ref_terms), (fast, fast_terms) = both(agent_rewards, *args)
+    assert list(fast_terms) == list(ref_terms)
+    for name in ref_terms:
+        np.testing.assert_array_equal(fast_terms[name].view(np.int64), ref_terms[name].view(np.int64), err_msg=name)
+    np.testing.assert_array_equal(fast.view(np.int64), ref.view(np.int64))
+    single = args[:4] + (actions.astype(np.float32),) + args[5:]
+    assert compiled.agent_rewards((1.0,) * 5, *single[1:]) is None
+    (ref, _), (fast, _) = both(agent_rewards, *single)
+    np.testing.assert_array_equal(fast, ref)
+
+
 @pytest.mark.parametrize("ramp_time", [10.0, 0.0])
 def test_spiral_reference_equals_reference(ramp_time):
     """The spiral route's reference kernel gives the numpy reference's bits: before, at and after
@@ -204,3 +238,36 @@ def test_spiral_reference_equals_reference(ramp_time):
     one = both(route.reference, t[5:6])  # B = 1, as the single environment asks
     for r, f in zip(*one):
         np.testing.assert_array_equal(f, r)
+
+
+def test_heading_wrap_and_input_saturation_give_the_references_bits():
+    """``wrap_angles`` is ``state.wrap_angle`` to the bit (at ±π, multiples of 2π, ±0, huge
+    angles); ``saturate_finite`` is the step's clip, and finds the first non-finite value."""
+    from escort_env.core.state import wrap_angle
+
+    rng = np.random.default_rng(23)
+    special = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e300, -1e300]
+    special += [np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), np.pi * 1e10, 7.5e-320]
+    angles = np.concatenate([rng.normal(size=3000) * 10, rng.normal(size=3000) * 1e7, special])
+    angles = angles[: len(angles) // 9 * 9].reshape(-1, 9)
+    np.testing.assert_array_equal(compiled.wrap_angles(angles).view(np.int64), wrap_angle(angles).view(np.int64))
+    limits = np.array([400.0, 200.0, 200.0])
+    tau = rng.normal(size=(50, 9, 3)) * 300
+    tau[0, 0] = [-0.0, 0.0, 400.0]
+    out, bad = compiled.saturate_finite(tau, limits)
+    assert bad == -1
+    np.testing.assert_array_equal(out.view(np.int64), np.minimum(np.maximum(tau, -limits), limits).view(np.int64))
+    tau[7, 2, 1] = np.inf
+    assert compiled.saturate_finite(tau, limits)[1] == np.ravel_multi_index((7, 2, 1), tau.shape)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_sim_step_names_a_non_finite_input_with_the_kernels_on(bad):
+    from escort_env.core.sim import InitialConditions, Sim
+
+    sim = Sim(3, InitialConditions(hand_positions=((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))), SimParams())
+    tau = np.zeros((3, 2, 3))
+    tau[2, 1, 0] = bad
+    with pytest.raises(ValueError, match=r"tau_bar must be finite; found .* at index \[2, 1, 0\]"):
+        sim.step(tau)
+    sim.step(np.zeros((3, 2, 3), dtype=np.float32))  # another dtype: the numpy path, no error

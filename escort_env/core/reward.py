@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import agent_rewards as agent_rewards_compiled
 from .compiled import edge_sums as edge_sums_compiled
 from .compiled import enabled as use_compiled
 from .validation import coerce_fields, require_nonnegative
@@ -64,6 +65,18 @@ def agent_rewards(
         contact: the agents' vehicles touched something this step (B, A).
         escorted: HOV inside the hull (B,).
     """
+    if use_compiled():
+        fused = agent_rewards_compiled(
+            (weights.formation, weights.tracking, weights.control, weights.collision, weights.escort),
+            edge_error,
+            incidence,
+            tracking_error,
+            actions,
+            contact,
+            escorted,
+        )
+        if fused is not None:
+            return fused
     degree = np.maximum(incidence.sum(axis=-1), 1.0)
     per_agent = None
     if use_compiled() and incidence.ndim == 2 and edge_error.ndim == 2:

@@ -35,6 +35,9 @@ import numpy as np
 from .compiled import enabled as use_compiled
 from .compiled import hand_kinematics as hand_kinematics_compiled
 from .compiled import outside_envelope as outside_envelope_compiled
+from .compiled import saturate_finite as saturate_finite_compiled
+from .compiled import wrap_angles as wrap_angles_compiled
+from .compiled.switch import contiguous
 from .contacts import Contacts
 from .disturbances import CurrentField
 from .dynamics import VehicleParams, attitude_trig, hand_position, hand_velocity, heading, kinetic_energy
@@ -113,7 +116,7 @@ class Sim:
         self.num_vehicles = initial.num_vehicles
         self.params = params if params is not None else SimParams()
         B, n = self.num_scenes, self.num_vehicles
-        self._limits = np.array(self.params.actuator_limits)
+        self._limits = np.array(self.params.actuator_limits, dtype=float)
         self.integrator = Integrator(self.params, B, n)
         self.set_current(np.broadcast_to(np.array(self.params.current), (B, 3)))
         self.set_obstacles(obstacles)
@@ -375,10 +378,19 @@ class Sim:
             raise ValueError(f"tau_bar must be finite; found {arr[tuple(bad)]} at index {bad}")
         return arr
 
+    def _saturated(self, tau_bar: Array) -> Array:
+        """τ̄ checked (``validate_input``) and clipped to the actuator limits, per channel."""
+        if use_compiled() and type(tau_bar) is np.ndarray and tau_bar.dtype == np.float64:
+            if tau_bar.shape == (self.num_scenes, self.num_vehicles, 3) and tau_bar.flags.c_contiguous:
+                tau, bad = saturate_finite_compiled(tau_bar, self._limits)
+                if bad < 0:
+                    return tau  # else validate_input below says what is wrong
+        # minimum/maximum rather than np.clip: the same values (τ̄ is finite here), half the overhead
+        return np.minimum(np.maximum(self.validate_input(tau_bar), -self._limits), self._limits)
+
     def step(self, tau_bar: Array) -> SimState:
         """Advance every scene by one control period under the held input ``tau_bar`` (B, n, 3)."""
-        # minimum/maximum rather than np.clip: the same values (τ̄ is finite here), half the overhead
-        tau = np.minimum(np.maximum(self.validate_input(tau_bar), -self._limits), self._limits)
+        tau = self._saturated(tau_bar)
         s = self.state
         T = self.params.control_dt
         applied0 = s.applied_input if self.actuator_lag > 0 else tau
@@ -402,7 +414,7 @@ class Sim:
             steps=s.steps + 1,
             center=motion.center,
             pitch=motion.pitch,
-            yaw=wrap_angle(motion.yaw),
+            yaw=wrap_angles_compiled(contiguous(motion.yaw)) if use_compiled() else wrap_angle(motion.yaw),
             body_velocity=motion.body_velocity,
             applied_input=applied,
             obstacle_contact=obstacle_contact,

@@ -20,6 +20,7 @@ only path.
 from __future__ import annotations
 
 from .control import adaptive_tick, tracking_input
+from .elementwise import saturate_finite, wrap_angles
 from .formation import formation_reference
 from .geometry import (
     edge_deviation,
@@ -32,7 +33,7 @@ from .geometry import (
 from .hull import inside_hull
 from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
-from .reward import edge_sums
+from .reward import agent_rewards, edge_sums
 from .route import spiral_reference
 from .switch import available, disabled, enabled, set_enabled
 
@@ -57,5 +58,8 @@ __all__ = [
     "planner_step",
     "scale_step",
     "edge_sums",
+    "agent_rewards",
     "spiral_reference",
+    "saturate_finite",
+    "wrap_angles",
 ]

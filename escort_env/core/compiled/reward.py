@@ -1,5 +1,7 @@
-"""Kernel of the rewards' formation term: each agent's sum of its edges' squared errors
-(reference: ``reward.agent_rewards``, ``edge_error**2 @ incidence.T``).
+"""Kernels of the rewards: each agent's sum of its edges' squared errors (reference:
+``reward.agent_rewards``, ``edge_error**2 @ incidence.T``), and all five terms with their
+total in one pass (reference: ``reward.agent_rewards`` itself; at B = 1024 its numpy took
+150 µs, most of it reductions over short axes and broadcast copies).
 
 Why a kernel for one product: numpy hands that (B, l) × (l, A) product to BLAS, whose worker
 threads then spin for a while after the call and take the second core from the next kernel's
@@ -16,7 +18,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["edge_sums"]
+__all__ = ["edge_sums", "agent_rewards"]
 
 
 @_rows(light=True)
@@ -61,3 +63,76 @@ def edge_sums(edge_error: Array, incidence: Array) -> Array | None:
     out = np.empty((error.shape[0], edges.shape[0]))
     _edge_sums(error.shape[0], error, edges, count, out)
     return out
+
+
+@_rows(light=True)
+def _agent_rewards(
+    lo,
+    hi,
+    error,
+    edges,
+    count,
+    tracking,
+    actions,
+    contact,
+    escorted,
+    w,
+    formation,
+    track,
+    control,
+    collision,
+    escort,
+    total,
+):  # pragma: no cover - compiled
+    # the reference's arithmetic in its order: (-w·x)/degree, a left-to-right sum of the three
+    # squares (numpy's reduce over a short axis), and the terms added up from 0 in dict order
+    A = edges.shape[0]
+    for b in range(lo, hi):
+        t = -w[1] * (tracking[b] * tracking[b])
+        e = w[4] * (1.0 if escorted[b] else 0.0)
+        for a in range(A):
+            acc = 0.0
+            for k in range(count[a]):
+                x = error[b, edges[a, k]]
+                acc += x * x
+            f = (-w[0] * acc) / max(float(count[a]), 1.0)
+            u0, u1, u2 = actions[b, a, 0], actions[b, a, 1], actions[b, a, 2]
+            c = -w[2] * ((u0 * u0 + u1 * u1) + u2 * u2)
+            k_ = -w[3] * (1.0 if contact[b, a] else 0.0)
+            formation[b, a], track[b, a], control[b, a], collision[b, a], escort[b, a] = f, t, c, k_, e
+            total[b, a] = ((((0.0 + f) + t) + c) + k_) + e
+
+
+def agent_rewards(
+    weights: tuple[float, float, float, float, float],
+    edge_error: Array,
+    incidence: Array,
+    tracking_error: Array,
+    actions: Array,
+    contact: Array,
+    escorted: Array,
+) -> tuple[Array, dict[str, Array]] | None:
+    """The rewards (B, A) and their terms, as ``reward.agent_rewards`` returns them, for
+    ``weights`` (formation, tracking, control, collision, escort); None unless the incidence
+    is 0/1 and the inputs are float64 (B, l), (B,), (B, A, 3) and bool (B, A), (B,)."""
+    table = kept_per(_tables, incidence, lambda: _edge_table(incidence))
+    if table is None:
+        return None
+    edges, count = table
+    B, A = contact.shape[0], edges.shape[0]
+    inputs = (edge_error, tracking_error, actions, contact, escorted)
+    if any(type(x) is not np.ndarray or not x.flags.c_contiguous for x in inputs):
+        return None
+    if (edge_error.dtype, tracking_error.dtype, actions.dtype) != (np.float64,) * 3 or (
+        contact.dtype,
+        escorted.dtype,
+    ) != (np.bool_,) * 2:
+        return None
+    if edge_error.ndim != 2 or tracking_error.shape != (B,) or actions.shape != (B, A, 3) or contact.shape != (B, A):
+        return None
+    if escorted.shape != (B,) or edge_error.shape[0] != B:
+        return None
+    out = np.empty((6, B, A))
+    _agent_rewards(B, edge_error, edges, count, tracking_error, actions, contact, escorted, np.array(weights), *out)
+    names = ("formation", "tracking", "control", "collision", "escort")
+    return out[5], dict(zip(names, out[:5]))
