@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from .core.compiled.switch import expect_rows
 from .core.disturbances import AcousticChannel
 from .core.dynamics import VehicleParams, parameter_vector
 from .core.estimation import NavigationFilter
@@ -232,6 +233,7 @@ class World:
         (a residual on top of it; the sum clipped to the limits). Then the guidance advances,
         the HOV's acceleration is measured and the next reading is taken."""
         sim, hov = self.sim, self.hov
+        expect_rows(sim.num_scenes * sim.num_vehicles)  # the step's kernels follow
         tau = np.zeros((sim.num_scenes, sim.num_vehicles, 3))
         if control_target:
             tau[:] = tau_controlled

@@ -208,7 +208,7 @@ def test_fused_rewards_give_the_references_bits_and_step_aside_for_other_inputs(
         incidence,
         rng.uniform(0, 2, B),
         actions,
-        rng.uniform(size=(B, A)) < 0.1,
+        (rng.uniform(size=(B, A + 1)) < 0.1)[:, :A],  # a strided view, as the task hands it
         rng.uniform(size=B) < 0.5,
     )
     assert compiled.agent_rewards((1.0,) * 5, *args[1:]) is not None  # the kernel is what runs

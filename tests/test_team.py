@@ -82,3 +82,15 @@ def test_a_forked_child_gets_its_own_team():
     got = queue.get(timeout=60)
     child.join(timeout=60)
     assert child.exitcode == 0 and got == expected
+
+
+def test_woken_ahead_of_work_the_workers_still_serve_every_post():
+    import time
+
+    team = Team(2, spin_us=50.0)
+    out = np.zeros(9)
+    for k in range(20):
+        team.expect()  # woken with nothing posted: they poll, time out and sleep again
+        time.sleep(0.001 * (k % 3))
+        team.run(_fill, [(0, 3), (3, 6), (6, 9)], (out, float(k)))
+        np.testing.assert_array_equal(out, k + np.arange(9.0))

@@ -115,23 +115,22 @@ def agent_rewards(
     """The rewards (B, A) and their terms, as ``reward.agent_rewards`` returns them, for
     ``weights`` (formation, tracking, control, collision, escort); None unless the incidence
     is 0/1 and the inputs are float64 (B, l), (B,), (B, A, 3) and bool (B, A), (B,)."""
+    inputs = (edge_error, tracking_error, actions, contact, escorted)
+    kinds = (np.float64, np.float64, np.float64, np.bool_, np.bool_)
+    if any(type(x) is not np.ndarray or x.dtype != kind for x, kind in zip(inputs, kinds)):
+        return None
+    if np.ndim(incidence) != 2 or edge_error.ndim != 2 or np.shape(incidence)[1] != edge_error.shape[1]:
+        return None
     table = kept_per(_tables, incidence, lambda: _edge_table(incidence))
     if table is None:
         return None
     edges, count = table
-    B, A = contact.shape[0], edges.shape[0]
-    inputs = (edge_error, tracking_error, actions, contact, escorted)
-    if any(type(x) is not np.ndarray or not x.flags.c_contiguous for x in inputs):
+    B, A = edge_error.shape[0], edges.shape[0]
+    shapes = ((B, edge_error.shape[1]), (B,), (B, A, 3), (B, A), (B,))
+    if any(x.shape != shape for x, shape in zip(inputs, shapes)):
         return None
-    if (edge_error.dtype, tracking_error.dtype, actions.dtype) != (np.float64,) * 3 or (
-        contact.dtype,
-        escorted.dtype,
-    ) != (np.bool_,) * 2:
-        return None
-    if edge_error.ndim != 2 or tracking_error.shape != (B,) or actions.shape != (B, A, 3) or contact.shape != (B, A):
-        return None
-    if escorted.shape != (B,) or edge_error.shape[0] != B:
-        return None
+    # the contacts of the agents' vehicles are a strided view of all vehicles' (a copy is cheap)
+    edge_error, tracking_error, actions, contact, escorted = map(np.ascontiguousarray, inputs)
     out = np.empty((6, B, A))
     _agent_rewards(B, edge_error, edges, count, tracking_error, actions, contact, escorted, np.array(weights), *out)
     names = ("formation", "tracking", "control", "collision", "escort")

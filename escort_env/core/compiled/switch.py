@@ -21,6 +21,7 @@ __all__ = [
     "disabled",
     "jit",
     "rows_kernel",
+    "expect_rows",
     "PARALLEL_ROWS",
     "LIGHT_PARALLEL_ROWS",
     "as_rows",
@@ -105,6 +106,14 @@ def _workers():
 
         _team, _team_pid = Team(THREADS - 1), os.getpid()
     return _team
+
+
+def expect_rows(rows: int) -> None:
+    """Say that kernels over ``rows`` rows follow shortly (a step is about to run): when they
+    will be split, the team's sleeping workers are woken now, while the caller's Python
+    prepares the first kernel, rather than when it is posted."""
+    if rows >= PARALLEL_ROWS and THREADS > 1 and _team is not None and _team_pid == os.getpid():
+        _team.expect()
 
 
 def rows_kernel(fn=None, *, light: bool = False):

@@ -18,6 +18,7 @@ a thread that finds it taken sleeps, and is woken slowly for the same reason).
 from __future__ import annotations
 
 import os
+import platform
 import threading
 import time
 from typing import Callable
@@ -85,6 +86,23 @@ if intrinsic is not None:
 
         return types.int64(), codegen
 
+    _X86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+    @intrinsic
+    def _pause(typingctx):
+        """The CPU's spin-wait hint (x86 ``pause``; nothing elsewhere): a polling loop then
+        leaves the core's shared resources to a sibling hardware thread and draws less power."""
+
+        def codegen(context, builder, signature, args):
+            if _X86:
+                fn = cgutils.get_or_insert_function(
+                    builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause"
+                )
+                builder.call(fn, [])
+            return context.get_dummy_value()
+
+        return types.void(), codegen
+
     @jit
     def _read_cycles():  # pragma: no cover - compiled
         return _cycles()
@@ -95,6 +113,7 @@ if intrinsic is not None:
         (True), or until ``cycles`` cycles have passed (False)."""
         start = _cycles()
         while (_load_acquire(counter) == value) != until_equal:
+            _pause()
             if _cycles() - start > cycles:
                 return False
         return True
@@ -108,7 +127,7 @@ if intrinsic is not None:
             return False
         start = _cycles()
         while _cycles() - start < settle:
-            pass
+            _pause()
         return True
 
 else:  # pragma: no cover
@@ -155,6 +174,13 @@ class Team:
     def release(self) -> None:
         self._claim.release()
 
+    def expect(self) -> None:
+        """Wake the sleeping workers now, ahead of work that will come within about
+        ``SPIN_US``: they are then polling when it is posted, instead of taking their 40-100 µs
+        to wake up then."""
+        for wake in self._wake:
+            wake.set()
+
     def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> None:
         """Run the shares (the caller holds the claim); at most ``size + 1`` of them."""
         self._number += 1
@@ -190,9 +216,10 @@ class Team:
         finished, posted, wake = self._finished[w], self._posted[w], self._wake[w]
         while True:
             if not (self.polls and _finish_and_poll(finished, seen, posted, self._cycles, self._settle)):
-                while posted[0] == seen:
-                    wake.wait()
-                    wake.clear()
+                wake.wait()
+                wake.clear()
+                if posted[0] == seen:  # woken ahead of work (``expect``): poll for it
+                    continue
             seen = int(posted[0])
             kernel, (lo, hi), args = self._jobs[w]
             self._jobs[w] = None
