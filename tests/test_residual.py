@@ -83,3 +83,29 @@ def test_ppo_collects_rollouts_and_updates_its_policy_on_the_residual_env():
     after = list(model.policy.parameters())
     assert all(torch.isfinite(p).all() for p in after)
     assert any(not torch.equal(a, b) for a, b in zip(before, after))
+
+
+def test_residual_penalty_prices_each_agents_own_action_per_tick_in_training_only():
+    """−w·‖a‖² per control tick on each agent's own action, nothing else changed; evaluation
+    environments (``make_venv(evaluation=True)``) leave it out; a negative weight is refused."""
+    from training.envs import make_venv
+
+    period, w = 4, 0.05
+    rewards = []
+    for penalty in (0.0, w):
+        venv = ResidualVecEnv(
+            ResidualConfig(num_scenes=2, scenario="spiral", decision_period=period, residual_penalty=penalty)
+        )
+        venv.seed(5)
+        venv.reset()
+        action = np.zeros((venv.num_envs, 3))
+        action[1] = [0.5, -0.2, 0.1]
+        action[9] = [-1.0, 0.0, 0.3]
+        rewards.append(venv.step(action)[1].astype(float))
+    price = period * w * np.sum(action**2, axis=-1)
+    np.testing.assert_allclose(rewards[0] - rewards[1], price, rtol=1e-5, atol=1e-5)
+    assert price[1] > 0 and price[0] == 0
+    evaluation = make_venv("residual", "spiral", [], 1, 1.0, evaluation=True, residual_penalty=w)
+    assert evaluation.config.residual_penalty == 0.0
+    with pytest.raises(ValueError, match="residual_penalty"):
+        ResidualConfig(residual_penalty=-1.0)

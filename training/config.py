@@ -65,6 +65,8 @@ class TrainConfig(JsonConfig):
             randomisation over the preset's, or each mixture part's, scale); empty: the presets
             as they are. The periodic evaluation stays on ``scenario`` with ``overrides``.
         safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
+        residual_penalty: −weight · ‖a‖² per control tick on each learning agent's own residual
+            action (``ResidualConfig.residual_penalty``; 0: off; training only).
         hov_policy: with ``hov_residual``, how the HOV's rows are read by the one shared model:
             ``shared`` (the same weights as the escorts', the agent-type flag moving only the
             output's offset), ``own`` (weights of its own over its whole observation,
@@ -125,6 +127,7 @@ class TrainConfig(JsonConfig):
     mixture: tuple[str, ...] = ()
     disturbance_magnitude: tuple[float, ...] = ()
     safety_margin: float = 0.0
+    residual_penalty: float = 0.0
     message_ages: bool = False
     hov_policy: str = "shared"
     history: int = 1
@@ -239,6 +242,10 @@ class TrainConfig(JsonConfig):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):
             raise bad("safety_margin", "a finite number of metres >= 0 (0: off)")
+        if not (np.isfinite(self.residual_penalty) and self.residual_penalty >= 0):
+            raise bad("residual_penalty", "a finite weight >= 0 per tick (0: off)")
+        if self.residual_penalty > 0 and self.mode != "residual":
+            raise bad("residual_penalty", "0 outside mode='residual' (it prices a residual)")
         for name in ("buffer_size", "train_freq", "gradient_steps"):
             if getattr(self, name) < 1:
                 raise bad(name, "an integer >= 1")

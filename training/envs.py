@@ -58,6 +58,8 @@ def make_venv(
     spec = probe.replace(max_cycles=cycles, **options)
     metrics = evaluation if record_metrics is None else record_metrics
     if mode == "residual":
+        if evaluation:  # evaluation rewards are the default weights: no training-only price
+            residual = {**residual, "residual_penalty": 0.0}
         config = ResidualConfig(
             num_scenes=num_scenes,
             scenario=scenario,
@@ -78,6 +80,7 @@ RESIDUAL_FIELDS = (
     "hov_residual",
     "history",
     "safety_margin",
+    "residual_penalty",
     "residual_form",
     "message_ages",
     "hov_gain_scale",

@@ -84,6 +84,11 @@ class ResidualConfig:
         history: observations per row, the newest last: a window of the last ``history``
             decisions' observations (each as above), so that a memoryless policy can see lag and
             delay act; at an episode's start the window is filled with its first observation.
+        residual_penalty: a training reward term, −``residual_penalty`` · ‖a‖² per control tick
+            for each agent's own action a ∈ [−1, 1]³ (0: off): the price of moving away from the
+            expert, so that where the residual does not pay for itself in the other terms (calm
+            water, where the formation term sees millimetres) it learns to stay at zero.
+            Evaluation environments leave it out (``envs.make_venv``).
         safety_margin: the safety layer's margin [m] (``training.safety.SafetyLayer``: a residual
             that pushes a vehicle towards an obstacle or another vehicle fades out over the last
             ``safety_margin`` metres of clearance, counted ahead by the closing speed); 0: off.
@@ -107,6 +112,7 @@ class ResidualConfig:
     message_ages: bool = False
     history: int = 1
     safety_margin: float = 0.0
+    residual_penalty: float = 0.0
     gains: str = "default"
     max_cycles: int | None = None
     record_metrics: bool = True
@@ -127,6 +133,11 @@ class ResidualConfig:
             raise ValueError(
                 "ResidualConfig.safety_margin must be a finite number of metres >= 0 (0: off), "
                 f"got {self.safety_margin!r}"
+            )
+        if not (np.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
+            raise ValueError(
+                "ResidualConfig.residual_penalty must be a finite weight >= 0 per tick (0: off), "
+                f"got {self.residual_penalty!r}"
             )
         if not (0.0 <= self.residual_scale <= 1.0):
             raise ValueError(
@@ -322,6 +333,10 @@ class ResidualVecEnv(BatchVecEnv):
             self.task.world.waypoint_gain = 1.0 + scale * actions[:, -1, 0]
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
+        # the residual's own price per tick (0 for the frozen escorts' rows: they do not learn here)
+        price = self.config.residual_penalty * np.add.reduce(actions**2, axis=-1)
+        if self.escorts is not None:
+            price[:, : self.num_escorts] = 0.0
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
         ended = forced.copy()
         infos = empty_infos(self.num_envs)
@@ -336,7 +351,7 @@ class ResidualVecEnv(BatchVecEnv):
                 # the escorts cannot steer the HOV: its tracking term is the HOV agent's alone
                 reward = reward.copy()
                 reward[:, : self.num_escorts] -= result.reward_terms["tracking"][:, : self.num_escorts]
-            rewards[live] += reward[live]
+            rewards[live] += reward[live] - price[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
                 last = self._terminal(self._single(result.observation, expert_tau))
