@@ -186,6 +186,30 @@ def test_mixture_trains_across_presets_with_distinct_seeds():
         MixtureVecEnv([_venv(), _venv(history=2)])
 
 
+def test_part_rewards_scale_each_mixture_part_by_its_own_returns():
+    """``part_rewards``: each part wrapped in its own reward-only VecNormalize (observations
+    untouched), whose scale follows that part's returns alone; refused without a mixture."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.config import TrainConfig
+    from training.train import _train_venv
+
+    cfg = TrainConfig(
+        mixture=("spiral:none", "spiral:harsh"), part_rewards=True, num_scenes=2, episode_seconds=2.0, message_ages=True
+    )
+    venv = _train_venv(cfg).venv  # inside the VecMonitor
+    assert all(isinstance(p, VecNormalize) and p.norm_reward and not p.norm_obs for p in venv.parts)
+    venv.seed(0)
+    first = venv.reset()
+    assert np.array_equal(first[: venv.parts[0].num_envs], venv.parts[0].venv._last_rows)  # obs as they are
+    for _ in range(3):
+        venv.step(np.full((venv.num_envs, 3), 0.5))
+    calm, rough = (p.ret_rms.var for p in venv.parts)
+    assert calm != rough  # each part's own statistics
+    with pytest.raises(ValueError, match="part_rewards"):
+        TrainConfig(part_rewards=True)
+
+
 def test_state_dependent_exploration_is_passed_to_the_algorithm():
     venv = _venv()
     for algo in ("ppo", "sac"):

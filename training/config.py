@@ -60,6 +60,12 @@ class TrainConfig(JsonConfig):
         mixture: ``SCENARIO:PRESET`` parts to train on side by side (``training.mixture``; the
             scenes split evenly between them); empty: ``scenario`` with ``overrides`` alone. The
             periodic evaluation stays on ``scenario`` with ``overrides``.
+        part_rewards: with a ``mixture``, each part's rewards are scaled by that part's own
+            running return statistics (an SB3 ``VecNormalize`` per part, rewards only) before
+            the parts are joined, so that a part whose returns are small (calm water) is not
+            drowned by one whose returns are thousands of times larger in PPO's batch-wide
+            advantage normalisation. Its statistics are not checkpointed: a resumed run
+            estimates them afresh.
         disturbance_magnitude: (low, high): the training scenes draw their disturbance
             magnitude per episode in this range (``Scenario.disturbance_magnitude``: domain
             randomisation over the preset's, or each mixture part's, scale); empty: the presets
@@ -125,6 +131,7 @@ class TrainConfig(JsonConfig):
     hov_gain_scale: float | None = None
     escort_policy: str | None = None
     mixture: tuple[str, ...] = ()
+    part_rewards: bool = False
     disturbance_magnitude: tuple[float, ...] = ()
     safety_margin: float = 0.0
     residual_penalty: float = 0.0
@@ -194,6 +201,8 @@ class TrainConfig(JsonConfig):
                     f"TrainConfig.num_scenes ({self.num_scenes}) must be at least the mixture's parts "
                     f"({len(self.mixture)})"
                 )
+        if self.part_rewards and not self.mixture:
+            raise ValueError("TrainConfig.part_rewards scales each mixture part's rewards: it needs a mixture")
         for name in ("overrides", "eval_seeds", "net_arch", "mixture"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.disturbance_magnitude:

@@ -92,7 +92,12 @@ def _train_venv(cfg: TrainConfig):
 
         parts = parse_mixture(cfg.mixture)
         each = cfg.num_scenes // len(parts)
-        venv = MixtureVecEnv([part(s, (*cfg.overrides, f"disturbances={p}", *drawn), each) for s, p in parts])
+        members = [part(s, (*cfg.overrides, f"disturbances={p}", *drawn), each) for s, p in parts]
+        if cfg.part_rewards:
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            members = [VecNormalize(m, norm_obs=False, norm_reward=True, gamma=cfg.gamma) for m in members]
+        venv = MixtureVecEnv(members)
     else:
         venv = part(cfg.scenario, (*cfg.overrides, *drawn), cfg.num_scenes)
     return VecMonitor(venv)  # episode returns and lengths into the logs (rollout/ep_rew_mean)
