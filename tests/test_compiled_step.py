@@ -250,7 +250,10 @@ def test_heading_wrap_and_input_saturation_give_the_references_bits():
     special += [np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), np.pi * 1e10, 7.5e-320]
     angles = np.concatenate([rng.normal(size=3000) * 10, rng.normal(size=3000) * 1e7, special])
     angles = angles[: len(angles) // 9 * 9].reshape(-1, 9)
-    np.testing.assert_array_equal(compiled.wrap_angles(angles).view(np.int64), wrap_angle(angles).view(np.int64))
+    with compiled.disabled():
+        reference = wrap_angle(angles)
+    np.testing.assert_array_equal(compiled.wrap_angles(angles).view(np.int64), reference.view(np.int64))
+    np.testing.assert_array_equal(wrap_angle(angles).view(np.int64), reference.view(np.int64))  # its dispatch
     limits = np.array([400.0, 200.0, 200.0])
     tau = rng.normal(size=(50, 9, 3)) * 300
     tau[0, 0] = [-0.0, 0.0, 400.0]

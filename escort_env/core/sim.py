@@ -36,8 +36,6 @@ from .compiled import enabled as use_compiled
 from .compiled import hand_kinematics as hand_kinematics_compiled
 from .compiled import outside_envelope as outside_envelope_compiled
 from .compiled import saturate_finite as saturate_finite_compiled
-from .compiled import wrap_angles as wrap_angles_compiled
-from .compiled.switch import contiguous
 from .contacts import Contacts
 from .disturbances import CurrentField
 from .dynamics import VehicleParams, attitude_trig, hand_position, hand_velocity, heading, kinetic_energy
@@ -414,7 +412,7 @@ class Sim:
             steps=s.steps + 1,
             center=motion.center,
             pitch=motion.pitch,
-            yaw=wrap_angles_compiled(contiguous(motion.yaw)) if use_compiled() else wrap_angle(motion.yaw),
+            yaw=wrap_angle(motion.yaw),
             body_velocity=motion.body_velocity,
             applied_input=applied,
             obstacle_contact=obstacle_contact,

@@ -11,6 +11,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .compiled import enabled as use_compiled
+from .compiled import wrap_angles as wrap_angles_compiled
+from .compiled.switch import contiguous
 from .obstacles import FAR_DISTANCE
 from .validation import coerce_fields, require_at_most
 
@@ -216,6 +219,8 @@ class SimState:
 
 def wrap_angle(angle: Array) -> Array:
     """Wrap to [−π, π)."""
+    if use_compiled() and type(angle) is np.ndarray and angle.dtype == np.float64 and angle.ndim == 2:
+        return wrap_angles_compiled(contiguous(angle))  # (B, n): the same bits, one pass
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import kept_per
+from .switch import jit, kept_per
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -21,16 +21,21 @@ Array = np.ndarray
 __all__ = ["edge_sums", "agent_rewards"]
 
 
+@jit
+def _own_edges(error, b, edges, count, a):  # pragma: no cover - compiled
+    """Σ e² over agent a's edges in scene b, in the edges' order."""
+    acc = 0.0
+    for k in range(count[a]):
+        e = error[b, edges[a, k]]
+        acc += e * e
+    return acc
+
+
 @_rows(light=True)
 def _edge_sums(lo, hi, error, edges, count, out):  # pragma: no cover - compiled
-    A = edges.shape[0]
     for b in range(lo, hi):
-        for a in range(A):
-            acc = 0.0
-            for k in range(count[a]):
-                e = error[b, edges[a, k]]
-                acc += e * e
-            out[b, a] = acc
+        for a in range(edges.shape[0]):
+            out[b, a] = _own_edges(error, b, edges, count, a)
 
 
 _tables: dict[tuple, tuple] = {}
@@ -91,11 +96,7 @@ def _agent_rewards(
         t = -w[1] * (tracking[b] * tracking[b])
         e = w[4] * (1.0 if escorted[b] else 0.0)
         for a in range(A):
-            acc = 0.0
-            for k in range(count[a]):
-                x = error[b, edges[a, k]]
-                acc += x * x
-            f = (-w[0] * acc) / max(float(count[a]), 1.0)
+            f = (-w[0] * _own_edges(error, b, edges, count, a)) / max(float(count[a]), 1.0)
             u0, u1, u2 = actions[b, a, 0], actions[b, a, 1], actions[b, a, 2]
             c = -w[2] * ((u0 * u0 + u1 * u1) + u2 * u2)
             k_ = -w[3] * (1.0 if contact[b, a] else 0.0)

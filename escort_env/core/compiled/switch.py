@@ -1,5 +1,5 @@
 """The switch between the compiled kernels and their numpy references, and the JIT options
-(the package docstring says how to turn the kernels off)."""
+(``jit``, from ``jit_options``; the package docstring says how to turn the kernels off)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,7 @@ from typing import Iterator
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; the reference path still works
-    numba = None
+from .jit_options import jit, numba
 
 __all__ = [
     "available",
@@ -60,13 +57,6 @@ def disabled() -> Iterator[None]:
         yield
     finally:
         set_enabled(before)
-
-
-def jit(fn):
-    """numba.njit with the project's options (cached on disk), or ``fn`` itself without numba."""
-    if numba is None:
-        return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
 #: Below this many rows a kernel runs on the calling thread alone: a worker starts its share

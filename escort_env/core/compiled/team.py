@@ -25,14 +25,12 @@ from typing import Callable
 
 import numpy as np
 
+from .jit_options import jit
+
 try:
-    import numba
     from llvmlite import ir
     from numba.core import cgutils, types
     from numba.extending import intrinsic
-
-    # switch.jit's options; imported from there it would close an import circle
-    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 except ImportError:  # pragma: no cover - numba is a dependency
     intrinsic = None
 
