@@ -333,10 +333,11 @@ class ResidualVecEnv(BatchVecEnv):
             self.task.world.waypoint_gain = 1.0 + scale * actions[:, -1, 0]
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
-        # the residual's own price per tick (0 for the frozen escorts' rows: they do not learn here)
-        price = self.config.residual_penalty * np.add.reduce(actions**2, axis=-1)
-        if self.escorts is not None:
-            price[:, : self.num_escorts] = 0.0
+        price = None  # the residual's own price per tick (none for the frozen escorts: they do not learn here)
+        if self.config.residual_penalty > 0:
+            price = self.config.residual_penalty * np.add.reduce(actions**2, axis=-1)
+            if self.escorts is not None:
+                price[:, : self.num_escorts] = 0.0
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
         ended = forced.copy()
         infos = empty_infos(self.num_envs)
@@ -351,7 +352,9 @@ class ResidualVecEnv(BatchVecEnv):
                 # the escorts cannot steer the HOV: its tracking term is the HOV agent's alone
                 reward = reward.copy()
                 reward[:, : self.num_escorts] -= result.reward_terms["tracking"][:, : self.num_escorts]
-            rewards[live] += reward[live] - price[live]
+            if price is not None:
+                reward = reward - price
+            rewards[live] += reward[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
                 last = self._terminal(self._single(result.observation, expert_tau))
