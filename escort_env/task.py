@@ -19,7 +19,7 @@ import gymnasium
 import numpy as np
 
 from .core.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
-from .core.predicates import edge_errors, goal_reached, hov_escorted, tracking_error
+from .core.predicates import hov_escorted, step_outcome
 from .core.reward import agent_rewards
 from .history import History
 from .spec import EscortSpec
@@ -160,10 +160,24 @@ class EscortTask:
         self.steps += 1
         s, g = w.sim.state, w.guide
         p = w.sim.hand_position
-        edge_error = edge_errors(p, g.distance, w.formation.edges)
-        tracking = tracking_error(g.waypoint, p[:, w.hov])
-        touched = s.obstacle_contact | s.vehicle_contact
-        contact = touched[:, self.vehicles]
+        outcome = step_outcome(
+            p,
+            g.distance,
+            w.formation.edges,
+            g.waypoint,
+            w.hov,
+            w.goal,
+            spec.scenario.route.goal_tolerance,
+            s.obstacle_contact,
+            s.vehicle_contact,
+            self.vehicles,
+        )
+        edge_error, tracking, contact, reached = (
+            outcome.edge_error,
+            outcome.tracking_error,
+            outcome.contact,
+            outcome.goal_reached,
+        )
         escorted = hov_escorted(p)
         if escorted is None:
             escorted = np.zeros(self.num_scenes, dtype=bool)
@@ -172,11 +186,9 @@ class EscortTask:
         )
         if self.record_metrics:
             self.history.record(w)
-        any_contact = touched.any(axis=-1)
-        reached = goal_reached(p[:, w.hov], w.goal, spec.scenario.route.goal_tolerance)
-        worst_edge = edge_error.max(axis=-1)
+        worst_edge = outcome.worst_edge
         broken = worst_edge > spec.max_edge_error
-        ends_by_contact = any_contact & spec.terminate_on_contact
+        ends_by_contact = outcome.any_contact & spec.terminate_on_contact
         diverged = w.sim.diverged.copy()  # the simulator held these scenes still (Sim.ENVELOPE)
         terminated = ends_by_contact | reached | broken | diverged
         truncated = ~terminated & (self.steps >= spec.max_cycles)

@@ -3,11 +3,13 @@ broad phase and the formation-scale filter (the rest: ``test_compiled.py``)."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
 from escort_env.core import compiled
-from escort_env.core.obstacles import Obstacle, ObstacleField
+from escort_env.core.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
 from escort_env.core.state import SimParams
 from tests.test_compiled import both
 
@@ -41,30 +43,101 @@ def test_envelope_check_equals_reference_with_nan_inf_and_out_of_range():
     assert fast[[1, 2, 3, 5, 6, 7, 8, 9]].all() and not fast[[0, 4, 10]].any() and not fast[11:].any()
 
 
-@pytest.mark.parametrize("pairs", [True, False])
-def test_contact_broad_phase_equals_reference(pairs):
-    from escort_env.core.sim import InitialConditions, Sim
+def test_period_contact_pass_equals_the_references_and_its_broad_phase_covers_theirs():
+    """``period_contacts`` against ``Contacts.obstacle_clearance``, ``Contacts.vehicle_gaps`` and
+    the broad phase's numpy tests, on scenes where pairs sit just inside, on and just outside
+    contact: the same clearances (bits) and contact flags; the broad phase says "near" wherever
+    the reference does (and may say it a hair beyond, which changes no contact); both of its
+    answers come up."""
+    from escort_env.core.contacts import Contacts
+    from tests.test_compiled import _field
 
     rng = np.random.default_rng(12)
-    B, n = 30, 5 if pairs else 1
-    sim = Sim(B, InitialConditions(hand_positions=tuple(map(tuple, rng.normal(size=(n, 3)) * 4))), SimParams())
-    contacts = sim.contacts
-    i, j = contacts._pairs
+    n = 9
+    # slots of one kind in every scene, and of either kind per scene; blocks of 64 scenes, whole and not
+    mixed = [
+        [
+            Obstacle(
+                kind=("sphere", "cylinder")[int(rng.integers(2))],
+                center=tuple(rng.uniform(-15, 15, 3)),
+                radius=float(rng.uniform(0.5, 4)),
+                height=float(rng.uniform(1, 20)),
+            )
+            for _ in range(int(rng.integers(0, 5)))
+        ]
+        for _ in range(150)
+    ]
+    fields = [_field(48, rng), ObstacleField.build(mixed, 150)]
+    params = SimParams()
+    r = params.collision_radius
     seen = set()
-    for _ in range(200):
-        # the least clearance and gap drawn per trial, so that both answers come up
-        clearance = rng.uniform(-0.3, 1.5) + rng.uniform(0, 3.0, (B, n))
-        travel = rng.uniform(0, 0.3, (B, n))
+    for trial in range(60):
+        field = fields[trial % 4 // 2]
+        B = field.num_scenes
+        contacts = Contacts(field, n, params)
+        i, j = contacts._pairs
+        planted = trial % 2 == 0
+        if planted:
+            center = rng.uniform(-12, 12, size=(B, n, 3))
+        else:  # the vehicles 6 m apart on a line: no pair near
+            center = np.arange(n)[None, :, None] * np.array([6.0, 0.0, 0.0]) + rng.uniform(-20, 20, (B, 1, 3))
+        # pairs at exactly, just under and just over the contact distance 2r
+        for b in range(0, B if planted else 0, 3):
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            distance = 2 * r * (1 + rng.choice([-1e-12, 0.0, 1e-12, -1e-3, 1e-3]))
+            center[b, 1] = center[b, 0] + distance * direction
+        time = rng.uniform(0, 100, B)
+        travel = rng.uniform(0, 0.3, (B, n)) * rng.uniform(0, 2)
         obstacle_travel = rng.uniform(0, 0.2, B)
-        gap = rng.uniform(-0.3, 1.5) + rng.uniform(0, 4.0, (B, len(i)))
-        ref = (
-            bool(np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)),
-            bool(len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)),
+        with compiled.disabled():
+            obstacle_ref, clearance_ref = contacts.obstacle_clearance(center, time)
+            vehicle_ref, gap = contacts.vehicle_gaps(center)
+        near_ref = (
+            bool(np.any(clearance_ref - travel - obstacle_travel[:, None] <= 0.0)),
+            bool(np.any(gap - travel[:, i] - travel[:, j] <= 0.0)),
         )
-        fast = compiled.near_contact(clearance, travel, obstacle_travel, gap, i, j)
-        assert fast == ref
-        seen.add(ref)
-    assert len(seen) >= (3 if pairs else 2)  # both answers of each test were exercised
+        obstacle, clearance, vehicle, *near = compiled.period_contacts(
+            field, center, time, FAR_DISTANCE, r, travel, obstacle_travel, i, j
+        )
+        np.testing.assert_array_equal(clearance.view(np.int64), clearance_ref.view(np.int64))
+        np.testing.assert_array_equal(obstacle, obstacle_ref)
+        np.testing.assert_array_equal(vehicle, vehicle_ref)
+        assert near[0] == near_ref[0] and (near[1] or not near_ref[1])
+        # the squared test with its slack against the exact one, pair by pair
+        d = np.linalg.norm(center[:, i] - center[:, j], axis=-1)
+        exact = d - 2 * r - travel[:, i] - travel[:, j] <= 0.0
+        assert near[1] == bool(exact.any()) or not near_ref[1]
+        seen.add(tuple(near_ref))
+        if planted:
+            assert vehicle_ref.any() and not vehicle_ref.all()
+    assert len({near for near, _ in seen}) == 2 and len({near for _, near in seen}) == 2
+
+
+def test_a_near_miss_takes_the_substep_checks_with_the_kernels_on():
+    """With the kernels on, a fast vehicle's pass by an obstacle goes through the substep checks
+    (the fused pass's broad phase) and reports what the reference reports."""
+    from escort_env.core.sim import InitialConditions, Sim
+
+    field = [Obstacle(center=(2.25, 0.0, 0.0), radius=0.05)]  # between two period ends
+    ic = InitialConditions(hand_positions=((0.0, 0.0, 0.0), (0.0, 30.0, 0.0)))
+    results = []
+    for on in (True, False):
+        sim = Sim(1, ic, SimParams(), obstacles=field)
+        level = np.zeros((1, 2))
+        start = np.array([[[0.0, 0.0, 0.0], [0.0, 30.0, 0.0]]])
+        sim.set_state(start, level, level, np.array([[[150.0, 0.0, 0.0], [0.0, 0.0, 0.0]]]))
+        with contextlib.nullcontext() if on else compiled.disabled():
+            hit, end_clearance = False, []
+            for _ in range(5):  # 1.5 m per period: the 1.1 m contact zone fits between two ends
+                state = sim.step(np.zeros((1, 2, 3)))
+                hit |= bool(state.obstacle_contact[0, 0])
+                end_clearance.append(state.obstacle_clearance[0, 0])
+        results.append((hit, state.center.copy(), state.obstacle_clearance.copy()))
+        assert min(end_clearance) > 0.0  # no period ended in contact: only the substeps saw it
+    assert results[0][0] and results[1][0]
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+    np.testing.assert_array_equal(results[0][2], results[1][2])
 
 
 def test_formation_scale_filter_equals_reference():
@@ -248,7 +321,10 @@ def test_heading_wrap_and_input_saturation_give_the_references_bits():
     rng = np.random.default_rng(23)
     special = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e300, -1e300]
     special += [np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), np.pi * 1e10, 7.5e-320]
-    angles = np.concatenate([rng.normal(size=3000) * 10, rng.normal(size=3000) * 1e7, special])
+    special += [np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4), np.nextafter(np.pi, 0) - 2 * np.pi]
+    # the kernel skips the remainder inside (0, 2π) after the shift: the common case, and its edges
+    inside = rng.uniform(-np.pi, np.pi, size=3000)
+    angles = np.concatenate([rng.normal(size=3000) * 10, rng.normal(size=3000) * 1e7, inside, special])
     angles = angles[: len(angles) // 9 * 9].reshape(-1, 9)
     with compiled.disabled():
         reference = wrap_angle(angles)
@@ -274,3 +350,39 @@ def test_sim_step_names_a_non_finite_input_with_the_kernels_on(bad):
     with pytest.raises(ValueError, match=r"tau_bar must be finite; found .* at index \[2, 1, 0\]"):
         sim.step(tau)
     sim.step(np.zeros((3, 2, 3), dtype=np.float32))  # another dtype: the numpy path, no error
+
+
+@pytest.mark.parametrize("goal", [None, (5.0, -2.0, 1.0)])
+def test_step_outcome_equals_its_reference_with_nan_and_ties(goal):
+    """``predicates.step_outcome``, kernel against numpy: edge errors and their maximum (a NaN
+    scene stays NaN, ties), tracking error, the goal test at its tolerance, contact flags."""
+    from escort_env.core.formation import cube_formation
+    from escort_env.core.predicates import step_outcome
+
+    rng = np.random.default_rng(31)
+    formation = cube_formation()
+    edges = formation.edges
+    B, n = 70, formation.num_vehicles
+    position = rng.normal(size=(B, n, 3)) * 5
+    distance = rng.uniform(1, 8, (B, len(edges)))
+    position[3, 2, 1] = np.nan  # a NaN edge error in the middle of scene 3's edges
+    position[4] = 0.0  # every edge error of scene 4 equals its desired distance: no sign flips
+    distance[4] = 2.0  # ... and ties everywhere
+    waypoint = rng.normal(size=(B, 3)) * 5
+    hov = n - 1
+    if goal is not None:  # a scene on the tolerance, one inside, one outside
+        position[10, hov] = np.array(goal) + [3.0, 0.0, 0.0]
+        position[11, hov] = np.array(goal) + [0.0, 2.9, 0.0]
+        position[12, hov] = np.array(goal) + [0.0, 0.0, -3.1]
+    obstacle_contact = rng.random((B, n)) < 0.05
+    vehicle_contact = rng.random((B, n)) < 0.05
+    vehicles = np.arange(n - 1)
+    args = (position, distance, edges, waypoint, hov, goal, 3.0, obstacle_contact, vehicle_contact, vehicles)
+    ref, fast = both(step_outcome, *args)
+    for name, r, f in zip(ref._fields, ref, fast):
+        assert f.shape == r.shape and f.dtype == r.dtype, name
+        np.testing.assert_array_equal(f, r, err_msg=name)
+    assert np.isnan(fast.worst_edge[3]) and not np.isnan(fast.worst_edge[[0, 1, 2, 4]]).any()
+    if goal is not None:
+        assert fast.goal_reached[[10, 11]].all() and not fast.goal_reached[12]
+    assert fast.contact.any() and fast.any_contact.any() and not fast.any_contact.all()

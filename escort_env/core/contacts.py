@@ -12,8 +12,8 @@ from typing import Callable
 import numpy as np
 
 from .compiled import enabled as use_compiled
-from .compiled import near_contact as near_contact_compiled
 from .compiled import obstacle_clearance as obstacle_clearance_compiled
+from .compiled import period_contacts as period_contacts_compiled
 from .compiled import vehicle_gaps as vehicle_gaps_compiled
 from .obstacles import FAR_DISTANCE, ObstacleField
 from .state import SimParams
@@ -100,16 +100,21 @@ class Contacts:
         checked.
         """
         time = start_time + self.params.control_dt
-        obstacle_contact, clearance = self.obstacle_clearance(end, time)
-        vehicle_contact, gap = self.vehicle_gaps(end)
         K = self.params.substeps
-        if K == 1:
-            return obstacle_contact, vehicle_contact, clearance
         obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
         i, j = self._pairs
-        if use_compiled():
-            near_obstacle, near_vehicle = near_contact_compiled(clearance, travel, obstacle_travel, gap, i, j)
+        if use_compiled() and self.obstacles.num_slots and len(i):
+            # the end's queries and the broad phase in one pass (the kernel's docstring)
+            obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle = period_contacts_compiled(
+                self.obstacles, end, time, FAR_DISTANCE, self.params.collision_radius, travel, obstacle_travel, i, j
+            )
+            if K == 1:
+                return obstacle_contact, vehicle_contact, clearance
         else:
+            obstacle_contact, clearance = self.obstacle_clearance(end, time)
+            vehicle_contact, gap = self.vehicle_gaps(end)
+            if K == 1:
+                return obstacle_contact, vehicle_contact, clearance
             near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
             near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
         if near_obstacle or near_vehicle:

@@ -6,10 +6,14 @@ the evaluation scripts — calls these, so that a rule changes in one place.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .compiled import edge_deviation as edge_deviation_compiled
 from .compiled import enabled as use_compiled
+from .compiled import step_outcome as step_outcome_compiled
+from .compiled.switch import kept_per
 from .formation import target_inside_hull
 
 Array = np.ndarray
@@ -22,6 +26,8 @@ __all__ = [
     "goal_reached",
     "hull_applies",
     "hov_escorted",
+    "StepOutcome",
+    "step_outcome",
 ]
 
 #: Fewest escorts whose convex hull can enclose the HOV in 3D (a tetrahedron).
@@ -69,3 +75,75 @@ def hov_escorted(hand_position: Array) -> Array | None:
     if not hull_applies(n):
         return None
     return target_inside_hull(hand_position[..., : n - 1, :], hand_position[..., n - 1, :])
+
+
+class StepOutcome(NamedTuple):
+    """What the task reads off a control period (``step_outcome``); (B, ...) arrays."""
+
+    edge_error: Array  #: |‖p_i − p_j‖ − d_ij| per edge (B, l) [m]
+    worst_edge: Array  #: the largest of them (B,) [m]
+    tracking_error: Array  #: ‖p_t − p_n‖ (B,) [m]
+    goal_reached: Array  #: (B,) bool
+    contact: Array  #: the agents' vehicles touched something (B, A) bool
+    any_contact: Array  #: any vehicle of the scene did (B,) bool
+
+
+def step_outcome(
+    hand_position: Array,
+    distance: Array,
+    edges: Array,
+    waypoint: Array,
+    hov: int,
+    goal: Array | None,
+    tolerance: float,
+    obstacle_contact: Array,
+    vehicle_contact: Array,
+    vehicles: Array,
+) -> StepOutcome:
+    """The rules above applied to B scenes at once: positions (B, n, 3) [m], desired distances
+    (B, l) [m] of ``edges`` (l, 2), the HOV's waypoint (B, 3) [m] and index ``hov``, the goal and
+    its tolerance (``goal_reached``), the contact flags (B, n) and the agents' vehicles (A,)."""
+    e = np.asarray(edges)
+    if use_compiled() and np.ndim(hand_position) == 3 and len(e):
+        # one pass per scene (``compiled.outcome``), the same numbers
+        first, second = _edge_columns(e)
+        return StepOutcome(
+            *step_outcome_compiled(
+                hand_position,
+                distance,
+                first,
+                second,
+                waypoint,
+                hov,
+                goal,
+                tolerance,
+                obstacle_contact,
+                vehicle_contact,
+                np.asarray(vehicles, dtype=np.int64),
+            )
+        )
+    edge_error = edge_errors(hand_position, distance, e)
+    touched = obstacle_contact | vehicle_contact
+    hov_position = hand_position[:, hov]
+    return StepOutcome(
+        edge_error,
+        edge_error.max(axis=-1),
+        tracking_error(waypoint, hov_position),
+        goal_reached(hov_position, goal, tolerance),
+        touched[:, vehicles],
+        touched.any(axis=-1),
+    )
+
+
+_columns: dict[tuple, tuple] = {}
+
+
+def _edge_columns(edges: Array) -> tuple[Array, Array]:
+    """The edges' two columns as contiguous int64 arrays, kept per edge array (a formation's,
+    which lives as long as its task)."""
+
+    def split() -> tuple[Array, Array]:
+        e = edges.astype(np.int64)
+        return np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+
+    return kept_per(_columns, edges, split)

@@ -316,10 +316,12 @@ class Sim:
 
     def _hand_kinematics(self) -> None:
         s = self.state
-        water = self.water_velocity(s.center, s.time)
         if use_compiled():
+            # without a field the kernel adds each scene's uniform current (B, 3) itself
+            water = self.current if self.current_field is None else self.water_velocity(s.center, s.time)
             p, v, trig = hand_kinematics_compiled(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
         else:
+            water = self.water_velocity(s.center, s.time)
             p = hand_position(s.center, s.pitch, s.yaw, self.hand_length)
             v = hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + water
             trig = attitude_trig(s.pitch, s.yaw)

@@ -19,18 +19,19 @@ only path.
 
 from __future__ import annotations
 
+from .contacts import period_contacts
 from .control import adaptive_tick, tracking_input
 from .elementwise import saturate_finite, wrap_angles
 from .formation import formation_reference
 from .geometry import (
     edge_deviation,
-    near_contact,
     observe,
     obstacle_clearance,
     obstacle_distance,
     vehicle_gaps,
 )
 from .hull import inside_hull
+from .outcome import step_outcome
 from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
 from .reward import agent_rewards, edge_sums
@@ -47,7 +48,7 @@ __all__ = [
     "obstacle_clearance",
     "observe",
     "vehicle_gaps",
-    "near_contact",
+    "period_contacts",
     "edge_deviation",
     "formation_reference",
     "tracking_input",
@@ -62,4 +63,5 @@ __all__ = [
     "spiral_reference",
     "saturate_finite",
     "wrap_angles",
+    "step_outcome",
 ]

@@ -18,19 +18,22 @@ __all__ = ["saturate_finite", "wrap_angles"]
 
 @jit
 def _saturate_finite(tau_bar, limits, out):  # pragma: no cover - compiled
-    flat_in, flat_out = tau_bar.reshape(-1), out.reshape(-1)
     channels = limits.shape[0]
-    for k in range(flat_in.shape[0]):
-        x = flat_in[k]
-        if not np.isfinite(x):
-            return k
-        limit = limits[k % channels]
-        # np.maximum(x, -limit) then np.minimum(., limit), for finite x
-        if x < -limit:
-            x = -limit
-        if x > limit:
-            x = limit
-        flat_out[k] = x
+    # rows × channels rather than one flat loop with k % channels: an integer division per
+    # value cost more than the rest of the loop
+    flat_in, flat_out = tau_bar.reshape(-1, channels), out.reshape(-1, channels)
+    for r in range(flat_in.shape[0]):
+        for c in range(channels):
+            x = flat_in[r, c]
+            if not np.isfinite(x):
+                return r * channels + c
+            limit = limits[c]
+            # np.maximum(x, -limit) then np.minimum(., limit), for finite x
+            if x < -limit:
+                x = -limit
+            if x > limit:
+                x = limit
+            flat_out[r, c] = x
     return -1
 
 
@@ -44,10 +47,21 @@ def saturate_finite(tau_bar: Array, limits: Array) -> tuple[Array, int]:
 @_rows(light=True)
 def _wrap_angles(lo, hi, angle, out):  # pragma: no cover - compiled
     two_pi = 2.0 * np.pi
+    n = angle.shape[1]
     for r in range(lo, hi):
-        for c in range(angle.shape[1]):
-            # a float's % here is Python's (and numpy's remainder): the sign of the divisor
-            out[r, c] = (angle[r, c] + np.pi) % two_pi - np.pi
+        # A float's % here is Python's (numpy's remainder: the sign of the divisor), a libm fmod
+        # of ~8 ns. Inside (0, 2π) after the shift it returns its argument exactly, and headings
+        # nearly always are there: a row whose angles all are takes the plain difference, the
+        # rest the remainder. (A per-element branch does not save the fmod: the compiler, which
+        # knows it has no side effects, computes it on both paths.)
+        inside = True
+        for c in range(n):
+            shifted = angle[r, c] + np.pi
+            inside = inside and shifted > 0.0 and shifted < two_pi
+            out[r, c] = shifted - np.pi
+        if not inside:
+            for c in range(n):
+                out[r, c] = (angle[r, c] + np.pi) % two_pi - np.pi
 
 
 def wrap_angles(angle: Array) -> Array:

@@ -1,6 +1,6 @@
 """Kernels of the scene's geometry: obstacle distances, the contact queries and the observation
 vector (references: ``ObstacleField.signed_distance``, ``Contacts``, ``observation.observe``);
-the HOV-in-hull test is in ``hull``."""
+the HOV-in-hull test is in ``hull``, a control period's contact pass in ``contacts``."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps", "edge_deviation", "near_contact"]
+__all__ = ["obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps", "edge_deviation"]
 
 
 # ---------------------------------------------------------------------------- obstacles
@@ -53,7 +53,7 @@ def _obstacle_distance(lo, hi, points, centers, radius, half_height, is_cylinder
                     out[b, p, k] = far
 
 
-@_rows(light=True)
+@_rows
 def _obstacle_clearance(
     lo, hi, points, centers, radius, half_height, is_cylinder, active, far, inflate, out
 ):  # pragma: no cover
@@ -324,7 +324,7 @@ def observe(
     return out
 
 
-@_rows(light=True)
+@_rows
 def _vehicle_gaps(lo, hi, center, first, second, inflate, hit, gap):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for q in range(first.shape[0]):
@@ -374,36 +374,3 @@ def edge_deviation(position: Array, edges: Array, distance: Array) -> Array:
         out,
     )
     return out
-
-
-@_jit
-def _near_contact(clearance, travel, obstacle_travel, gap, first, second):  # pragma: no cover - compiled
-    near_obstacle = False
-    near_vehicle = False
-    B, n = travel.shape
-    for b in range(B):
-        for i in range(n):
-            if clearance[b, i] - travel[b, i] - obstacle_travel[b] <= 0.0:
-                near_obstacle = True
-        for q in range(first.shape[0]):
-            if gap[b, q] - travel[b, first[q]] - travel[b, second[q]] <= 0.0:
-                near_vehicle = True
-    return near_obstacle, near_vehicle
-
-
-def near_contact(
-    clearance: Array, travel: Array, obstacle_travel: Array, gap: Array, first: Array, second: Array
-) -> tuple[bool, bool]:
-    """``Contacts.during_step``'s broad phase: whether any vehicle may have touched an obstacle,
-    and whether any pair may have touched, during the period (clearance (B, n), travel (B, n),
-    obstacle travel (B,), pair gaps (B, P) [m], pairs ``first``, ``second`` (P,))."""
-    c = np.ascontiguousarray
-    near_obstacle, near_vehicle = _near_contact(
-        c(clearance, dtype=np.float64),
-        c(travel, dtype=np.float64),
-        c(obstacle_travel, dtype=np.float64),
-        c(gap, dtype=np.float64),
-        first,
-        second,
-    )
-    return bool(near_obstacle), bool(near_vehicle)

@@ -179,7 +179,9 @@ def exact_period(
 
 
 @_rows
-def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, velocity, trig):  # pragma: no cover
+def _hand_kinematics(
+    lo, hi, center, pitch, yaw, eta, L, water, per_vehicle, position, velocity, trig
+):  # pragma: no cover
     n = pitch.shape[1]
     for b in range(lo, hi):
         for i in range(n):
@@ -191,22 +193,28 @@ def _hand_kinematics(lo, hi, center, pitch, yaw, eta, L, water, position, veloci
             position[b, i, 1] = center[b, i, 1] + length * (ct * sp)
             position[b, i, 2] = center[b, i, 2] + length * st
             v, wt, wp = eta[b, i, 0], eta[b, i, 1], eta[b, i, 2]
-            velocity[b, i, 0] = (ct * cp * v - length * st * cp * wt - length * ct * sp * wp) + water[b, i, 0]
-            velocity[b, i, 1] = (ct * sp * v - length * st * sp * wt + length * ct * cp * wp) + water[b, i, 1]
-            velocity[b, i, 2] = (st * v + length * ct * wt + 0.0 * wp) + water[b, i, 2]
+            k = i if per_vehicle else 0
+            velocity[b, i, 0] = (ct * cp * v - length * st * cp * wt - length * ct * sp * wp) + water[b, k, 0]
+            velocity[b, i, 1] = (ct * sp * v - length * st * sp * wt + length * ct * cp * wp) + water[b, k, 1]
+            velocity[b, i, 2] = (st * v + length * ct * wt + 0.0 * wp) + water[b, k, 2]
 
 
 def hand_kinematics(
     center: Array, pitch: Array, yaw: Array, eta: Array, L: Array, water: Array
 ) -> tuple[Array, Array, Array]:
     """Hand positions p = c + L u (eq. 5) and velocities ṗ = T η + water (eq. 6 plus the current
-    at the centres, (B, n, 3)), each (B, n, 3), and the attitude's cos θ, sin θ, cos φ, sin φ
-    (B, n, 4) they were built from (references: ``dynamics.hand_position``, and
-    ``dynamics.hand_velocity`` plus the water's velocity; ``dynamics.attitude_trig``)."""
+    at the centres: (B, n, 3), or (B, 3) where it is uniform in each scene), each (B, n, 3), and
+    the attitude's cos θ, sin θ, cos φ, sin φ (B, n, 4) they were built from (references:
+    ``dynamics.hand_position``, and ``dynamics.hand_velocity`` plus the water's velocity;
+    ``dynamics.attitude_trig``)."""
     c = np.ascontiguousarray
     position, velocity = np.empty_like(center), np.empty_like(center)
     trig = np.empty(pitch.shape + (4,))
-    _hand_kinematics(pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), c(water), position, velocity, trig)
+    per_vehicle = water.ndim == 3
+    flow = c(water, dtype=np.float64).reshape(pitch.shape[0], -1, 3)
+    _hand_kinematics(
+        pitch.shape[0], c(center), c(pitch), c(yaw), c(eta), c(L), flow, per_vehicle, position, velocity, trig
+    )
     return position, velocity, trig
 
 
