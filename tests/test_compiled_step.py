@@ -141,8 +141,9 @@ def test_a_near_miss_takes_the_substep_checks_with_the_kernels_on():
 
 
 def test_formation_scale_filter_equals_reference():
-    """Guidance.step's scale filter, kernel against numpy: masked scenes, the floor, obstacles
-    near and far (the target scale moves between the floor and 1)."""
+    """Guidance.step's scale filter and the distances scaled by it, kernels against numpy:
+    masked scenes, the floor, obstacles near and far (the target scale moves between the floor
+    and 1)."""
     from escort_env.core.formation import cube_formation
     from escort_env.core.guidance import Guidance, ReconfigParams, Route
     from escort_env.core.planner import PlannerParams
@@ -161,15 +162,17 @@ def test_formation_scale_filter_equals_reference():
             mask = rng_masks[k]
             o = g.step(time, field, mask)
             time = time + 0.01
-            out += [o.scale, o.scale_rate, o.scale_accel, o.waypoint]
+            out += [o.scale, o.scale_rate, o.scale_accel, o.waypoint, o.distance, o.distance_rate, o.dv_rate]
         return out
 
     rng_masks = [None if k % 3 else rng.uniform(size=B) < 0.7 for k in range(300)]
     ref, fast = both(run)
     for r, f in zip(ref, fast):
-        np.testing.assert_array_equal(f, r)
-    scales = np.array(ref[0::4])
+        assert f.shape == r.shape
+        np.testing.assert_array_equal(f.view(np.int64), r.view(np.int64))
+    scales = np.array(ref[0::7])
     assert scales.min() < 0.999 and scales.max() == 1.0  # the filter moved
+    assert np.abs(np.array(ref[6::7])).max() > 0  # and with it the scaled distances' d/dt(d ḋ)
 
 
 def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit():
@@ -386,3 +389,44 @@ def test_step_outcome_equals_its_reference_with_nan_and_ties(goal):
     if goal is not None:
         assert fast.goal_reached[[10, 11]].all() and not fast.goal_reached[12]
     assert fast.contact.any() and fast.any_contact.any() and not fast.any_contact.all()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_vec_env_action_check_and_clip_equal_the_reference(dtype):
+    """``BatchVecEnv.step_async`` with the kernel: np.clip's values, in float64, for float32 and
+    float64 actions (±0, the bounds, beyond them); a NaN still named by the reference's error."""
+    import escort_env
+
+    venv = escort_env.vector_env(num_scenes=3, scenario="spiral")
+    venv.seed(0)
+    venv.reset()
+    rng = np.random.default_rng(41)
+    actions = (rng.normal(size=(venv.num_envs, 3)) * 2).astype(dtype)
+    actions[0] = [-0.0, 1.0, -1.0]
+    taken = []
+    for on in (True, False):
+        with contextlib.nullcontext() if on else compiled.disabled():
+            venv.step_async(actions)
+            taken.append(venv._actions)
+            venv._actions = None
+    assert taken[0].dtype == taken[1].dtype == np.float64
+    np.testing.assert_array_equal(taken[0].view(np.int64), taken[1].view(np.int64))
+    actions[5, 1] = np.nan
+    with pytest.raises(ValueError, match=r"actions must be finite; found nan at row 5"):
+        venv.step_async(actions)
+
+
+@pytest.mark.parametrize("per_scene", [False, True])
+def test_desired_velocity_equals_its_reference_on_views(per_scene):
+    """``target.desired_velocity`` (eq. 46c), kernel against numpy, for the HOV's rows as views
+    into (B, n, 3) arrays and a gain that is one number or one per scene (B, 1)."""
+    from escort_env.core.target import desired_velocity
+
+    rng = np.random.default_rng(43)
+    B, n = 37, 9
+    p, p_dot = rng.normal(size=(B, n, 3)) * 10, rng.normal(size=(B, n, 3))
+    p_t, v_t, a_t = (rng.normal(size=(B, 3)) for _ in range(3))
+    k_t = rng.uniform(0.2, 2.0, (B, 1)) if per_scene else 0.5
+    ref, fast = both(desired_velocity, p_t, v_t, a_t, p[:, -1], p_dot[:, -1], k_t)
+    for r, f in zip(ref, fast):
+        np.testing.assert_array_equal(f.view(np.int64), r.view(np.int64))

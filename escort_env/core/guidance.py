@@ -26,6 +26,7 @@ import numpy as np
 from .compiled import enabled as use_compiled
 from .compiled import obstacle_clearance as obstacle_clearance_compiled
 from .compiled import scale_step as scale_step_compiled
+from .compiled import scaled_distances as scaled_distances_compiled
 from .compiled import spiral_reference as spiral_reference_compiled
 from .formation import Formation, min_safe_scale
 from .obstacles import FAR_DISTANCE, ObstacleField
@@ -269,8 +270,14 @@ class Guidance:
         """The current guidance quantities (no state change)."""
         ps = self.planner.state
         d0 = self.nominal_distances
-        s, sd, sdd = self.scale[:, None], self.scale_rate[:, None], self.scale_accel[:, None]
         # d = s d°, ḋ = ṡ d°, d/dt(d ḋ) = (ṡ² + s s̈) d°²  (A = s I, docs/equations.md §4)
+        if use_compiled() and d0.ndim == 1:
+            distance, distance_rate, dv_rate = scaled_distances_compiled(
+                d0, self.scale, self.scale_rate, self.scale_accel
+            )
+        else:
+            s, sd, sdd = self.scale[:, None], self.scale_rate[:, None], self.scale_accel[:, None]
+            distance, distance_rate, dv_rate = s * d0, sd * d0, (sd**2 + s * sdd) * d0**2
         goal, _, _ = self.reference(time)
         return GuidanceOutput(
             waypoint=ps.position.copy(),
@@ -279,9 +286,9 @@ class Guidance:
             scale=self.scale.copy(),
             scale_rate=self.scale_rate.copy(),
             scale_accel=self.scale_accel.copy(),
-            distance=s * d0,
-            distance_rate=sd * d0,
-            dv_rate=(sd**2 + s * sdd) * d0**2,
+            distance=distance,
+            distance_rate=distance_rate,
+            dv_rate=dv_rate,
             goal=goal,
         )
 

@@ -13,6 +13,8 @@ import numpy as np
 
 from .actuation import LagCompensator
 from .adaptive import Gains, ParameterEstimator
+from .compiled import desired_velocity as desired_velocity_compiled
+from .compiled import enabled as use_compiled
 
 Array = np.ndarray
 
@@ -27,9 +29,20 @@ def desired_velocity(
     hov_velocity: Array,
     k_t: float | Array,
 ) -> tuple[Array, Array]:
-    """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3)."""
+    """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3); ``k_t`` a
+    number or one per scene (B, 1)."""
+    if use_compiled() and np.ndim(waypoint) == 2 and np.ndim(hov_position) == 2:
+        gain = np.asarray(k_t, dtype=float).reshape(-1)
+        rows = np.shape(waypoint)[0]
+        arrays = (waypoint, waypoint_velocity, waypoint_accel, hov_position, hov_velocity)
+        if len(gain) in (1, rows) and all(_float_rows(a, rows) for a in arrays):
+            return desired_velocity_compiled(*arrays, gain)
     e_t = waypoint - hov_position
     return waypoint_velocity + k_t * e_t, waypoint_accel + k_t * (waypoint_velocity - hov_velocity)
+
+
+def _float_rows(a, rows: int) -> bool:
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (rows, 3)
 
 
 class TargetAutopilot:

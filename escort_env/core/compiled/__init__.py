@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from .contacts import period_contacts
 from .control import adaptive_tick, tracking_input
-from .elementwise import saturate_finite, wrap_angles
+from .elementwise import desired_velocity, saturate_finite, scaled_distances, wrap_angles
 from .formation import formation_reference
 from .geometry import (
     edge_deviation,
@@ -64,4 +64,6 @@ __all__ = [
     "saturate_finite",
     "wrap_angles",
     "step_outcome",
+    "scaled_distances",
+    "desired_velocity",
 ]

@@ -53,7 +53,7 @@ def _obstacle_distance(lo, hi, points, centers, radius, half_height, is_cylinder
                     out[b, p, k] = far
 
 
-@_rows
+@_rows(light=True)
 def _obstacle_clearance(
     lo, hi, points, centers, radius, half_height, is_cylinder, active, far, inflate, out
 ):  # pragma: no cover
@@ -324,7 +324,7 @@ def observe(
     return out
 
 
-@_rows
+@_rows(light=True)
 def _vehicle_gaps(lo, hi, center, first, second, inflate, hit, gap):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for q in range(first.shape[0]):
