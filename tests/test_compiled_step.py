@@ -67,12 +67,12 @@ def test_period_contact_pass_equals_the_references_and_its_broad_phase_covers_th
         ]
         for _ in range(150)
     ]
-    fields = [_field(48, rng), ObstacleField.build(mixed, 150)]
+    fields = [_field(48, rng), ObstacleField.build(mixed, 150), ObstacleField.build([], 20)]
     params = SimParams()
     r = params.collision_radius
     seen = set()
     for trial in range(60):
-        field = fields[trial % 4 // 2]
+        field = fields[trial % 6 // 2]
         B = field.num_scenes
         contacts = Contacts(field, n, params)
         i, j = contacts._pairs
@@ -423,7 +423,7 @@ def test_desired_velocity_equals_its_reference_on_views(per_scene):
     from escort_env.core.target import desired_velocity
 
     rng = np.random.default_rng(43)
-    B, n = 37, 9
+    B, n = 97, 9  # from target.KERNEL_ROWS scenes on
     p, p_dot = rng.normal(size=(B, n, 3)) * 10, rng.normal(size=(B, n, 3))
     p_t, v_t, a_t = (rng.normal(size=(B, 3)) for _ in range(3))
     k_t = rng.uniform(0.2, 2.0, (B, 1)) if per_scene else 0.5

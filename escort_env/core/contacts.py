@@ -103,7 +103,7 @@ class Contacts:
         K = self.params.substeps
         obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
         i, j = self._pairs
-        if use_compiled() and self.obstacles.num_slots and len(i):
+        if use_compiled() and len(i):
             # the end's queries and the broad phase in one pass (the kernel's docstring)
             obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle = period_contacts_compiled(
                 self.obstacles, end, time, FAR_DISTANCE, self.params.collision_radius, travel, obstacle_travel, i, j

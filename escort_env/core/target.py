@@ -21,6 +21,11 @@ Array = np.ndarray
 __all__ = ["TargetAutopilot", "desired_velocity"]
 
 
+#: From this many scenes the kernel computes eq. 46c; below, numpy's four small calls cost less
+#: than the kernel's checks and call.
+KERNEL_ROWS = 64
+
+
 def desired_velocity(
     waypoint: Array,
     waypoint_velocity: Array,
@@ -31,9 +36,9 @@ def desired_velocity(
 ) -> tuple[Array, Array]:
     """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3); ``k_t`` a
     number or one per scene (B, 1)."""
-    if use_compiled() and np.ndim(waypoint) == 2 and np.ndim(hov_position) == 2:
+    rows = np.shape(waypoint)[0] if np.ndim(waypoint) == 2 else 0
+    if use_compiled() and rows >= KERNEL_ROWS and np.ndim(hov_position) == 2:
         gain = np.asarray(k_t, dtype=float).reshape(-1)
-        rows = np.shape(waypoint)[0]
         arrays = (waypoint, waypoint_velocity, waypoint_accel, hov_position, hov_velocity)
         if len(gain) in (1, rows) and all(_float_rows(a, rows) for a in arrays):
             return desired_velocity_compiled(*arrays, gain)

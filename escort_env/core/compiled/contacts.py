@@ -122,7 +122,8 @@ def _period_contacts(
                     if on[k, x] and d < best[x]:
                         best[x] = d
             for x in range(w):
-                gap = best[x] - inflate
+                # without a single slot, Contacts.obstacle_clearance says "far" as it is
+                gap = best[x] - inflate if K > 0 else far
                 clearance[r0 + x, p] = gap
                 obstacle_hit[r0 + x, p] = gap < 0.0
                 vehicle_hit[r0 + x, p] = False
@@ -164,9 +165,9 @@ def period_contacts(
     second: Array,
 ) -> tuple[Array, Array, Array, bool, bool]:
     """At the end of a control period, for centres (B, n, 3) [m] at times (B,) [s] among the
-    obstacles of ``field`` (at least one slot): obstacle contact (B, n), clearance (B, n) [m]
-    (the least signed distance minus ``inflate``, the hull radius; ``far`` without an active
-    obstacle), vehicle contact (B, n) (pairs ``first``, ``second`` (P,) closer than twice the
+    obstacles of ``field``: obstacle contact (B, n), clearance (B, n) [m] (the least signed
+    distance minus ``inflate``, the hull radius; ``far`` − ``inflate`` without an active
+    obstacle, ``far`` in a field without slots), vehicle contact (B, n) (pairs ``first``, ``second`` (P,) closer than twice the
     hull radius), and the broad phase's answers: whether any vehicle may have touched an
     obstacle during the period, having covered ``travel`` (B, n) [m] while the obstacles
     moved ``obstacle_travel`` (B,) [m], and whether any pair may have touched."""
