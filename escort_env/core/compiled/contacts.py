@@ -165,12 +165,13 @@ def period_contacts(
     second: Array,
 ) -> tuple[Array, Array, Array, bool, bool]:
     """At the end of a control period, for centres (B, n, 3) [m] at times (B,) [s] among the
-    obstacles of ``field``: obstacle contact (B, n), clearance (B, n) [m] (the least signed
-    distance minus ``inflate``, the hull radius; ``far`` − ``inflate`` without an active
-    obstacle, ``far`` in a field without slots), vehicle contact (B, n) (pairs ``first``, ``second`` (P,) closer than twice the
-    hull radius), and the broad phase's answers: whether any vehicle may have touched an
-    obstacle during the period, having covered ``travel`` (B, n) [m] while the obstacles
-    moved ``obstacle_travel`` (B,) [m], and whether any pair may have touched."""
+    obstacles of ``field``: obstacle contact (B, n); clearance (B, n) [m], the least signed
+    distance minus ``inflate`` (the hull radius; ``far`` − ``inflate`` without an active
+    obstacle, ``far`` in a field without slots); vehicle contact (B, n), the pairs ``first``,
+    ``second`` (P,) closer than twice the hull radius; and the broad phase's answers: whether
+    any vehicle may have touched an obstacle during the period, having covered ``travel``
+    (B, n) [m] while the obstacles moved ``obstacle_travel`` (B,) [m], and whether any pair
+    may have touched."""
     B, n = center.shape[:2]
     clearance = np.empty((B, n))
     obstacle_hit = np.empty((B, n), dtype=np.bool_)
