@@ -73,6 +73,9 @@ class TrainConfig(JsonConfig):
         safety_margin: the residual's safety layer margin [m] (``training.safety``; 0: off).
         residual_penalty: −weight · ‖a‖² per control tick on each learning agent's own residual
             action (``ResidualConfig.residual_penalty``; 0: off; training only).
+        residual_gate: the residual's gate threshold e₀ [m] (``training.gate``,
+            ``ResidualConfig.residual_gate``; 0: off): no residual where an agent measures its
+            edges within e₀, all of it from 2 e₀.
         hov_policy: with ``hov_residual``, how the HOV's rows are read by the one shared model:
             ``shared`` (the same weights as the escorts', the agent-type flag moving only the
             output's offset), ``own`` (weights of its own over its whole observation,
@@ -135,6 +138,7 @@ class TrainConfig(JsonConfig):
     disturbance_magnitude: tuple[float, ...] = ()
     safety_margin: float = 0.0
     residual_penalty: float = 0.0
+    residual_gate: float = 0.0
     message_ages: bool = False
     hov_policy: str = "shared"
     history: int = 1
@@ -251,6 +255,10 @@ class TrainConfig(JsonConfig):
             raise bad("log_std_init", "finite")
         if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0):
             raise bad("safety_margin", "a finite number of metres >= 0 (0: off)")
+        if not (np.isfinite(self.residual_gate) and self.residual_gate >= 0):
+            raise bad("residual_gate", "a finite number of metres >= 0 (0: off)")
+        if self.residual_gate > 0 and self.mode != "residual":
+            raise bad("residual_gate", "0 outside mode='residual' (it gates a residual)")
         if not (np.isfinite(self.residual_penalty) and self.residual_penalty >= 0):
             raise bad("residual_penalty", "a finite weight >= 0 per tick (0: off)")
         if self.residual_penalty > 0 and self.mode != "residual":

@@ -81,6 +81,7 @@ RESIDUAL_FIELDS = (
     "history",
     "safety_margin",
     "residual_penalty",
+    "residual_gate",
     "residual_form",
     "message_ages",
     "hov_gain_scale",

@@ -41,6 +41,7 @@ from escort_env.spec import EscortSpec
 from escort_env.task import OBSERVATION_BOUND, EscortTask
 from escort_env.vector import BatchVecEnv, empty_infos
 
+from .gate import gate_factor, measured_edge_error
 from .safety import SafetyLayer
 
 Array = np.ndarray
@@ -89,6 +90,10 @@ class ResidualConfig:
             expert, so that where the residual does not pay for itself in the other terms (calm
             water, where the formation term sees millimetres) it learns to stay at zero.
             Evaluation environments leave it out (``envs.make_venv``).
+        residual_gate: the gate's threshold e₀ [m] (``training.gate``; 0: off): each agent's
+            residual is scaled by clip((e − e₀) / e₀, 0, 1), e the largest error of its own
+            edges in the observation it acts on, so that where the expert holds the formation
+            (calm water) the loop is the expert's.
         safety_margin: the safety layer's margin [m] (``training.safety.SafetyLayer``: a residual
             that pushes a vehicle towards an obstacle or another vehicle fades out over the last
             ``safety_margin`` metres of clearance, counted ahead by the closing speed); 0: off.
@@ -113,6 +118,7 @@ class ResidualConfig:
     history: int = 1
     safety_margin: float = 0.0
     residual_penalty: float = 0.0
+    residual_gate: float = 0.0
     gains: str = "default"
     max_cycles: int | None = None
     record_metrics: bool = True
@@ -133,6 +139,11 @@ class ResidualConfig:
             raise ValueError(
                 "ResidualConfig.safety_margin must be a finite number of metres >= 0 (0: off), "
                 f"got {self.safety_margin!r}"
+            )
+        if not (np.isfinite(self.residual_gate) and self.residual_gate >= 0.0):
+            raise ValueError(
+                "ResidualConfig.residual_gate must be a finite number of metres >= 0 (0: off), "
+                f"got {self.residual_gate!r}"
             )
         if not (np.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
             raise ValueError(
@@ -203,6 +214,8 @@ class ResidualVecEnv(BatchVecEnv):
         self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
         self.escorts = None
         self._last_rows: Array | None = None
+        #: (B, A) each agent's gate for the coming decision (``training.gate``; None: off)
+        self._gate: Array | None = None
         if cfg.escort_policy is not None:
             self.escorts = self._frozen_escorts(cfg.escort_policy)
 
@@ -277,6 +290,9 @@ class ResidualVecEnv(BatchVecEnv):
         is a new array each decision, written once and never changed afterwards; with one
         observation per row it is handed out as the rows themselves (nothing reads it back),
         with a longer window a copy is (the next decision reads its older part)."""
+        if self.config.residual_gate > 0:  # the gate of the decision this observation is for
+            error = measured_edge_error(per_agent, self.task.layout)
+            self._gate = gate_factor(error, self.config.residual_gate)
         old = self._window
         w = np.empty_like(old)
         w[:, :, :-1] = old[:, :, 1:]
@@ -327,10 +343,14 @@ class ResidualVecEnv(BatchVecEnv):
             actions = actions.copy()
             actions[:, : self.num_escorts] = self._escort_actions()
         residual = actions * self.config.residual_scale
+        gate = self._gate
+        if gate is not None:
+            residual = residual * gate[..., None]
         if self.config.residual_form == "gain" and self.config.hov_residual:
             # the HOV's autopilot k_t for this decision (World.reset puts a new episode's back to 1)
             scale = self.config.residual_scale if self.config.hov_gain_scale is None else self.config.hov_gain_scale
-            self.task.world.waypoint_gain = 1.0 + scale * actions[:, -1, 0]
+            lever = actions[:, -1, 0] if gate is None else gate[:, -1] * actions[:, -1, 0]
+            self.task.world.waypoint_gain = 1.0 + scale * lever
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
         price = None  # the residual's own price per tick (none for the frozen escorts: they do not learn here)
