@@ -108,15 +108,13 @@ class Contacts:
             obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle = period_contacts_compiled(
                 self.obstacles, end, time, FAR_DISTANCE, self.params.collision_radius, travel, obstacle_travel, i, j
             )
-            if K == 1:
-                return obstacle_contact, vehicle_contact, clearance
         else:
             obstacle_contact, clearance = self.obstacle_clearance(end, time)
             vehicle_contact, gap = self.vehicle_gaps(end)
-            if K == 1:
-                return obstacle_contact, vehicle_contact, clearance
-            near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
-            near_vehicle = len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+            near_obstacle = K > 1 and np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
+            near_vehicle = K > 1 and len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+        if K == 1:
+            return obstacle_contact, vehicle_contact, clearance
         if near_obstacle or near_vehicle:
             h = self.params.physics_dt
             for k, center in enumerate(intermediate()):

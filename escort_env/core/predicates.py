@@ -10,10 +10,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .compiled import edge_columns as edge_columns_compiled
 from .compiled import edge_deviation as edge_deviation_compiled
 from .compiled import enabled as use_compiled
 from .compiled import step_outcome as step_outcome_compiled
-from .compiled.switch import kept_per
 from .formation import target_inside_hull
 
 Array = np.ndarray
@@ -106,7 +106,7 @@ def step_outcome(
     e = np.asarray(edges)
     if use_compiled() and np.ndim(hand_position) == 3 and len(e):
         # one pass per scene (``compiled.outcome``), the same numbers
-        first, second = _edge_columns(e)
+        first, second = edge_columns_compiled(e)
         return StepOutcome(
             *step_outcome_compiled(
                 hand_position,
@@ -133,17 +133,3 @@ def step_outcome(
         touched[:, vehicles],
         touched.any(axis=-1),
     )
-
-
-_columns: dict[tuple, tuple] = {}
-
-
-def _edge_columns(edges: Array) -> tuple[Array, Array]:
-    """The edges' two columns as contiguous int64 arrays, kept per edge array (a formation's,
-    which lives as long as its task)."""
-
-    def split() -> tuple[Array, Array]:
-        e = edges.astype(np.int64)
-        return np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
-
-    return kept_per(_columns, edges, split)

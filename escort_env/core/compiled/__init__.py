@@ -24,6 +24,7 @@ from .control import adaptive_tick, tracking_input
 from .elementwise import desired_velocity, saturate_finite, scaled_distances, wrap_angles
 from .formation import formation_reference
 from .geometry import (
+    edge_columns,
     edge_deviation,
     observe,
     obstacle_clearance,
@@ -50,6 +51,7 @@ __all__ = [
     "vehicle_gaps",
     "period_contacts",
     "edge_deviation",
+    "edge_columns",
     "formation_reference",
     "tracking_input",
     "adaptive_tick",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import _field_arrays
+from .geometry import _field_arrays, _gap
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -145,10 +145,7 @@ def _period_contacts(
             if close[x]:  # a pair may be in contact: Contacts.vehicle_gaps' exact test, pair by pair
                 for q in range(first.shape[0]):
                     i, j = first[q], second[q]
-                    dx = points[b, i, 0] - points[b, j, 0]
-                    dy = points[b, i, 1] - points[b, j, 1]
-                    dz = points[b, i, 2] - points[b, j, 2]
-                    if np.sqrt(dx**2 + dy**2 + dz**2) - pair_inflate < 0.0:
+                    if _gap(points, b, i, j, pair_inflate) < 0.0:
                         vehicle_hit[b, i] = True
                         vehicle_hit[b, j] = True
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows, contiguous
+from .switch import as_rows, contiguous, kept_per
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps", "edge_deviation"]
+__all__ = ["obstacle_distance", "obstacle_clearance", "observe", "vehicle_gaps", "edge_deviation", "edge_columns"]
 
 
 # ---------------------------------------------------------------------------- obstacles
@@ -324,15 +324,21 @@ def observe(
     return out
 
 
+@_jit
+def _gap(center, b, i, j, inflate):  # pragma: no cover - compiled
+    """Hull-to-hull gap of vehicles i and j of scene b (``Contacts.vehicle_gaps``' arithmetic)."""
+    dx = center[b, i, 0] - center[b, j, 0]
+    dy = center[b, i, 1] - center[b, j, 1]
+    dz = center[b, i, 2] - center[b, j, 2]
+    return np.sqrt(dx**2 + dy**2 + dz**2) - inflate
+
+
 @_rows(light=True)
 def _vehicle_gaps(lo, hi, center, first, second, inflate, hit, gap):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for q in range(first.shape[0]):
             i, j = first[q], second[q]
-            dx = center[b, i, 0] - center[b, j, 0]
-            dy = center[b, i, 1] - center[b, j, 1]
-            dz = center[b, i, 2] - center[b, j, 2]
-            g = np.sqrt(dx**2 + dy**2 + dz**2) - inflate
+            g = _gap(center, b, i, j, inflate)
             gap[b, q] = g
             if g < 0.0:
                 hit[b, i] = True
@@ -349,27 +355,47 @@ def vehicle_gaps(center: Array, first: Array, second: Array, inflate: float) -> 
     return hit, gap
 
 
+@_jit
+def _deviation(position, b, i, j, desired):  # pragma: no cover - compiled
+    """‖p_i − p_j‖ − d of scene b: ``predicates.edge_deviation``'s arithmetic, in its order."""
+    dx = position[b, i, 0] - position[b, j, 0]
+    dy = position[b, i, 1] - position[b, j, 1]
+    dz = position[b, i, 2] - position[b, j, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz) - desired
+
+
 @_rows(light=True)
 def _edge_deviation(lo, hi, position, first, second, distance, out):  # pragma: no cover - compiled
     for b in range(lo, hi):
         for e in range(first.shape[0]):
-            i, j = first[e], second[e]
-            dx = position[b, i, 0] - position[b, j, 0]
-            dy = position[b, i, 1] - position[b, j, 1]
-            dz = position[b, i, 2] - position[b, j, 2]
-            out[b, e] = np.sqrt(dx * dx + dy * dy + dz * dz) - distance[b, e]
+            out[b, e] = _deviation(position, b, first[e], second[e], distance[b, e])
+
+
+_columns: dict[tuple, tuple] = {}
+
+
+def edge_columns(edges: Array) -> tuple[Array, Array]:
+    """The two columns of an (l, 2) edge array as contiguous int64 arrays, as the kernels read
+    them; kept per edge array (a formation's lives as long as its task, and this runs every
+    control period)."""
+
+    def split() -> tuple[Array, Array]:
+        e = np.asarray(edges, dtype=np.int64)
+        return np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+
+    return kept_per(_columns, edges, split)
 
 
 def edge_deviation(position: Array, edges: Array, distance: Array) -> Array:
     """``predicates.edge_deviation`` for (B, n, 3) positions, (l, 2) edges, (B, l) distances."""
     B = position.shape[0]
     out = np.empty((B, len(edges)))
-    e = np.asarray(edges, dtype=np.int64)
+    first, second = edge_columns(edges)
     _edge_deviation(
         B,
         np.ascontiguousarray(position, dtype=np.float64),
-        np.ascontiguousarray(e[:, 0]),
-        np.ascontiguousarray(e[:, 1]),
+        first,
+        second,
         as_rows(distance, out.shape),
         out,
     )

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import _deviation
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
@@ -43,11 +44,7 @@ def _step_outcome(
     for b in range(lo, hi):
         m = 0.0
         for e in range(first.shape[0]):
-            i, j = first[e], second[e]
-            dx = position[b, i, 0] - position[b, j, 0]
-            dy = position[b, i, 1] - position[b, j, 1]
-            dz = position[b, i, 2] - position[b, j, 2]
-            err = np.abs(np.sqrt(dx * dx + dy * dy + dz * dz) - distance[b, e])
+            err = np.abs(_deviation(position, b, first[e], second[e], distance[b, e]))
             edge_error[b, e] = err
             if e == 0:
                 m = err
