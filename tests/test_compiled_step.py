@@ -178,7 +178,9 @@ def test_formation_scale_filter_equals_reference():
 def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit():
     """The lane kernel (LANES scenes per block, scenes innermost) does each scene's arithmetic in
     the scalar kernel's order: whole blocks, the tail after them and a scene whose Cholesky
-    fails (coincident vehicles, no damping: the LU fallback) all give the same bits."""
+    fails (coincident vehicles, no damping: the LU fallback) all give the same bits, the lane
+    kernel touching only the structural non-zeros of G, Ġ and the factor, for the escorts-only
+    law and the full law (the HOV controlled too: a denser S)."""
     from baselines.rg_sapf import _controlled_incidence
     from escort_env.core.compiled import formation as control
     from escort_env.core.rigidity import minimally_rigid_edges
@@ -188,14 +190,16 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
     nominal = rng.normal(size=(n, 3)) * 4
     edges = minimally_rigid_edges(nominal).astype(np.int64)
     l = len(edges)
-    for damping in (0.05, 0.0):
+    for damping, controlled in ((0.05, np.arange(n - 1)), (0.0, np.arange(n - 1)), (0.05, np.arange(n))):
+        incidence = _controlled_incidence(edges, controlled, n)
+        m = len(controlled)
         p = nominal + rng.normal(size=(B, n, 3)) * 0.3
         p[3] = p[3, 0]  # every vehicle of scene 3 at one point: G = 0
         args = [
             p,
             rng.normal(size=(B, n, 3)),
             edges,
-            *_controlled_incidence(edges, np.arange(n - 1), n),
+            *incidence,
             np.linalg.norm(nominal[edges[:, 0]] - nominal[edges[:, 1]], axis=-1) * rng.uniform(0.9, 1.1, (B, 1)),
             rng.normal(size=(B, l)) * 0.1,
             rng.normal(size=(B, l)) * 0.1,
@@ -204,13 +208,48 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
             0.4,
             damping,
         ]
-        outs = [[np.empty((B, n - 1, 3)) for _ in range(3)] + [np.empty((B, l))] for _ in range(2)]
+        outs = [[np.empty((B, m, 3)) for _ in range(3)] + [np.empty((B, l))] for _ in range(2)]
+        pattern = control.cholesky_pattern(incidence[1])
         with np.errstate(all="ignore"):
             control._formation_reference(B, *args, *outs[0])
-            control._formation_reference_lanes(B, *args, *outs[1])
+            control._formation_reference_lanes(B, *args[:5], pattern, *args[5:], *outs[1])
         for scalar, lanes in zip(*outs):
             np.testing.assert_array_equal(lanes, scalar)
         assert np.isfinite(outs[0][0][np.arange(B) != 3]).all()
+
+
+def test_cholesky_pattern_holds_every_non_zero_of_the_factor():
+    """The factor of a positive definite matrix with S's zeros has no non-zero outside the pattern
+    (LAPACK's factor of random such matrices), and the pattern is no fuller than it must be: each
+    of its fill-ins is non-zero in those factors. The named scenarios' frameworks list their edges
+    in an order that keeps the factor sparse (why the lane kernel skips the rest)."""
+    from baselines.rg_sapf import _controlled_incidence
+    from escort_env.core.compiled import formation as control
+    from escort_env.core.rigidity import minimally_rigid_edges
+
+    rng = np.random.default_rng(5)
+    n = 9
+    edges = minimally_rigid_edges(rng.normal(size=(n, 3)) * 4).astype(np.int64)
+    for controlled in (np.arange(n - 1), np.arange(n)):
+        S = _controlled_incidence(edges, controlled, n)[1]
+        pattern = control.cholesky_pattern(S).astype(bool)
+        assert pattern.shape == S.shape and not np.triu(pattern, 1).any()
+        assert pattern[np.tril(S != 0)].all()
+        seen = np.zeros_like(pattern)
+        for _ in range(5):
+            P = rng.normal(size=(len(edges), 3))
+            G = S * (P @ P.T) + 0.1 * np.eye(len(S))
+            L = np.linalg.cholesky(G)
+            assert np.all(L[~pattern] == 0.0)
+            seen |= np.abs(L) > 1e-14
+        np.testing.assert_array_equal(seen, pattern)
+    from baselines import make_expert
+    from escort_env.spec import EscortSpec
+
+    for name in ("spiral", "static_obstacles"):
+        expert = make_expert(EscortSpec.make(name), 1)
+        S = expert._incidence[1]
+        assert control.cholesky_pattern(S).sum() < 0.5 * len(S) * (len(S) + 1) / 2
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.3])

@@ -18,54 +18,85 @@ __all__ = ["tracking_input", "adaptive_tick"]
 
 
 # ---------------------------------------------------------------------------- eq. 46a with eq. 10's Y
+@_jit(inline=True)
+def _tracking_row(
+    r, theta, phi, trig, given, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, rows, rates, tau, tau_bar, Y, v_err
+):  # pragma: no cover - compiled
+    """Row r's τ̄ (into ``tau_bar[r]``), its regressor Y (3, 12) and velocity error ṽ (3,) (into
+    ``Y`` and ``v_err``: the caller's rows of its outputs, or scratch); rows, rates (3, 3) and
+    tau (3,) are scratch. Inlined: called as a function once per row with scratch arrays it made
+    the adaptive tick 1.5x slower."""
+    if given:  # the simulator's (cos θ, sin θ, cos φ, sin φ) of this state
+        c_t, s_t, c_p, s_p = trig[r, 0], trig[r, 1], trig[r, 2], trig[r, 3]
+    else:
+        c_t, s_t, c_p, s_p = np.cos(theta[r]), np.sin(theta[r]), np.cos(phi[r]), np.sin(phi[r])
+    td, pd = eta[r, 1], eta[r, 2]
+    rows[0, 0], rows[0, 1], rows[0, 2] = c_t * c_p, c_t * s_p, s_t
+    rows[1, 0], rows[1, 1], rows[1, 2] = -s_t * c_p, -s_t * s_p, c_t
+    rows[2, 0], rows[2, 1], rows[2, 2] = -s_p / c_t, c_p / c_t, 0.0
+    rates[0, 0] = -td * s_t * c_p - pd * c_t * s_p
+    rates[0, 1] = -td * s_t * s_p + pd * c_t * c_p
+    rates[0, 2] = td * c_t
+    rates[1, 0] = -td * c_t * c_p + pd * s_t * s_p
+    rates[1, 1] = -td * c_t * s_p - pd * s_t * c_p
+    rates[1, 2] = -td * s_t
+    rates[2, 0] = -td * s_p * s_t / c_t**2 - pd * c_p / c_t
+    rates[2, 1] = td * c_p * s_t / c_t**2 - pd * s_p / c_t
+    rates[2, 2] = 0.0
+    for k in range(3):
+        along = rows[k, 0] * mu_dot[r, 0] + rows[k, 1] * mu_dot[r, 1] + rows[k, 2] * mu_dot[r, 2]
+        turn = rates[k, 0] * mu[r, 0] + rates[k, 1] * mu[r, 1] + rates[k, 2] * mu[r, 2]
+        for i in range(3):
+            Y[i, k] = rows[k, i] * (along + turn)
+    col = 3
+    for a in range(3):
+        for b in range(3):
+            proj = rows[b, 0] * p_dot[r, 0] + rows[b, 1] * p_dot[r, 1] + rows[b, 2] * p_dot[r, 2]
+            for i in range(3):
+                Y[i, col] = rows[a, i] * proj
+            col += 1
+    for i in range(3):
+        v_err[i] = p_dot[r, i] - mu[r, i]
+        acc = 0.0
+        for q in range(12):
+            acc += Y[i, q] * phi_hat[r, q]
+        tau[i] = -k_a * v_err[i] + acc + extra[r, i]
+    length = L[r]
+    tx, ty, tz = tau[0], tau[1], tau[2]
+    tau_bar[r, 0] = c_t * c_p * tx + c_t * s_p * ty + s_t * tz
+    tau_bar[r, 1] = length * (-s_t * c_p * tx - s_t * s_p * ty + c_t * tz)
+    tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
+
+
 @_jit
 def _tracking_rows(
     lo, hi, theta, phi, trig, given, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err
-):  # pragma: no cover
+):  # pragma: no cover - compiled
     rows = np.empty((3, 3))
     rates = np.empty((3, 3))
     tau = np.empty(3)
     for r in range(lo, hi):
-        if given:  # the simulator's (cos θ, sin θ, cos φ, sin φ) of this state
-            c_t, s_t, c_p, s_p = trig[r, 0], trig[r, 1], trig[r, 2], trig[r, 3]
-        else:
-            c_t, s_t, c_p, s_p = np.cos(theta[r]), np.sin(theta[r]), np.cos(phi[r]), np.sin(phi[r])
-        td, pd = eta[r, 1], eta[r, 2]
-        rows[0, 0], rows[0, 1], rows[0, 2] = c_t * c_p, c_t * s_p, s_t
-        rows[1, 0], rows[1, 1], rows[1, 2] = -s_t * c_p, -s_t * s_p, c_t
-        rows[2, 0], rows[2, 1], rows[2, 2] = -s_p / c_t, c_p / c_t, 0.0
-        rates[0, 0] = -td * s_t * c_p - pd * c_t * s_p
-        rates[0, 1] = -td * s_t * s_p + pd * c_t * c_p
-        rates[0, 2] = td * c_t
-        rates[1, 0] = -td * c_t * c_p + pd * s_t * s_p
-        rates[1, 1] = -td * c_t * s_p - pd * s_t * c_p
-        rates[1, 2] = -td * s_t
-        rates[2, 0] = -td * s_p * s_t / c_t**2 - pd * c_p / c_t
-        rates[2, 1] = td * c_p * s_t / c_t**2 - pd * s_p / c_t
-        rates[2, 2] = 0.0
-        for k in range(3):
-            along = rows[k, 0] * mu_dot[r, 0] + rows[k, 1] * mu_dot[r, 1] + rows[k, 2] * mu_dot[r, 2]
-            turn = rates[k, 0] * mu[r, 0] + rates[k, 1] * mu[r, 1] + rates[k, 2] * mu[r, 2]
-            for i in range(3):
-                Y[r, i, k] = rows[k, i] * (along + turn)
-        col = 3
-        for a in range(3):
-            for b in range(3):
-                proj = rows[b, 0] * p_dot[r, 0] + rows[b, 1] * p_dot[r, 1] + rows[b, 2] * p_dot[r, 2]
-                for i in range(3):
-                    Y[r, i, col] = rows[a, i] * proj
-                col += 1
-        for i in range(3):
-            v_err[r, i] = p_dot[r, i] - mu[r, i]
-            acc = 0.0
-            for q in range(12):
-                acc += Y[r, i, q] * phi_hat[r, q]
-            tau[i] = -k_a * v_err[r, i] + acc + extra[r, i]
-        length = L[r]
-        tx, ty, tz = tau[0], tau[1], tau[2]
-        tau_bar[r, 0] = c_t * c_p * tx + c_t * s_p * ty + s_t * tz
-        tau_bar[r, 1] = length * (-s_t * c_p * tx - s_t * s_p * ty + c_t * tz)
-        tau_bar[r, 2] = length * (-c_t * s_p * tx + c_t * c_p * ty)
+        _tracking_row(
+            r,
+            theta,
+            phi,
+            trig,
+            given,
+            eta,
+            p_dot,
+            L,
+            mu,
+            mu_dot,
+            phi_hat,
+            k_a,
+            extra,
+            rows,
+            rates,
+            tau,
+            tau_bar,
+            Y[r],
+            v_err[r],
+        )
 
 
 def _zeros(shape: tuple[int, ...], dtype=np.float64) -> Array:
@@ -181,13 +212,38 @@ def _adaptive_tick(
     bounded,
     saturate,
     tau_bar,
-    Y,
-    v_err,
     phi_next,
 ):  # pragma: no cover - compiled
     guard_angle, stiffness, damping = guard[0], guard[1], guard[2]
-    _tracking_rows(lo, hi, pitch_, phi, trig, given, eta, p_dot, L, mu, mu_dot, phi_hat, k_a, extra, tau_bar, Y, v_err)
+    # a row's Y and ṽ are needed by that row alone: scratch, not (N, 3, 12) written to memory and
+    # read back (at B = 1024, 8192 rows: 2.4 MB a tick)
+    rows = np.empty((3, 3))
+    rates = np.empty((3, 3))
+    tau = np.empty(3)
+    Y = np.empty((3, 12))
+    v_err = np.empty(3)
     for r in range(lo, hi):
+        _tracking_row(
+            r,
+            pitch_,
+            phi,
+            trig,
+            given,
+            eta,
+            p_dot,
+            L,
+            mu,
+            mu_dot,
+            phi_hat,
+            k_a,
+            extra,
+            rows,
+            rates,
+            tau,
+            tau_bar,
+            Y,
+            v_err,
+        )
         # the pitch guard (adaptive.pitch_guard)
         pitch = pitch_[r]
         rate = eta[r, 1]
@@ -206,7 +262,7 @@ def _adaptive_tick(
             if frozen:
                 phi_next[r, q] = phi_hat[r, q]
                 continue
-            change = Y[r, 0, q] * v_err[r, 0] + Y[r, 1, q] * v_err[r, 1] + Y[r, 2, q] * v_err[r, 2]
+            change = Y[0, q] * v_err[0] + Y[1, q] * v_err[1] + Y[2, q] * v_err[2]
             if sigma != 0.0:
                 change = change + sigma * (phi_hat[r, q] - nominal[q])
             value = phi_hat[r, q] - gamma_dt * change
@@ -248,8 +304,7 @@ def adaptive_tick(
     shape, N, flat, inputs = _tracking_inputs(
         pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
     )
-    tau_bar, v_err, phi_next = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 12))
-    Y = np.empty((N, 3, 12))
+    tau_bar, phi_next = np.empty((N, 3)), np.empty((N, 12))
     _adaptive_tick(
         N,
         *inputs,
@@ -266,8 +321,6 @@ def adaptive_tick(
         lower is not None,
         bool(saturate) and limits is not None,
         tau_bar,
-        Y,
-        v_err,
         phi_next,
     )
     return tau_bar.reshape(shape + (3,)), phi_next.reshape(shape + (12,))

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows
+from .switch import as_rows, kept_per
 from .switch import jit as _jit
 from .switch import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["formation_reference", "LANES"]
+__all__ = ["formation_reference", "cholesky_pattern", "LANES"]
 
 
 # ---------------------------------------------------------------------------- eq. 46b and its rate
@@ -183,35 +183,46 @@ LANES = 64
 
 
 @_jit
-def _cholesky_solve_lanes(L, x, acc):  # pragma: no cover - compiled
-    """``_cholesky_solve`` lane by lane: L (l, l, W) the factors, x (l, W) solved in place, acc (W,) scratch."""
+def _cholesky_solve_lanes(L, pat, x, acc):  # pragma: no cover - compiled
+    """``_cholesky_solve`` lane by lane: L (l, l, W) the factors, x (l, W) solved in place, acc (W,)
+    scratch; only the factor's structural non-zeros ``pat`` (l, l) are read."""
     n, W = x.shape[0], LANES  # the block size as a constant: the compiler unrolls and vectorises by it
     for r in range(n):
         for w in range(W):
             acc[w] = x[r, w]
         for q in range(r):
-            for w in range(W):
-                acc[w] -= L[r, q, w] * x[q, w]
+            if pat[r, q]:
+                for w in range(W):
+                    acc[w] -= L[r, q, w] * x[q, w]
         for w in range(W):
             x[r, w] = acc[w] / L[r, r, w]
     for r in range(n - 1, -1, -1):
         for w in range(W):
             acc[w] = x[r, w]
         for q in range(r + 1, n):
-            for w in range(W):
-                acc[w] -= L[q, r, w] * x[q, w]
+            if pat[q, r]:
+                for w in range(W):
+                    acc[w] -= L[q, r, w] * x[q, w]
         for w in range(W):
             x[r, w] = acc[w] / L[r, r, w]
 
 
 @_rows
 def _formation_reference_lanes(
-    lo, hi, p, p_dot, edges, hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
+    lo, hi, p, p_dot, edges, hc_t, S, pat, d, d_dot, dv_dot, w, w_dot, k_v, damping, v_f, v_f_dot, rt_beta, beta_out
 ):  # pragma: no cover - compiled
     """``_formation_reference_rows`` for LANES scenes at a time, each scene's arithmetic in the
     same order (the same bits), the scenes innermost so that the loops run on vector registers.
     The rows after the last whole block, and a scene whose Cholesky pivot is not positive (the
-    LU fallback), go through the scalar kernel."""
+    LU fallback), go through the scalar kernel.
+
+    Only the structural non-zeros are touched: G's and Ġ's where S ≠ 0, the factor's where
+    ``pat`` (``cholesky_pattern``) says. The products skipped are exact zeros in the scalar
+    kernel (a factor entry outside the pattern is 0 / root = 0), so the bits stay the same; for
+    the 9-vehicle frameworks it takes the factorisation from 1540 lane products to 300 and the
+    two triangular solves from 231 factor entries to 112 (measured at B = 1024: the kernel
+    0.7-1.0 → 0.44-0.58 ms). The triangle above the diagonal of G, and Ġ where S = 0, are never
+    read, so they are never written either."""
     l = edges.shape[0]
     m = hc_t.shape[0]
     W = LANES
@@ -248,15 +259,12 @@ def _formation_reference_lanes(
             for f in range(e, l):
                 s = S[e, f]
                 if s == 0.0:
-                    for x in range(W):
-                        G[e, f, x] = 0.0
-                        G[f, e, x] = 0.0
-                        Gd[e, f, x] = 0.0
-                        Gd[f, e, x] = 0.0
+                    if pat[f, e]:  # a fill-in of the factor: starts at zero
+                        for x in range(W):
+                            G[f, e, x] = 0.0
                     continue
                 for x in range(W):
                     v = s * (P[e, 0, x] * P[f, 0, x] + P[e, 1, x] * P[f, 1, x] + P[e, 2, x] * P[f, 2, x])
-                    G[e, f, x] = v
                     G[f, e, x] = v
                     cross = Pd[e, 0, x] * P[f, 0, x] + Pd[e, 1, x] * P[f, 1, x] + Pd[e, 2, x] * P[f, 2, x]
                     cross_t = Pd[f, 0, x] * P[e, 0, x] + Pd[f, 1, x] * P[e, 1, x] + Pd[f, 2, x] * P[e, 2, x]
@@ -272,32 +280,37 @@ def _formation_reference_lanes(
             for x in range(W):
                 acc[x] = G[jj, jj, x]
             for k in range(jj):
-                for x in range(W):
-                    acc[x] -= G[jj, k, x] * G[jj, k, x]
+                if pat[jj, k]:
+                    for x in range(W):
+                        acc[x] -= G[jj, k, x] * G[jj, k, x]
             for x in range(W):
                 bad[x] = max(bad[x], 0.0 if acc[x] > 0.0 else 1.0)
                 root[x] = np.sqrt(acc[x])
                 G[jj, jj, x] = root[x]
             for r in range(jj + 1, l):
+                if not pat[r, jj]:
+                    continue
                 for x in range(W):
                     acc[x] = G[r, jj, x]
                 for k in range(jj):
-                    for x in range(W):
-                        acc[x] -= G[r, k, x] * G[jj, k, x]
+                    if pat[r, k] and pat[jj, k]:
+                        for x in range(W):
+                            acc[x] -= G[r, k, x] * G[jj, k, x]
                 for x in range(W):
                     G[r, jj, x] = acc[x] / root[x]
         # λ: G λ = g (_cholesky_solve), in g's place
-        _cholesky_solve_lanes(G, g, acc)
+        _cholesky_solve_lanes(G, pat, g, acc)
         # λ̇: G λ̇ = ġ − Ġ λ, with the same factor
         for e in range(l):
             for x in range(W):
                 acc[x] = 0.0
             for f in range(l):
-                for x in range(W):
-                    acc[x] += Gd[e, f, x] * g[f, x]
+                if S[e, f] != 0.0:
+                    for x in range(W):
+                        acc[x] += Gd[e, f, x] * g[f, x]
             for x in range(W):
                 g_dot[e, x] -= acc[x]
-        _cholesky_solve_lanes(G, g_dot, acc)
+        _cholesky_solve_lanes(G, pat, g_dot, acc)
         for q in range(m):
             for c in range(3):
                 for x in range(W):
@@ -364,6 +377,21 @@ def _formation_reference_lanes(
         )
 
 
+def cholesky_pattern(S: Array) -> Array:
+    """Where the lower Cholesky factor of a matrix with S's zeros (l, l) can be non-zero (l, l,
+    uint8): S's own lower triangle and diagonal, and the fill-in of the elimination in the
+    natural order (column j's rows below it become a clique)."""
+    l = S.shape[0]
+    L = np.tril((np.asarray(S) != 0) | np.eye(l, dtype=bool))
+    for j in range(l):
+        rows = np.nonzero(L[j + 1 :, j])[0] + j + 1
+        L[np.ix_(rows, rows)] = True
+    return np.tril(L).astype(np.uint8)
+
+
+_patterns: dict = {}
+
+
 def formation_reference(
     p: Array,
     p_dot: Array,
@@ -379,19 +407,27 @@ def formation_reference(
     damping: float,
 ) -> tuple[Array, Array, Array, Array]:
     """``baselines.rg_sapf.formation_reference`` with H_cᵀ (m, l) and S = H_c H_cᵀ (l, l) given:
-    one LU factorisation of G per scene serves both λ and λ̇."""
+    one factorisation of G per scene serves both λ and λ̇."""
     B, m = p.shape[0], hc_t.shape[0]
     v_f, v_f_dot, rt_beta = (np.empty((B, m, 3)) for _ in range(3))
     beta = np.empty((B, len(edges)))
     c = np.ascontiguousarray
-    kernel = _formation_reference_lanes if B >= LANES else _formation_reference
-    kernel(
-        B,
+    S = c(S, dtype=np.float64)
+    inputs = (
         c(p, dtype=np.float64),
         c(p_dot, dtype=np.float64),
         c(edges, dtype=np.int64),
         c(hc_t, dtype=np.float64),
-        c(S, dtype=np.float64),
+        S,
+    )
+    if B >= LANES:
+        # S is the expert's kept incidence product, so its pattern is laid out once per graph
+        kernel, inputs = _formation_reference_lanes, (*inputs, kept_per(_patterns, S, lambda: cholesky_pattern(S)))
+    else:
+        kernel = _formation_reference
+    kernel(
+        B,
+        *inputs,
         as_rows(d, beta.shape),
         as_rows(d_dot, beta.shape),
         as_rows(dv_dot, beta.shape),

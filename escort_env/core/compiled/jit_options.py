@@ -12,9 +12,13 @@ except ImportError:  # pragma: no cover - numba is a dependency; the reference p
 __all__ = ["jit", "numba"]
 
 
-def jit(fn):
+def jit(fn=None, *, inline: bool = False):
     """numba.njit with the project's options (cached on disk, no GIL, numpy's float errors), or
-    ``fn`` itself without numba."""
+    ``fn`` itself without numba. ``inline``: a helper that numba pastes into each caller (a
+    per-row helper called with scratch arrays, which the compiler then keeps in registers).
+    Use as ``@jit`` or ``@jit(inline=True)``."""
+    if fn is None:
+        return lambda f: jit(f, inline=inline)
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always" if inline else "never")(fn)
