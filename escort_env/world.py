@@ -63,6 +63,7 @@ class World:
         )
         #: the autopilot's last τ̄ (B, 3) (zero before its first tick of an episode)
         self.autopilot_tau = np.zeros((B, 3))
+        self._tau = np.zeros((B, sim.num_vehicles, 3))  # advance()'s whole τ̄, written every period
         #: (B,) factor on the autopilot's waypoint gain k_t, set by a residual agent on the HOV
         #: (``training.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
         self.waypoint_gain: Array | None = None
@@ -234,7 +235,9 @@ class World:
         the HOV's acceleration is measured and the next reading is taken."""
         sim, hov = self.sim, self.hov
         expect_rows(sim.num_scenes * sim.num_vehicles)  # the step's kernels follow
-        tau = np.zeros((sim.num_scenes, sim.num_vehicles, 3))
+        # every entry is written below, and Sim.step reads the buffer without keeping it (its
+        # saturation makes the copy it holds): one buffer, not 0.2 MB zeroed per period at B = 1024
+        tau = self._tau
         if control_target:
             tau[:] = tau_controlled
         else:
