@@ -38,9 +38,10 @@ TERMINATION_REASONS = (None, "collision", "goal", "formation_lost", "diverged")
 
 @dataclasses.dataclass(eq=False)
 class StepResult:
-    """One step of B scenes. Arrays are (B, A, ...) per agent or (B,) per scene."""
+    """One step of B scenes. Arrays are (B, A, ...) per agent or (B,) per scene; ``observation``
+    is None where the step was asked not to observe."""
 
-    observation: Array
+    observation: Array | None
     reward: Array
     terminated: Array
     truncated: Array
@@ -104,8 +105,9 @@ class EscortTask:
         return self.observe()
 
     # ------------------------------------------------------------------ views
-    def observe(self) -> Array:
-        """Every agent's observation (B, A, size) float32 (``core.observation``)."""
+    def observe(self, out: Array | None = None) -> Array:
+        """Every agent's observation (B, A, size) float32 (``core.observation``); ``out``: a
+        float32 (B, A, W ≥ size) C-contiguous array whose first ``size`` columns receive it."""
         w = self.world
         s, g = w.sim.state, w.guide
         position, velocity = w.measured
@@ -128,6 +130,7 @@ class EscortTask:
             self.spec.sensor_range,
             w.received,
             w.sim.attitude_trig,
+            out,
         )
 
     def state(self) -> Array:
@@ -151,10 +154,12 @@ class EscortTask:
         return self.world.expert_input(self.spec.target_is_agent)
 
     # ------------------------------------------------------------------ step
-    def step(self, normalised: Array, on_autopilot: bool = False) -> StepResult:
+    def step(self, normalised: Array, on_autopilot: bool = False, observe: bool = True) -> StepResult:
         """One control period with the agents' actions (B, A, 3) in [−1, 1] (already validated).
         ``on_autopilot`` (with ``target_is_agent``): the HOV's action is added to its autopilot's
-        τ̄ instead of replacing it (a residual agent; its control reward term sees the residual)."""
+        τ̄ instead of replacing it (a residual agent; its control reward term sees the residual).
+        ``observe=False``: the result's ``observation`` is None (a caller that holds its action
+        over several periods asks ``observe()`` only where it needs one)."""
         w, spec = self.world, self.spec
         w.advance(normalised * self.limits, spec.target_is_agent, on_autopilot and spec.target_is_agent)
         self.steps += 1
@@ -197,7 +202,7 @@ class EscortTask:
         else:  # the common step: no episode ends, and four nested np.where cost more than the rest of this block
             reason = np.zeros(self.num_scenes, dtype=np.int64)
         return StepResult(
-            observation=self.observe(),
+            observation=self.observe() if observe else None,
             reward=rewards,
             terminated=terminated,
             truncated=truncated,

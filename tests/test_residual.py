@@ -109,3 +109,44 @@ def test_residual_penalty_prices_each_agents_own_action_per_tick_in_training_onl
     assert evaluation.config.residual_penalty == 0.0
     with pytest.raises(ValueError, match="residual_penalty"):
         ResidualConfig(residual_penalty=-1.0)
+
+
+@pytest.mark.parametrize("history", [1, 3])
+def test_observing_only_the_decision_ticks_changes_nothing(history):
+    """The environment observes the task only at a decision's last tick (and where a scene ends),
+    with one observation per row straight into the next window; every row, reward, done and
+    terminal observation equals what observing every tick and copying gives, through episodes
+    that end in the middle of a decision (13 ticks, 5 per decision) under the acoustic link."""
+    from escort_env.task import EscortTask
+
+    def run(eager: bool):
+        venv = ResidualVecEnv(
+            ResidualConfig(
+                num_scenes=3,
+                scenario="spiral",
+                decision_period=5,
+                max_cycles=13,
+                history=history,
+                overrides=("disturbances=realistic",),
+                message_ages=True,
+            )
+        )
+        if eager:  # the old way: every tick observed, the rows copied into the window
+            step = venv.task.step
+            venv.task.step = lambda tau, **kw: step(tau, **{**kw, "observe": True})
+            venv._observe_into_window = lambda: (venv.task.observe(), None)
+        venv.seed(5)
+        out = [venv.reset()]
+        rng = np.random.default_rng(0)
+        for _ in range(8):
+            obs, rewards, dones, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 3)))
+            out += [obs.copy(), rewards, dones]
+            out += [i["terminal_observation"] for i in infos if "terminal_observation" in i]
+        return out, venv
+
+    lazy, venv = run(False)
+    eager, _ = run(True)
+    assert isinstance(venv.task, EscortTask)
+    assert len(lazy) == len(eager) and len(lazy) > 3 * 8 + 1  # some episodes ended
+    for a, b in zip(lazy, eager):
+        np.testing.assert_array_equal(a, b)

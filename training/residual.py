@@ -257,13 +257,15 @@ class ResidualVecEnv(BatchVecEnv):
             return escorts
         return np.concatenate((escorts, (world.autopilot_tau / self.task.limits)[:, None]), axis=1)
 
-    def _single(self, per_agent: Array, expert_tau: Array, out: Array | None = None) -> Array:
+    def _single(self, per_agent: Array, expert_tau: Array, out: Array | None = None, observed: bool = False) -> Array:
         """One decision's observation (B, A, size / history), written into ``out`` if given
-        (a window slot: no concatenated temporary)."""
+        (a window slot: no concatenated temporary); ``observed``: ``out``'s first columns hold
+        the task's observation ``per_agent`` already."""
         if out is None:
             out = np.empty(per_agent.shape[:2] + (self._window.shape[-1],), dtype=np.float32)
         col = per_agent.shape[-1]
-        out[..., :col] = per_agent
+        if not observed:
+            out[..., :col] = per_agent
         if self.config.include_expert_action:
             out[..., col : col + 3] = expert_tau
             col += 3
@@ -284,19 +286,37 @@ class ResidualVecEnv(BatchVecEnv):
         age = received.age[:, self._age_index[0], self._age_index[1]] * self.task.world.control_dt
         return np.minimum(age, OBSERVATION_BOUND).astype(np.float32)
 
-    def _observation(self, per_agent: Array, expert_tau: Array, restart: Array | None = None) -> Array:
+    def _new_window(self) -> Array:
+        """The next window (B, A, history, size / history): the current one's newer part moved
+        one slot back, the newest slot not yet written."""
+        old = self._window
+        w = np.empty_like(old)
+        w[:, :, :-1] = old[:, :, 1:]
+        return w
+
+    def _observe_into_window(self) -> tuple[Array, Array]:
+        """(the task's observation written straight into a new window's newest slot, that
+        window) with one observation per row; with more, (the observation, None)."""
+        if self._window.shape[2] > 1:
+            return self.task.observe(), None
+        w = self._new_window()
+        B, A, _, width = w.shape
+        return self.task.observe(out=w.reshape(B, A, width))[..., : self.task.layout.size], w
+
+    def _observation(
+        self, per_agent: Array, expert_tau: Array, restart: Array | None = None, window: Array | None = None
+    ) -> Array:
         """Push one decision's observation into the window (``restart``: the scenes whose
         window starts afresh, filled with it) and return the rows (num_envs, size). The window
         is a new array each decision, written once and never changed afterwards; with one
         observation per row it is handed out as the rows themselves (nothing reads it back),
-        with a longer window a copy is (the next decision reads its older part)."""
+        with a longer window a copy is (the next decision reads its older part). ``window``:
+        the new window from ``_observe_into_window``, ``per_agent`` already in it."""
         if self.config.residual_gate > 0:  # the gate of the decision this observation is for
             error = measured_edge_error(per_agent, self.task.layout)
             self._gate = gate_factor(error, self.config.residual_gate)
-        old = self._window
-        w = np.empty_like(old)
-        w[:, :, :-1] = old[:, :, 1:]
-        single = self._single(per_agent, expert_tau, out=w[:, :, -1])
+        w = self._new_window() if window is None else window
+        single = self._single(per_agent, expert_tau, out=w[:, :, -1], observed=window is not None)
         if restart is not None and w.shape[2] > 1:
             w[restart] = single[restart][:, :, None]
         self._window = w
@@ -361,11 +381,14 @@ class ResidualVecEnv(BatchVecEnv):
         forced = self._take_forced()  # restart_after_next_step: no reward, done or terminal infos
         ended = forced.copy()
         infos = empty_infos(self.num_envs)
-        result = None
+        last_observed = None  # the last tick's observation, where a scene's end needed it
         for k in range(self.config.decision_period):
             expert_tau = self._pending if k == 0 else self._expert_tau()  # recomputed at every tick
             command = self._command(expert_tau, residual)
-            result = self.task.step(command, on_autopilot=self.config.hov_residual)
+            # the policy sees the last tick's observation alone (and an ending scene's): the ticks
+            # between are not observed (4 of 5 observations at the default decision period)
+            result = self.task.step(command, on_autopilot=self.config.hov_residual, observe=False)
+            last_observed = None
             live = ~ended
             reward = result.reward
             if self.config.hov_residual:
@@ -377,16 +400,20 @@ class ResidualVecEnv(BatchVecEnv):
             rewards[live] += reward[live]
             done_now = live & (result.terminated | result.truncated)
             if np.any(done_now):
-                last = self._terminal(self._single(result.observation, expert_tau))
+                last_observed = self.task.observe()
+                last = self._terminal(self._single(last_observed, expert_tau))
                 self._terminal_infos(infos, result, np.flatnonzero(done_now), last)
                 ended |= done_now
-        obs = result.observation
         if np.any(ended):
-            obs = obs.copy()
+            obs = (self.task.observe() if last_observed is None else last_observed).copy()
             obs[ended] = self.task.reset(mask=ended)[ended]
             self.expert.reset(ended)
-        self._pending = self._expert_tau()
-        observation = self._observation(obs, self._pending, restart=ended)
+            self._pending = self._expert_tau()
+            observation = self._observation(obs, self._pending, restart=ended)
+        else:  # the common decision: observed straight into the next window
+            obs, window = self._observe_into_window()
+            self._pending = self._expert_tau()
+            observation = self._observation(obs, self._pending, window=window)
         self._last_rows = observation
         return observation, rewards.reshape(-1).astype(np.float32), np.repeat(ended & ~forced, A), infos
 

@@ -89,6 +89,22 @@ def neighbour_table(edges: Array, n: int) -> tuple[Array, Array, Array]:
     return nbr, edge, mask
 
 
+def _check_out(out: Array, rows: tuple[int, int], size: int) -> None:
+    """``observe``'s ``out``: C-contiguous float32 (B, A, W ≥ size), or a ValueError that says so."""
+    if not (
+        type(out) is np.ndarray
+        and out.dtype == np.float32
+        and out.ndim == 3
+        and out.shape[:2] == rows
+        and out.shape[2] >= size
+        and out.flags.c_contiguous
+    ):
+        raise ValueError(
+            f"out must be a C-contiguous float32 array of shape ({rows[0]}, {rows[1]}, >= {size}), got "
+            f"{getattr(out, 'dtype', type(out).__name__)} {np.shape(out)}"
+        )
+
+
 def observe(
     agents: Array,
     pitch: Array,
@@ -107,8 +123,11 @@ def observe(
     sensor_range: float,
     received: Received | None = None,
     attitude_trig: Array | None = None,
+    out: Array | None = None,
 ) -> Array:
-    """Observations (B, A, size) float32 for the vehicles ``agents`` (A,) of every scene.
+    """Observations (B, A, size) float32 for the vehicles ``agents`` (A,) of every scene; with
+    ``out`` (float32 (B, A, W ≥ size), C-contiguous) they are written into its first ``size``
+    columns and ``out`` is returned (a caller's row with more columns after them).
 
     Positions and velocities are what the agents measure (pass them through sensor noise
     first); ``tracking_error`` and ``desired_velocity`` are the HOV's broadcast (B, 3).
@@ -119,6 +138,8 @@ def observe(
     if the caller has them (``Sim.attitude_trig``; the compiled path reads them, the numpy
     reference takes its own).
     """
+    if out is not None:
+        _check_out(out, (hand_position.shape[0], len(agents)), layout.size)
     if use_compiled():
         return observe_compiled(
             agents,
@@ -139,6 +160,7 @@ def observe(
             sensor_range,
             received,
             attitude_trig,
+            out,
         )
     nbr, edge, mask = (t[agents] for t in table)  # (A, D)
     B, A = hand_position.shape[0], len(agents)
@@ -197,7 +219,11 @@ def observe(
             obs_block[..., :k, 6] = radius * valid[..., 0]
             obs_block[..., :k, 7] = valid[..., 0]
         parts.append(obs_block.reshape(B, A, -1))
-    return np.concatenate(parts, axis=-1).astype(np.float32)
+    rows = np.concatenate(parts, axis=-1).astype(np.float32)
+    if out is None:
+        return rows
+    out[..., : rows.shape[-1]] = rows
+    return out
 
 
 def state_size(n: int, l: int) -> int:

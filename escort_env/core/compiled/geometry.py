@@ -243,8 +243,8 @@ def _observe(
                     base,
                     count,
                 )
-            for q in range(base + 8 * count, row.shape[0]):
-                row[q] = 0.0  # slots beyond the field's obstacles
+            for q in range(base + 8 * count, base + 8 * num_obstacles):
+                row[q] = 0.0  # slots beyond the field's obstacles (a wider ``out`` keeps its columns after them)
 
 
 #: the kernel's stand-ins for the messages and the broadcast where there is no acoustic link
@@ -273,14 +273,18 @@ def observe(
     sensor_range: float,
     received,
     attitude_trig: Array | None = None,
+    out: Array | None = None,
 ) -> Array:
     """``observation.observe``: (B, A, size) float32, written in one pass. ``attitude_trig``
     (B, n, 4): the state's cos θ, sin θ, cos φ, sin φ if known, else the kernel takes them
-    (libm's sines, as numpy's)."""
+    (libm's sines, as numpy's). ``out``: a C-contiguous float32 (B, A, W ≥ size) array whose
+    first ``size`` columns receive the observations (the rest is left as it was; checked by
+    ``observation.observe``); returned."""
     B, n = hand_position.shape[:2]
 
     c = contiguous
-    out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
+    if out is None:
+        out = np.empty((B, len(agents), size), dtype=np.float32)  # the kernel writes every entry
     if received is None:
         held, arrived, ever = _NO_MESSAGES
         broadcast = np.concatenate((tracking_error, desired_velocity), axis=-1)
