@@ -43,10 +43,13 @@ INFORMED_ACCEL_STD = 0.1
 
 
 def _informed_update(nav, world):
-    """``NavigationFilter.update`` with the true acceleration of the last period as model input."""
-    gain = steady_state_gain(
+    """``NavigationFilter.update`` with the true acceleration a of the last period as model input:
+    the filter's own update, from a state moved so that its constant-velocity prediction lands
+    where the input's would (p − aΔt²/2 and v + aΔt predict p + vΔt + aΔt²/2 and v + aΔt)."""
+    nav.gain = steady_state_gain(
         nav.dt, world.disturbances.noise.position_std, world.disturbances.noise.velocity_std, INFORMED_ACCEL_STD
     )
+    shipped = nav.update
     previous: dict[str, np.ndarray] = {}
 
     def update(position, velocity):
@@ -54,12 +57,9 @@ def _informed_update(nav, world):
         before = previous.get("v")
         accel = np.zeros_like(v_true) if before is None else (v_true - before) / nav.dt
         previous["v"] = v_true.copy()
-        p_prior = nav.position + nav.dt * nav.velocity + 0.5 * nav.dt**2 * accel
-        v_prior = nav.velocity + nav.dt * accel
-        rp, rv = position - p_prior, velocity - v_prior
-        nav.position = p_prior + gain[0, 0] * rp + gain[0, 1] * rv
-        nav.velocity = v_prior + gain[1, 0] * rp + gain[1, 1] * rv
-        return nav.position, nav.velocity
+        nav.position = nav.position - 0.5 * nav.dt**2 * accel
+        nav.velocity = nav.velocity + nav.dt * accel
+        return shipped(position, velocity)
 
     return update
 
