@@ -17,8 +17,16 @@ Each row gives the formation RMSE (mean over seeds [95 % bootstrap CI]) and its 
 to the shipped filter's run [95 % paired bootstrap CI]. The filter is patched in this script
 only: the package has no oracle mode.
 
+A second table splits the shipped loop's error. Each edge's error e = ‖p_i − p_j‖ − d (true
+positions) is e_est − δ, where e_est = ‖p̂_i − p̂_j‖ − d is the error in the filter's estimates
+(what a controller acting on them sees and can drive down) and δ = ‖p̂_i − p̂_j‖ − ‖p_i − p_j‖
+is the estimate's own error along the edge (what no controller acting on them can see). Where
+the two are uncorrelated, RMS(e)² = RMS(e_est)² + RMS(δ)²; the last column is the RMS(e_est) a
+policy on these estimates would need for a formation RMSE 30 % below the expert's.
+
     python benchmarks/estimation_ceiling.py                        # 32 held-out seeds, 30 s (about 2 min)
     python benchmarks/estimation_ceiling.py --episodes 8 --seed 2000
+    python benchmarks/estimation_ceiling.py --split-only           # the second table alone (40 s)
 """
 
 from __future__ import annotations
@@ -33,9 +41,12 @@ import numpy as np
 import escort_env.world as world_module
 from baselines import make_expert
 from escort_env.core.estimation import steady_state_gain
-from escort_env.core.metrics import confidence_interval, paired_difference
-from escort_env.episode import run_scenario
-from escort_env.scenarios import make_scenario
+from escort_env.core.metrics import MetricParams, confidence_interval, paired_difference
+from escort_env.core.predicates import edge_deviation
+from escort_env.episode import run_scenario, step_policy
+from escort_env.scenarios import Scenario, make_scenario
+from escort_env.spec import EscortSpec
+from escort_env.world import World
 
 #: σ_a of the filter that is told the true acceleration [m/s²]: what is left to it is how the
 #: acceleration changes within a period, far below the shipped 5 m/s², which covers every thrust.
@@ -96,6 +107,50 @@ def estimator(kind: str) -> Iterator[None]:
         world_module.World._sense = original
 
 
+def error_split(scenario: Scenario, seeds: list[int]) -> dict[str, np.ndarray]:
+    """The shipped loop's edge errors after the settling window, per seed (S,): ``true`` RMS(e),
+    ``estimated`` RMS(e_est), ``estimate`` RMS(δ) [m], and ``correlation`` of e_est and δ (module
+    docstring)."""
+    spec = EscortSpec.make(scenario)
+    world, policy = World(scenario, len(seeds)), make_expert(spec, len(seeds))
+    world.reset(seed=seeds)
+    policy.reset()
+    edges, settle = world.formation.edges, MetricParams().settle_time
+    e_true, e_est = [], []
+    for _ in range(spec.max_cycles):
+        step_policy(world, policy)
+        if world.sim.state.time[0] >= settle:
+            e_true.append(edge_deviation(world.sim.hand_position, world.guide.distance, edges))
+            e_est.append(edge_deviation(world.measured[0], world.guide.distance, edges))
+    e, seen = np.array(e_true), np.array(e_est)  # (T, S, l)
+    delta = seen - e
+
+    def rms(x: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.mean(x**2, axis=(0, 2)))
+
+    centred = [x - x.mean(axis=(0, 2), keepdims=True) for x in (seen, delta)]
+    correlation = np.mean(centred[0] * centred[1], axis=(0, 2)) / (rms(centred[0]) * rms(centred[1]))
+    return {"true": rms(e), "estimated": rms(seen), "estimate": rms(delta), "correlation": correlation}
+
+
+def print_error_split(names: list[str], preset: str, seconds: float, seeds: list[int]) -> None:
+    print(
+        "\n| scenario | formation RMSE, true positions [m] | RMS(e_est), the estimates' [m] | RMS(δ), the estimate's"
+        " own [m] | corr(e_est, δ) | RMS(e_est) needed for −30 % [m] |"
+    )
+    print("|---|---|---|---|---|---|")
+    for name in names:
+        world = make_scenario(name).with_overrides([f"disturbances={preset}", f"duration={seconds}"])
+        split = error_split(world, seeds)
+        cells = []
+        for key in ("true", "estimated", "estimate"):
+            mean, low, high = confidence_interval(split[key])
+            cells.append(f"{mean:.4f} [{low:.4f}, {high:.4f}]")
+        target, floor = 0.7 * float(np.mean(split["true"])), float(np.mean(split["estimate"]))
+        needed = f"{np.sqrt(target**2 - floor**2):.4f}" if target > floor else "none reaches it"
+        print(f"| {name} | {' | '.join(cells)} | {float(np.mean(split['correlation'])):+.2f} | {needed} |", flush=True)
+
+
 KINDS = {"filter": "filter (shipped)", "informed": "filter + true acceleration", "true": "true state"}
 
 
@@ -106,9 +161,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1000, help="first seed (default: the held-out 1000..)")
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--preset", default="realistic")
+    parser.add_argument("--split-only", action="store_true", help="only the second table (the error's split)")
     args = parser.parse_args()
     seeds = list(range(args.seed, args.seed + args.episodes))
     print(f"seeds {seeds[0]}..{seeds[-1]}, {args.seconds:g} s, disturbances={args.preset}")
+    if args.split_only:
+        print_error_split(args.scenarios, args.preset, args.seconds, seeds)
+        return
     print("| scenario | state estimate | formation RMSE [m] | against the shipped filter |")
     print("|---|---|---|---|")
     for name in args.scenarios:
@@ -130,6 +189,7 @@ def main() -> None:
                 f" <!-- {time.perf_counter() - start:.0f} s -->",
                 flush=True,
             )
+    print_error_split(args.scenarios, args.preset, args.seconds, seeds)
 
 
 if __name__ == "__main__":
