@@ -133,14 +133,13 @@ def error_split(scenario: Scenario, seeds: list[int]) -> dict[str, np.ndarray]:
     return {"true": rms(e), "estimated": rms(seen), "estimate": rms(delta), "correlation": correlation}
 
 
-def print_error_split(names: list[str], preset: str, seconds: float, seeds: list[int]) -> None:
+def print_error_split(scenarios: dict[str, Scenario], seeds: list[int]) -> None:
     print(
         "\n| scenario | formation RMSE, true positions [m] | RMS(e_est), the estimates' [m] | RMS(δ), the estimate's"
         " own [m] | corr(e_est, δ) | RMS(e_est) needed for −30 % [m] |"
     )
     print("|---|---|---|---|---|---|")
-    for name in names:
-        world = make_scenario(name).with_overrides([f"disturbances={preset}", f"duration={seconds}"])
+    for name, world in scenarios.items():
         split = error_split(world, seeds)
         cells = []
         for key in ("true", "estimated", "estimate"):
@@ -165,13 +164,16 @@ def main() -> None:
     args = parser.parse_args()
     seeds = list(range(args.seed, args.seed + args.episodes))
     print(f"seeds {seeds[0]}..{seeds[-1]}, {args.seconds:g} s, disturbances={args.preset}")
+    scenarios = {
+        name: make_scenario(name).with_overrides([f"disturbances={args.preset}", f"duration={args.seconds}"])
+        for name in args.scenarios
+    }
     if args.split_only:
-        print_error_split(args.scenarios, args.preset, args.seconds, seeds)
+        print_error_split(scenarios, seeds)
         return
     print("| scenario | state estimate | formation RMSE [m] | against the shipped filter |")
     print("|---|---|---|---|")
-    for name in args.scenarios:
-        world = make_scenario(name).with_overrides([f"disturbances={args.preset}", f"duration={args.seconds}"])
+    for name, world in scenarios.items():
         rmse: dict[str, list[float]] = {}
         for kind, label in KINDS.items():
             start = time.perf_counter()
@@ -189,7 +191,7 @@ def main() -> None:
                 f" <!-- {time.perf_counter() - start:.0f} s -->",
                 flush=True,
             )
-    print_error_split(args.scenarios, args.preset, args.seconds, seeds)
+    print_error_split(scenarios, seeds)
 
 
 if __name__ == "__main__":

@@ -118,33 +118,38 @@ def test_obstacle_distances_and_clearance_equal_reference():
     assert ref[0].any() and not ref[0].all()
 
 
+def observe_arguments(rng, edges, field, layout, sensor_range) -> tuple:
+    """``observe``'s arguments for random states of the field's B scenes, the framework ``edges``
+    of n vehicles, the escorts (all but the last) as the agents."""
+    B, n, l = field.num_scenes, int(edges.max()) + 1, len(edges)
+    return (
+        np.arange(n - 1),
+        rng.uniform(-1, 1, (B, n)),
+        rng.uniform(-3, 3, (B, n)),
+        rng.normal(size=(B, n, 3)),
+        rng.uniform(-25, 25, (B, n, 3)),
+        rng.normal(size=(B, n, 3)),
+        rng.uniform(1, 5, (B, l)),
+        rng.normal(size=(B, l)),
+        rng.normal(size=(B, 3)),
+        rng.normal(size=(B, 3)),
+        neighbour_table(edges, n),
+        field,
+        rng.uniform(0, 50, B),
+        layout,
+        sensor_range,
+    )
+
+
 def test_observation_obstacle_block_equals_reference():
     rng = np.random.default_rng(2)
     B, n = 32, 9
     field = _field(B, rng)
     edges = minimally_rigid_edges(rng.normal(size=(n, 3)))
     table = neighbour_table(edges, n)
-    agents = np.arange(n - 1)
-    l = len(edges)
     for num_obstacles, sensor_range in ((3, 15.0), (8, 60.0), (1, 1e9)):
         layout = ObservationLayout(max_degree=table[0].shape[1], num_obstacles=num_obstacles)
-        args = (
-            agents,
-            rng.uniform(-1, 1, (B, n)),
-            rng.uniform(-3, 3, (B, n)),
-            rng.normal(size=(B, n, 3)),
-            rng.uniform(-25, 25, (B, n, 3)),
-            rng.normal(size=(B, n, 3)),
-            rng.uniform(1, 5, (B, l)),
-            rng.normal(size=(B, l)),
-            rng.normal(size=(B, 3)),
-            rng.normal(size=(B, 3)),
-            table,
-            field,
-            rng.uniform(0, 50, B),
-            layout,
-            sensor_range,
-        )
+        args = observe_arguments(rng, edges, field, layout, sensor_range)
         ref, fast = both(observe, *args)
         np.testing.assert_array_equal(fast, ref)
         # with the simulator's shared trigonometry (Sim.attitude_trig) the rows do not change

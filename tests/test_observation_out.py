@@ -11,6 +11,7 @@ from escort_env.core.messages import MESSAGE_SIZE, Received
 from escort_env.core.observation import ObservationLayout, neighbour_table, observe
 from escort_env.core.obstacles import Obstacle, ObstacleField
 from escort_env.core.rigidity import minimally_rigid_edges
+from tests.test_compiled import observe_arguments
 
 
 def _arguments(rng, B: int = 16, n: int = 9, num_obstacles: int = 4):
@@ -19,34 +20,15 @@ def _arguments(rng, B: int = 16, n: int = 9, num_obstacles: int = 4):
         for k in rng.integers(0, 4, B)  # fewer than the layout's slots: padded rows too
     ]
     edges = minimally_rigid_edges(rng.normal(size=(n, 3)))
-    table = neighbour_table(edges, n)
-    layout = ObservationLayout(max_degree=table[0].shape[1], num_obstacles=num_obstacles)
-    l = len(edges)
+    layout = ObservationLayout(max_degree=neighbour_table(edges, n)[0].shape[1], num_obstacles=num_obstacles)
     received = Received(
         held=rng.normal(size=(B, n, n, MESSAGE_SIZE)),
         arrived=rng.uniform(size=(B, n, n)) < 0.5,
         ever=rng.uniform(size=(B, n, n)) < 0.8,
         age=np.zeros((B, n, n)),
     )
-    args = (
-        np.arange(n - 1),
-        rng.uniform(-1, 1, (B, n)),
-        rng.uniform(-3, 3, (B, n)),
-        rng.normal(size=(B, n, 3)),
-        rng.uniform(-25, 25, (B, n, 3)),
-        rng.normal(size=(B, n, 3)),
-        rng.uniform(1, 5, (B, l)),
-        rng.normal(size=(B, l)),
-        rng.normal(size=(B, 3)),
-        rng.normal(size=(B, 3)),
-        table,
-        ObstacleField.build(obstacles, B),
-        rng.uniform(0, 50, B),
-        layout,
-        40.0,
-        received,
-    )
-    return args, layout
+    args = observe_arguments(rng, edges, ObstacleField.build(obstacles, B), layout, 40.0)
+    return (*args, received), layout
 
 
 @pytest.mark.parametrize("kernels", [False, True])

@@ -405,7 +405,8 @@ class ResidualVecEnv(BatchVecEnv):
                 self._terminal_infos(infos, result, np.flatnonzero(done_now), last)
                 ended |= done_now
         if np.any(ended):
-            obs = (self.task.observe() if last_observed is None else last_observed).copy()
+            # a fresh array either way (the terminal rows were copied out of it): written in place
+            obs = self.task.observe() if last_observed is None else last_observed
             obs[ended] = self.task.reset(mask=ended)[ended]
             self.expert.reset(ended)
             self._pending = self._expert_tau()
