@@ -21,11 +21,10 @@ Needs the ``bench`` extra (vmas). A benchmark, not a test: quote ratios from one
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-from escort_env.bench import bench_vmas
+from escort_env.bench import bench_vmas, clocked, time_per_call
 from escort_env.vector import EscortVecEnv
 
 
@@ -36,27 +35,14 @@ def time_parts(num_scenes: int, min_time: float) -> dict[str, float]:
     venv.reset()
     task, sim = venv.task, venv.task.world.sim
     spent = {"physics": 0.0, "observations": 0.0}
-
-    def timed(name: str, fn):
-        def call(*args, **kwargs):
-            start = time.perf_counter()
-            out = fn(*args, **kwargs)
-            spent[name] += time.perf_counter() - start
-            return out
-
-        return call
-
-    sim.step, task.observe = timed("physics", sim.step), timed("observations", task.observe)
+    sim.step, task.observe = clocked(spent, "physics", sim.step), clocked(spent, "observations", task.observe)
     actions = np.zeros((venv.num_envs, 3))
     for _ in range(5):
         venv.step(actions)
     spent.update(physics=0.0, observations=0.0)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < min_time:
-        venv.step(actions)
-        steps += 1
-    whole = (time.perf_counter() - start) / steps
-    per_step = {name: seconds / steps for name, seconds in spent.items()}
+    whole, steps = time_per_call(lambda: venv.step(actions), min_time)
+    calls = steps + 1  # time_per_call makes one more (warm-up) call
+    per_step = {name: seconds / calls for name, seconds in spent.items()}
     return {"whole": whole, **per_step, "agents": venv.agents_per_scene}
 
 

@@ -72,7 +72,7 @@ def _blas_info() -> str:
         return "unknown"
 
 
-def _time(step: Callable[[], object], min_time: float, max_steps: int = 5000) -> tuple[float, int]:
+def time_per_call(step: Callable[[], object], min_time: float, max_steps: int = 5000) -> tuple[float, int]:
     """Seconds per call of ``step`` (after one warm-up call), and the calls timed."""
     step()
     steps, start = 0, time.perf_counter()
@@ -84,6 +84,18 @@ def _time(step: Callable[[], object], min_time: float, max_steps: int = 5000) ->
             return elapsed / steps, steps
 
 
+def clocked(spent: dict[str, float], name: str, fn: Callable) -> Callable:
+    """``fn``, adding the seconds each call takes to ``spent[name]``: a part's share of a step."""
+
+    def call(*args, **kwargs):
+        start = time.perf_counter()
+        out = fn(*args, **kwargs)
+        spent[name] += time.perf_counter() - start
+        return out
+
+    return call
+
+
 def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
     from .config import make_config
     from .core.sim import Sim
@@ -93,7 +105,7 @@ def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict
     sim.reset(seed=seed)
     rng = np.random.default_rng(seed)
     tau = rng.uniform(-1, 1, size=(num_scenes, sim.num_vehicles, 3)) * np.array(cfg.sim.actuator_limits) * 0.1
-    seconds, steps = _time(lambda: sim.step(tau), min_time)
+    seconds, steps = time_per_call(lambda: sim.step(tau), min_time)
     return {
         "seconds_per_step": seconds,
         "steps_timed": steps,
@@ -116,22 +128,12 @@ def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, 
     policy.reset()
     sim = world.sim
     spent = {"physics": 0.0, "act": 0.0}
-
-    def timed(name: str, fn: Callable) -> Callable:
-        def call(*args):
-            start = time.perf_counter()
-            out = fn(*args)
-            spent[name] += time.perf_counter() - start
-            return out
-
-        return call
-
     # the physics' share of the closed loop (under the expert's own τ̄), and the control law's own
-    sim.step, policy.act = timed("physics", sim.step), timed("act", policy.act)
+    sim.step, policy.act = clocked(spent, "physics", sim.step), clocked(spent, "act", policy.act)
     step_policy(world, policy)  # warm-up
     spent.update(physics=0.0, act=0.0)
-    seconds, steps = _time(lambda: step_policy(world, policy), min_time)
-    calls = steps + 1  # _time makes one more (warm-up) call
+    seconds, steps = time_per_call(lambda: step_policy(world, policy), min_time)
+    calls = steps + 1  # time_per_call makes one more (warm-up) call
     return {
         "seconds_per_step": seconds,
         "steps_timed": steps,
@@ -150,7 +152,7 @@ def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0, scenari
     # zero actions, as a user's first trial: held random torques would pitch every vehicle to
     # its envelope, where the integrator goes substep by substep (the physics-alone worst case)
     actions = np.zeros((venv.num_envs, 3))
-    seconds, steps = _time(lambda: venv.step(actions), min_time)
+    seconds, steps = time_per_call(lambda: venv.step(actions), min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene, "scenario": scenario}
 
 
@@ -161,7 +163,7 @@ def bench_residual_env(num_scenes: int, make_residual_env: Callable, min_time: f
     venv.seed(seed)
     venv.reset()
     actions = np.zeros((venv.num_envs,) + venv.action_space.shape, dtype=np.float32)
-    seconds, steps = _time(lambda: venv.step(actions), min_time)
+    seconds, steps = time_per_call(lambda: venv.step(actions), min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.num_envs // num_scenes}
 
 
@@ -228,7 +230,7 @@ def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
             env.reset()
         env.step(actions)
 
-    seconds, steps = _time(step, min_time)
+    seconds, steps = time_per_call(step, min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents)}
 
 
@@ -247,7 +249,7 @@ def bench_mpe2(min_time: float = 1.0, seed: int = 0) -> dict:
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = {a: rng.uniform(0, 1, env.action_space(a).shape).astype(np.float32) for a in env.possible_agents}
-    seconds, steps = _time(lambda: env.step(actions), min_time)
+    seconds, steps = time_per_call(lambda: env.step(actions), min_time)
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": len(env.possible_agents), "env": name}
 
 
@@ -261,7 +263,7 @@ def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int 
     env.reset()
     actions = env.get_random_actions()
     with torch.no_grad():
-        seconds, steps = _time(lambda: env.step(actions), min_time)
+        seconds, steps = time_per_call(lambda: env.step(actions), min_time)
     return {
         "seconds_per_step": seconds,
         "steps_timed": steps,
