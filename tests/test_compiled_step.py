@@ -304,9 +304,13 @@ def test_reward_edge_sums_equal_the_product():
     assert compiled.edge_sums(args[1], weighted) is None
 
 
-def test_fused_rewards_give_the_references_bits_and_step_aside_for_other_inputs():
-    """All five terms and the total in one kernel: the numpy reference's bits (its sums in its
-    order), for every term; float32 actions (a user's own front) go to the numpy path."""
+def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
+    """All five terms and the total in one kernel; float32 actions (a user's own front) go to the
+    numpy path. Four terms are the reference's bits (their sums run in an order fixed by the
+    code). The formation term's reference is ``edge_error**2 @ incidence.T``, a BLAS product
+    whose summing order is chosen by the CPU's kernel (SIMD width, alignment): the kernel sums
+    each agent's edges left to right, so the two agree to a few ulp, not to the bit (on an
+    AMD EPYC without AVX-512, 2 of 2056 entries differ by 1 ulp); the total inherits that."""
     from escort_env.core.reward import RewardWeights, agent_rewards
 
     rng = np.random.default_rng(22)
@@ -330,8 +334,13 @@ def test_fused_rewards_give_the_references_bits_and_step_aside_for_other_inputs(
     (ref, ref_terms), (fast, fast_terms) = both(agent_rewards, *args)
     assert list(fast_terms) == list(ref_terms)
     for name in ref_terms:
-        np.testing.assert_array_equal(fast_terms[name].view(np.int64), ref_terms[name].view(np.int64), err_msg=name)
-    np.testing.assert_array_equal(fast.view(np.int64), ref.view(np.int64))
+        if name == "formation":
+            np.testing.assert_array_max_ulp(fast_terms[name], ref_terms[name], maxulp=4)
+        else:
+            np.testing.assert_array_equal(fast_terms[name].view(np.int64), ref_terms[name].view(np.int64), err_msg=name)
+    # the total is a sum of the terms: a few ulp of the largest term it adds
+    largest = np.max([np.abs(term) for term in ref_terms.values()], axis=0)
+    np.testing.assert_array_less(np.abs(fast - ref), 4 * np.spacing(largest) + np.finfo(float).tiny)
     single = args[:4] + (actions.astype(np.float32),) + args[5:]
     assert compiled.agent_rewards((1.0,) * 5, *single[1:]) is None
     (ref, _), (fast, _) = both(agent_rewards, *single)
