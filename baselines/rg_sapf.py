@@ -28,89 +28,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core import compiled
 from escort_env.core.actuation import LagCompensator
 from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator
 from escort_env.core.dynamics import VehicleParams, parameter_vector
 from escort_env.core.formation import Formation
+from escort_env.core.formation_law import controlled_incidence, formation_reference
 from escort_env.core.guidance import ExpertInput
-from escort_env.core.rigidity import incidence_matrix
 from escort_env.core.target import desired_velocity
 
 Array = np.ndarray
 
 __all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
-
-
-_incidence_seen: dict[tuple, tuple[Array, Array]] = {}
-
-
-def _controlled_incidence(edges: Array, controlled: Array, n: int) -> tuple[Array, Array]:
-    """H_cᵀ (m, l), the incidence matrix's controlled columns transposed, and S = H_c H_cᵀ (l, l);
-    kept per graph, since a formation's graph is fixed and the law asks every control tick."""
-    key = (edges.tobytes(), edges.shape, controlled.tobytes(), n)
-    seen = _incidence_seen.get(key)
-    if seen is None:
-        H = incidence_matrix(edges, n)
-        Hc_t = np.ascontiguousarray(H[:, controlled].T)
-        seen = (Hc_t, H[:, controlled] @ Hc_t)
-        for a in seen:
-            a.setflags(write=False)
-        if len(_incidence_seen) > 64:
-            _incidence_seen.clear()
-        _incidence_seen[key] = seen
-    return seen
-
-
-def formation_reference(
-    p: Array,
-    p_dot: Array,
-    edges: Array,
-    controlled: Array,
-    d: Array,
-    d_dot: Array,
-    dv_dot: Array,
-    w: Array,
-    w_dot: Array,
-    k_v: float,
-    damping: float,
-    incidence: tuple[Array, Array] | None = None,
-) -> tuple[Array, Array, Array, Array]:
-    """v_f, v̇_f and R_cᵀβ of the controlled vehicles, and β.
-
-    Args:
-        p, p_dot: hand positions and velocities of all n vehicles (B, n, 3).
-        edges: (l, 2).
-        controlled: indices of the m controlled vehicles (m,).
-        d, d_dot, dv_dot: desired distances, their rates, and d/dt(d ḋ) (B, l).
-        w, w_dot: common translation velocity and its rate (B, 3).
-        k_v: distance gain; damping: λ_d of the regularised solve [m].
-        incidence: ``_controlled_incidence(edges, controlled, n)`` when the caller keeps it
-            (the expert does: its graph is fixed), else looked up.
-
-    Returns:
-        v_f (B, m, 3), v̇_f (B, m, 3), R_cᵀβ (B, m, 3), β (B, l).
-    """
-    Hc_t, S = incidence or _controlled_incidence(np.asarray(edges), np.asarray(controlled), p.shape[-2])
-    if compiled.enabled():
-        return compiled.formation_reference(p, p_dot, edges, Hc_t, S, d, d_dot, dv_dot, w, w_dot, k_v, damping)
-    i, j = edges[:, 0], edges[:, 1]
-    P = p[:, i] - p[:, j]  # p̃ (B, l, 3)
-    Pd = p_dot[:, i] - p_dot[:, j]  # relative velocities
-    beta = np.sum(P * P, axis=-1) - d**2
-    dv = d * d_dot
-    g = -k_v * beta + dv
-    beta_dot = 2.0 * (np.sum(P * Pd, axis=-1) - dv)
-    g_dot = -k_v * beta_dot + dv_dot
-    G = S * np.matmul(P, np.swapaxes(P, -1, -2)) + damping**2 * np.eye(len(edges))
-    cross = np.matmul(Pd, np.swapaxes(P, -1, -2))
-    G_dot = S * (cross + np.swapaxes(cross, -1, -2))
-    lam = np.linalg.solve(G, g[..., None])[..., 0]
-    lam_dot = np.linalg.solve(G, (g_dot - np.einsum("bkl,bl->bk", G_dot, lam))[..., None])[..., 0]
-    v_f = np.matmul(Hc_t, lam[..., None] * P) + w[:, None, :]
-    v_f_dot = np.matmul(Hc_t, lam_dot[..., None] * P + lam[..., None] * Pd) + w_dot[:, None, :]
-    rt_beta = np.matmul(Hc_t, beta[..., None] * P)
-    return v_f, v_f_dot, rt_beta, beta
 
 
 class RGSAPFExpert:
@@ -158,7 +86,7 @@ class RGSAPFExpert:
         self.controlled = np.arange(n) if control_target else np.arange(n - 1)
         # the controlled vehicles are the first m: a slice selects their rows without a copy
         self._rows = slice(0, len(self.controlled))
-        self._incidence = _controlled_incidence(np.asarray(formation.edges), self.controlled, n)
+        self._incidence = controlled_incidence(np.asarray(formation.edges), self.controlled, n)
         self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
         nominal = parameter_vector(vehicle if vehicle is not None else VehicleParams())
         self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)

@@ -25,7 +25,7 @@ same B, each a whole environment step. A peer that cannot run is reported as suc
 second (scene-steps/s) and vehicle- or agent-steps/s. Memory comes from a fresh subprocess per B
 (its peak RSS); per scene it is the marginal cost, the slope (RSS(B) − RSS(B')) / (B − B') from
 the previous batch size B' (at small B the JIT's own memory swamps it). The report names
-whether the compiled kernels ran (``escort_env.core.compiled``) and on how many threads. A
+whether the compiled kernels ran and on how many threads (``escort_env.core.acceleration``). A
 benchmark, not a test: the machines are shared and noisy, so compare the ratios measured in
 one run.
 """
@@ -43,8 +43,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .core.compiled import enabled as kernels_enabled
-from .core.compiled import switch as kernel_switch
+from .core.acceleration import acceleration
 
 Array = np.ndarray
 
@@ -380,8 +379,7 @@ def run_bench(
             "cpus": os.cpu_count(),
             "blas": _blas_info(),
             "torch": torch_info,
-            "compiled_kernels": kernels_enabled(),
-            "kernel_threads": kernel_switch.THREADS,
+            **acceleration(),
         },
         "results": rows,
         "single_env": single,

@@ -29,8 +29,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .core.compiled import enabled as use_compiled
-from .core.compiled import saturate_finite as saturate_finite_compiled
+from .core.validation import unit_actions
 from .scenarios import Scenario
 from .spec import EscortSpec
 from .task import TERMINATION_REASONS, EscortTask
@@ -38,9 +37,6 @@ from .task import TERMINATION_REASONS, EscortTask
 Array = np.ndarray
 
 __all__ = ["EscortVecEnv", "BatchVecEnv"]
-
-_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
-_UNIT = np.ones(3)  # the actions' bounds, ±1 per channel
 
 
 def empty_infos(count: int) -> list[dict]:
@@ -84,23 +80,7 @@ class BatchVecEnv(VecEnv):
         return seed
 
     def step_async(self, actions: Array) -> None:
-        if use_compiled() and type(actions) is np.ndarray and actions.shape == (self.num_envs, 3):
-            if actions.dtype in _FLOATS and actions.flags.c_contiguous:
-                # the check and np.clip's values in one pass (a NaN or a wrong shape: the path below says what)
-                clipped, bad = saturate_finite_compiled(actions, _UNIT)
-                if bad < 0:
-                    self._actions = clipped.reshape(self.num_scenes, self.agents_per_scene, 3)
-                    return
-        a = np.asarray(actions, dtype=float)
-        if a.shape != (self.num_envs, 3):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 3) (one row per scene × agent: surge, pitch, "
-                f"yaw in [-1, 1]), got {a.shape}"
-            )
-        if not np.all(np.isfinite(a)):
-            bad = np.argwhere(~np.isfinite(a))[0].tolist()
-            raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
-        self._actions = np.clip(a, -1.0, 1.0).reshape(self.num_scenes, self.agents_per_scene, 3)
+        self._actions = unit_actions(actions, self.num_envs).reshape(self.num_scenes, self.agents_per_scene, 3)
 
     def restart_after_next_step(self, scenes: Array) -> None:
         """Start the ``scenes`` (B,) bool afresh at the end of the next step, whatever happens in

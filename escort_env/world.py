@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .core.compiled.switch import expect_rows
 from .core.disturbances import AcousticChannel
 from .core.dynamics import VehicleParams, parameter_vector
 from .core.estimation import NavigationFilter
@@ -234,7 +233,7 @@ class World:
         (a residual on top of it; the sum clipped to the limits). Then the guidance advances,
         the HOV's acceleration is measured and the next reading is taken."""
         sim, hov = self.sim, self.hov
-        expect_rows(sim.num_scenes * sim.num_vehicles)  # the step's kernels follow
+        sim.expect_step()
         # every entry is written below, and Sim.step reads the buffer without keeping it (its
         # saturation makes the copy it holds): one buffer, not 0.2 MB zeroed per period at B = 1024
         tau = self._tau

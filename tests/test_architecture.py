@@ -79,6 +79,16 @@ def test_the_core_imports_nothing_else_of_the_project():
     assert not {m: t for m, t in bad.items() if t}
 
 
+def test_nothing_above_the_core_calls_a_kernel():
+    # the choice between a kernel and its numpy reference is made in the core (compiled.dispatch)
+    bad = {
+        m: sorted(t for t in targets if _is_package_of("escort_env.core.compiled", t))
+        for m, targets in GRAPH.items()
+        if not _is_package_of("escort_env.core", m)
+    }
+    assert not {m: t for m, t in bad.items() if t}
+
+
 def test_the_package_never_imports_baselines_or_training_except_the_cli():
     bad = {
         m: sorted(t for t in targets if t.split(".")[0] in ("baselines", "training"))

@@ -11,43 +11,20 @@ import itertools
 import numpy as np
 import pytest
 
-from baselines.rg_sapf import formation_reference
 from escort_env.core import compiled
 from escort_env.core.adaptive import tracking_input
 from escort_env.core.contacts import Contacts
 from escort_env.core.dynamics import attitude_trig
-from escort_env.core.formation import target_inside_hull
+from escort_env.core.formation import _inside_hull, target_inside_hull
+from escort_env.core.formation_law import formation_reference, reference_velocity
 from escort_env.core.messages import MESSAGE_SIZE, MessageField, Received
 from escort_env.core.observation import ObservationLayout, neighbour_table, observe
 from escort_env.core.obstacles import Obstacle, ObstacleField
 from escort_env.core.rigidity import minimally_rigid_edges
 from escort_env.core.state import SimParams
+from tests.kernels import assert_close, both, kernels_off, kernels_on
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
-
-
-def both(fn, *args, **kwargs):
-    """(reference, compiled) results of one call."""
-    with compiled.disabled():
-        ref = fn(*args, **kwargs)
-    compiled.set_enabled(True)
-    try:
-        return ref, fn(*args, **kwargs)
-    finally:
-        compiled.set_enabled(compiled.available())
-
-
-def assert_close(ref, fast, rtol=1e-12, atol=1e-12):
-    for r, f in zip(ref, fast):
-        assert r.shape == f.shape and r.dtype == f.dtype
-        np.testing.assert_allclose(f, r, rtol=rtol, atol=atol)
-
-
-def test_switch_restores_state():
-    before = compiled.enabled()
-    with compiled.disabled():
-        assert not compiled.enabled()
-    assert compiled.enabled() == before
 
 
 def plane_gap(escorts, target) -> float:
@@ -70,7 +47,7 @@ def test_inside_hull_equals_reference_random_and_degenerate():
     target[400:500] = escorts[400:500, :3].mean(axis=1)  # on a face of three escorts
     escorts[500:510] = np.nan
     for margin in (0.0, 0.3):
-        ref, fast = both(target_inside_hull, escorts, target, margin)
+        ref, fast = both(target_inside_hull, escorts, target, margin, ran=[_inside_hull])
         # A target on a face (to rounding) is decided by the last bit of a dot product, which
         # numpy's einsum and the kernel may round differently; everywhere else they agree.
         for r in np.flatnonzero(fast != ref):
@@ -78,7 +55,7 @@ def test_inside_hull_equals_reference_random_and_degenerate():
         assert np.mean(fast != ref) < 0.01
         assert 0.2 < ref[300:].mean() < 0.9  # both outcomes are exercised
     # broadcasting: one target against many hulls, and a batch of batches
-    ref, fast = both(target_inside_hull, escorts.reshape(40, 100, 8, 3), np.zeros(3))
+    ref, fast = both(target_inside_hull, escorts.reshape(40, 100, 8, 3), np.zeros(3), ran=[_inside_hull])
     np.testing.assert_array_equal(fast, ref)
     assert fast.shape == (40, 100)
 
@@ -112,7 +89,7 @@ def test_obstacle_distances_and_clearance_equal_reference():
     np.testing.assert_array_equal(fast[0], ref[0])
     assert fast[1] is None
     contacts = Contacts(field, 9, SimParams())
-    ref, fast = both(contacts.obstacle_clearance, points, time)
+    ref, fast = both(contacts.obstacle_clearance, points, time, ran=[ObstacleField.clearance])
     np.testing.assert_array_equal(fast[1], ref[1])
     np.testing.assert_array_equal(fast[0], ref[0])
     assert ref[0].any() and not ref[0].all()
@@ -195,7 +172,7 @@ def test_formation_reference_equals_reference():
             0.4,
             0.05,
         )
-        ref, fast = both(formation_reference, *args)
+        ref, fast = both(formation_reference, *args, ran=[reference_velocity])
         assert_close(ref, fast, rtol=1e-9, atol=1e-9)
 
 
@@ -233,6 +210,7 @@ def test_tracking_input_equals_reference():
 @pytest.mark.parametrize("current", [False, True])
 def test_exact_period_equals_reference(lag, current):
     from escort_env.core.dynamics import VehicleParams
+    from escort_env.core.integrate import Integrator
     from escort_env.core.sim import InitialConditions, Sim
 
     rng = np.random.default_rng(5)
@@ -251,15 +229,12 @@ def test_exact_period_equals_reference(lag, current):
         sim.set_current(water)
         sim.set_state(center, pitch, yaw, eta)
     taus = rng.uniform(-1, 1, size=(30, B, n, 3)) * np.array(SimParams().actuator_limits)
-    with compiled.disabled():
+    with kernels_off():
         for tau in taus:
             sims[0].step(tau)
-    compiled.set_enabled(True)
-    try:
+    with kernels_on(Integrator._closed_form):
         for tau in taus:
             sims[1].step(tau)
-    finally:
-        compiled.set_enabled(compiled.available())
     a, b = sims[0].state, sims[1].state
     for name in ("center", "pitch", "yaw", "body_velocity", "applied_input", "obstacle_clearance", "pitch_limited"):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
@@ -288,13 +263,10 @@ def test_planner_step_equals_reference(method, exponent):
     envelope = rng.uniform(1, 6, B)
     for step in range(40):
         time = np.full(B, 0.1 * step)
-        with compiled.disabled():
+        with kernels_off():
             planners[0].step(goal, ref_v, field, time, envelope, 0.1, mask)
-        compiled.set_enabled(True)
-        try:
+        with kernels_on(Planner._advanced):
             planners[1].step(goal, ref_v, field, time, envelope, 0.1, mask)
-        finally:
-            compiled.set_enabled(compiled.available())
         for name, value in planners[0].state.__dict__.items():
             fast = getattr(planners[1].state, name)
             assert fast.dtype == value.dtype, name
@@ -306,42 +278,11 @@ def test_planner_step_equals_reference(method, exponent):
     # no obstacles at all
     empty = ObstacleField.build([], B)
     ref, fast = (Planner(params, B) for _ in range(2))
-    with compiled.disabled():
+    with kernels_off():
         ref.step(goal, ref_v, empty, time, envelope, 0.1)
-    compiled.set_enabled(True)
-    try:
+    with kernels_on(Planner._advanced):
         fast.step(goal, ref_v, empty, time, envelope, 0.1)
-    finally:
-        compiled.set_enabled(compiled.available())
     np.testing.assert_array_equal(fast.state.velocity, ref.state.velocity)
-
-
-def test_threads_split_rows_without_changing_results(monkeypatch):
-    from escort_env.core.compiled import switch
-
-    rng = np.random.default_rng(7)
-    N = 3 * switch.PARALLEL_ROWS + 1
-    escorts = rng.normal(size=(N, 8, 3))
-    target = rng.normal(size=(N, 3)) * 0.5
-    args = dict(
-        pitch=rng.uniform(-1.3, 1.3, (N, 8)),
-        yaw=rng.uniform(-4, 4, (N, 8)),
-        body_velocity=rng.normal(size=(N, 8, 3)),
-        hand_velocity=rng.normal(size=(N, 8, 3)),
-        hand_length=np.ones((N, 8)),
-        v_ref=rng.normal(size=(N, 8, 3)),
-        v_ref_dot=rng.normal(size=(N, 8, 3)),
-        phi_hat=rng.normal(size=(N, 8, 12)),
-        k_a=30.0,
-    )
-    results = []
-    monkeypatch.setattr(switch, "LIGHT_PARALLEL_ROWS", switch.PARALLEL_ROWS)  # split the light kernels too
-    for threads in (1, 3):
-        monkeypatch.setattr(switch, "THREADS", threads)
-        results.append((target_inside_hull(escorts, target), *tracking_input(**args)))
-    for one, split in zip(*results):
-        np.testing.assert_array_equal(split, one)
-    assert results[0][0].any() and not results[0][0].all()
 
 
 @pytest.mark.parametrize("water", ["none", "uniform", "field"])
@@ -369,7 +310,7 @@ def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
         sim.state = sim.state  # drop what was derived from it
         return sim.hand_position, sim.hand_velocity, sim.attitude_trig
 
-    ref, fast = both(kinematics)
+    ref, fast = both(kinematics, ran=[Sim._kinematics])
     # the shared trigonometry is the state's own, to the bit
     s = sim.state
     np.testing.assert_array_equal(
@@ -429,16 +370,13 @@ def test_adaptive_tick_equals_reference(preset):
             limits=limits if step % 2 else None,
             message_age=rng.uniform(0, 2, (shape[0], 9)) if step > 2 else None,
         )
-        with compiled.disabled():
+        with kernels_off():
             ref = estimators[0].tick(**args)
-        compiled.set_enabled(True)
-        try:
+        with kernels_on(ParameterEstimator.tick):
             fast = estimators[1].tick(**args)
             shared = estimators[2].tick(**args, trig=attitude_trig(args["pitch"], args["yaw"]))
             fast_clipped = estimators[3].tick(**args, saturate=True)
-        finally:
-            compiled.set_enabled(compiled.available())
-        with compiled.disabled():
+        with kernels_off():
             ref_clipped = estimators[4].tick(**args, saturate=True)
         # saturation inside the kernel: numpy's clip of the same τ̄, and the same adaptation
         lim = args["limits"]
@@ -477,11 +415,18 @@ def test_closed_loop_metrics_equal_with_kernels_on_and_off(name, overrides):
     """The whole closed loop (world, expert, metrics) over 5 s: the kernels change nothing beyond
     rounding (the expert's kernels sum in another order; everything else is bit-identical)."""
     from baselines import make_expert
+    from escort_env.core.contacts import Contacts
+    from escort_env.core.formation import _inside_hull
+    from escort_env.core.planner import Planner
+    from escort_env.core.sim import Sim
     from escort_env.episode import run_scenario
     from escort_env.scenarios import make_scenario
 
     scenario = make_scenario(name).replace(duration=5.0).with_overrides(overrides)
-    ref, fast = both(lambda: run_scenario(scenario, make_expert, [0, 1], progress=False)[0])
+    ref, fast = both(
+        lambda: run_scenario(scenario, make_expert, [0, 1], progress=False)[0],
+        ran=[Sim._kinematics, Sim._saturated, Contacts._end_contacts, Planner._advanced, _inside_hull],
+    )
     for r, f in zip(ref, fast):
         for key, value in r.items():
             if key == "wall_time_s":

@@ -11,7 +11,7 @@ import pytest
 from escort_env.core import compiled
 from escort_env.core.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
 from escort_env.core.state import SimParams
-from tests.test_compiled import both
+from tests.kernels import both
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 
@@ -117,6 +117,7 @@ def test_period_contact_pass_equals_the_references_and_its_broad_phase_covers_th
 def test_a_near_miss_takes_the_substep_checks_with_the_kernels_on():
     """With the kernels on, a fast vehicle's pass by an obstacle goes through the substep checks
     (the fused pass's broad phase) and reports what the reference reports."""
+    from escort_env.core.contacts import Contacts
     from escort_env.core.sim import InitialConditions, Sim
 
     field = [Obstacle(center=(2.25, 0.0, 0.0), radius=0.05)]  # between two period ends
@@ -127,13 +128,14 @@ def test_a_near_miss_takes_the_substep_checks_with_the_kernels_on():
         level = np.zeros((1, 2))
         start = np.array([[[0.0, 0.0, 0.0], [0.0, 30.0, 0.0]]])
         sim.set_state(start, level, level, np.array([[[150.0, 0.0, 0.0], [0.0, 0.0, 0.0]]]))
-        with contextlib.nullcontext() if on else compiled.disabled():
+        with contextlib.nullcontext() if on else compiled.disabled(), compiled.trace() as ran:
             hit, end_clearance = False, []
             for _ in range(5):  # 1.5 m per period: the 1.1 m contact zone fits between two ends
                 state = sim.step(np.zeros((1, 2, 3)))
                 hit |= bool(state.obstacle_contact[0, 0])
                 end_clearance.append(state.obstacle_clearance[0, 0])
         results.append((hit, state.center.copy(), state.obstacle_clearance.copy()))
+        assert bool(ran.ran(Contacts._end_contacts)) == on and bool(ran.ran(ObstacleField.clearance)) == on
         assert min(end_clearance) > 0.0  # no period ended in contact: only the substeps saw it
     assert results[0][0] and results[1][0]
     np.testing.assert_array_equal(results[0][1], results[1][1])
@@ -145,8 +147,8 @@ def test_formation_scale_filter_equals_reference():
     masked scenes, the floor, obstacles near and far (the target scale moves between the floor
     and 1)."""
     from escort_env.core.formation import cube_formation
-    from escort_env.core.guidance import Guidance, ReconfigParams, Route
-    from escort_env.core.planner import PlannerParams
+    from escort_env.core.guidance import Guidance, ReconfigParams, Route, scale_filter_step, scaled_distances
+    from escort_env.core.planner import Planner, PlannerParams
 
     rng = np.random.default_rng(13)
     B = 16
@@ -166,7 +168,7 @@ def test_formation_scale_filter_equals_reference():
         return out
 
     rng_masks = [None if k % 3 else rng.uniform(size=B) < 0.7 for k in range(300)]
-    ref, fast = both(run)
+    ref, fast = both(run, ran=[Planner._advanced, scale_filter_step, scaled_distances, ObstacleField.clearance])
     for r, f in zip(ref, fast):
         assert f.shape == r.shape
         np.testing.assert_array_equal(f.view(np.int64), r.view(np.int64))
@@ -181,8 +183,8 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
     fails (coincident vehicles, no damping: the LU fallback) all give the same bits, the lane
     kernel touching only the structural non-zeros of G, Ġ and the factor, for the escorts-only
     law and the full law (the HOV controlled too: a denser S)."""
-    from baselines.rg_sapf import _controlled_incidence
     from escort_env.core.compiled import formation as control
+    from escort_env.core.formation_law import controlled_incidence as _controlled_incidence
     from escort_env.core.rigidity import minimally_rigid_edges
 
     rng = np.random.default_rng(14)
@@ -223,8 +225,8 @@ def test_cholesky_pattern_holds_every_non_zero_of_the_factor():
     (LAPACK's factor of random such matrices), and the pattern is no fuller than it must be: each
     of its fill-ins is non-zero in those factors. The named scenarios' frameworks list their edges
     in an order that keeps the factor sparse (why the lane kernel skips the rest)."""
-    from baselines.rg_sapf import _controlled_incidence
     from escort_env.core.compiled import formation as control
+    from escort_env.core.formation_law import controlled_incidence as _controlled_incidence
     from escort_env.core.rigidity import minimally_rigid_edges
 
     rng = np.random.default_rng(5)
@@ -277,31 +279,21 @@ def test_hull_lanes_equal_the_row_by_row_kernel(margin):
 
 def test_reward_edge_sums_equal_the_product():
     """The rewards' formation term: each agent's own edges summed in a kernel (no BLAS call)
-    equals the reference's product with the incidence, also for an agent without edges; an
-    incidence that is not 0/1 goes to the product."""
-    from escort_env.core.reward import RewardWeights, agent_rewards
+    equals the reference's product with the incidence to rounding (BLAS sums in its own order),
+    also for an agent without edges; an incidence that is not 0/1 goes to the product."""
+    from escort_env.core.reward import own_edge_sums
 
     rng = np.random.default_rng(21)
     B, A, l = 300, 8, 21
     incidence = (rng.uniform(size=(A, l)) < 0.3).astype(float)
     incidence[3] = 0.0  # an agent that touches no edge
-    args = (
-        RewardWeights(),
-        rng.uniform(0, 3, (B, l)),
-        incidence,
-        rng.uniform(0, 2, B),
-        rng.uniform(-1, 1, (B, A, 3)),
-        rng.uniform(size=(B, A)) < 0.1,
-        rng.uniform(size=B) < 0.5,
-    )
-    (ref, ref_terms), (fast, fast_terms) = both(agent_rewards, *args)
-    np.testing.assert_allclose(fast_terms["formation"], ref_terms["formation"], rtol=1e-14, atol=0)
-    np.testing.assert_allclose(fast, ref, rtol=1e-14, atol=1e-15)
-    assert (fast_terms["formation"][:, 3] == 0).all()
+    errors = rng.uniform(0, 3, (B, l))
+    ref, fast = both(own_edge_sums, errors, incidence)
+    np.testing.assert_allclose(fast, ref, rtol=1e-14, atol=0)
+    assert (fast[:, 3] == 0).all()
     weighted = incidence * 0.5  # not 0/1: the product, in both paths
-    (ref, _), (fast, _) = both(agent_rewards, args[0], args[1], weighted, *args[3:])
+    ref, fast = both(own_edge_sums, errors, weighted, ran=())
     np.testing.assert_array_equal(fast, ref)
-    assert compiled.edge_sums(args[1], weighted) is None
 
 
 def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
@@ -311,7 +303,8 @@ def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
     whose summing order is chosen by the CPU's kernel (SIMD width, alignment): the kernel sums
     each agent's edges left to right, so the two agree to a few ulp, not to the bit (on an
     AMD EPYC without AVX-512, 2 of 2056 entries differ by 1 ulp); the total inherits that."""
-    from escort_env.core.reward import RewardWeights, agent_rewards
+    from escort_env.core.compiled import reward as reward_kernels
+    from escort_env.core.reward import RewardWeights, agent_rewards, own_edge_sums
 
     rng = np.random.default_rng(22)
     B, A, l = 257, 8, 21
@@ -330,7 +323,6 @@ def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
         (rng.uniform(size=(B, A + 1)) < 0.1)[:, :A],  # a strided view, as the task hands it
         rng.uniform(size=B) < 0.5,
     )
-    assert compiled.agent_rewards((1.0,) * 5, *args[1:]) is not None  # the kernel is what runs
     (ref, ref_terms), (fast, fast_terms) = both(agent_rewards, *args)
     assert list(fast_terms) == list(ref_terms)
     for name in ref_terms:
@@ -342,9 +334,9 @@ def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
     largest = np.max([np.abs(term) for term in ref_terms.values()], axis=0)
     np.testing.assert_array_less(np.abs(fast - ref), 4 * np.spacing(largest) + np.finfo(float).tiny)
     single = args[:4] + (actions.astype(np.float32),) + args[5:]
-    assert compiled.agent_rewards((1.0,) * 5, *single[1:]) is None
-    (ref, _), (fast, _) = both(agent_rewards, *single)
-    np.testing.assert_array_equal(fast, ref)
+    assert not reward_kernels.rewards_eligible(*single)
+    (ref, _), (fast, _) = both(agent_rewards, *single, ran=[own_edge_sums])  # only the edge sums
+    np.testing.assert_allclose(fast, ref, rtol=1e-14, atol=1e-15)
 
 
 @pytest.mark.parametrize("ramp_time", [10.0, 0.0])
@@ -356,18 +348,21 @@ def test_spiral_reference_equals_reference(ramp_time):
     route = Route(kind="spiral", radius=12.5, angular_rate=0.07, climb_rate=-0.2, phase=0.3, ramp_time=ramp_time)
     rng = np.random.default_rng(5)
     t = np.concatenate(([0.0, ramp_time, ramp_time * 0.5, 1e-9], rng.uniform(0, 30, 40), rng.uniform(1e3, 1e5, 8)))
-    ref, fast = both(route.reference, t)
+    ref, fast = both(route.reference, t, ran=[Route._reference])
     for r, f in zip(ref, fast):
         np.testing.assert_array_equal(f, r)
-    one = both(route.reference, t[5:6])  # B = 1, as the single environment asks
+    one = both(route.reference, t[5:6], ran=[Route._reference])  # B = 1, as the single environment asks
     for r, f in zip(*one):
         np.testing.assert_array_equal(f, r)
 
 
 def test_heading_wrap_and_input_saturation_give_the_references_bits():
     """``wrap_angles`` is ``state.wrap_angle`` to the bit (at ±π, multiples of 2π, ±0, huge
-    angles); ``saturate_finite`` is the step's clip, and finds the first non-finite value."""
+    angles); ``saturate_finite`` is the step's clip and the fronts' action clip, and finds the
+    first non-finite value (which the reference then names)."""
+    from escort_env.core.sim import InitialConditions, Sim
     from escort_env.core.state import wrap_angle
+    from escort_env.core.validation import unit_actions
 
     rng = np.random.default_rng(23)
     special = [np.pi, -np.pi, 0.0, -0.0, 3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e300, -1e300]
@@ -377,18 +372,30 @@ def test_heading_wrap_and_input_saturation_give_the_references_bits():
     inside = rng.uniform(-np.pi, np.pi, size=3000)
     angles = np.concatenate([rng.normal(size=3000) * 10, rng.normal(size=3000) * 1e7, inside, special])
     angles = angles[: len(angles) // 9 * 9].reshape(-1, 9)
-    with compiled.disabled():
-        reference = wrap_angle(angles)
-    np.testing.assert_array_equal(compiled.wrap_angles(angles).view(np.int64), reference.view(np.int64))
-    np.testing.assert_array_equal(wrap_angle(angles).view(np.int64), reference.view(np.int64))  # its dispatch
-    limits = np.array([400.0, 200.0, 200.0])
+    ref, fast = both(wrap_angle, angles)
+    np.testing.assert_array_equal(fast.view(np.int64), ref.view(np.int64))
+    limits = (400.0, 200.0, 200.0)
+    sim = Sim(
+        50,
+        InitialConditions(hand_positions=tuple((3.0 * k, 0.0, 0.0) for k in range(9))),
+        SimParams(actuator_limits=limits),
+    )
     tau = rng.normal(size=(50, 9, 3)) * 300
     tau[0, 0] = [-0.0, 0.0, 400.0]
-    out, bad = compiled.saturate_finite(tau, limits)
-    assert bad == -1
-    np.testing.assert_array_equal(out.view(np.int64), np.minimum(np.maximum(tau, -limits), limits).view(np.int64))
+    ref, fast = both(sim._saturated, tau)
+    np.testing.assert_array_equal(fast.view(np.int64), ref.view(np.int64))
+    actions = rng.normal(size=(450, 3)).astype(np.float32) * 2
+    ref, fast = both(unit_actions, actions, 450)
+    np.testing.assert_array_equal(fast.view(np.int64), ref.view(np.int64))
     tau[7, 2, 1] = np.inf
-    assert compiled.saturate_finite(tau, limits)[1] == np.ravel_multi_index((7, 2, 1), tau.shape)
+    assert compiled.saturate_finite(tau, np.array(limits))[1] == np.ravel_multi_index((7, 2, 1), tau.shape)
+    for path in (contextlib.nullcontext(), compiled.disabled()):
+        with path, pytest.raises(ValueError, match=r"tau_bar must be finite; found inf at index \[7, 2, 1\]"):
+            sim._saturated(tau)
+    actions[9, 1] = np.nan
+    for path in (contextlib.nullcontext(), compiled.disabled()):
+        with path, pytest.raises(ValueError, match=r"actions must be finite; found nan at row 9"):
+            unit_actions(actions, 450)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])

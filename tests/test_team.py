@@ -6,10 +6,11 @@ import threading
 import numpy as np
 import pytest
 
-from escort_env.core.compiled import switch
+from escort_env.core import compiled
+from escort_env.core.compiled import rows
 from escort_env.core.compiled.team import Team, cycles_per_us
 
-pytestmark = pytest.mark.skipif(not switch.available(), reason="needs numba")
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="needs numba")
 
 
 def _fill(lo, hi, out, value):
@@ -18,7 +19,7 @@ def _fill(lo, hi, out, value):
 
 @pytest.mark.parametrize("spin_us", [0.0, 200.0])
 def test_team_runs_every_share_once(spin_us):
-    team = Team(2, spin_us=spin_us)
+    team = Team(2, spin_us=spin_us, wait_us=spin_us, adaptive=False)
     assert team.polls == (spin_us > 0 and cycles_per_us() > 0)
     for k in range(200):  # many posts in a row: each one seen once, none lost
         out = np.full(30, -1.0)
@@ -31,7 +32,7 @@ def test_team_runs_every_share_once(spin_us):
 
 
 def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
-    team = Team(1, spin_us=100.0)
+    team = Team(1, spin_us=100.0, adaptive=False)
 
     def kernel(lo, hi, out):
         if lo > 0:
@@ -46,7 +47,7 @@ def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
 
 
 def test_a_second_caller_runs_its_rows_alone_while_the_team_is_taken():
-    team = Team(1, spin_us=100.0)
+    team = Team(1, spin_us=100.0, adaptive=False)
     assert team.try_claim()
     seen = []
     other = threading.Thread(target=lambda: seen.append(team.try_claim()))
@@ -61,7 +62,7 @@ def _split_in_child(queue):
     from escort_env.core.predicates import target_inside_hull
 
     rng = np.random.default_rng(3)
-    N = 2 * switch.PARALLEL_ROWS
+    N = 2 * rows.PARALLEL_ROWS
     escorts, target = rng.normal(size=(N, 8, 3)), rng.normal(size=(N, 3)) * 0.5
     queue.put(target_inside_hull(escorts, target).tolist())
 
@@ -72,7 +73,7 @@ def test_a_forked_child_gets_its_own_team():
     from escort_env.core.predicates import target_inside_hull
 
     rng = np.random.default_rng(3)
-    N = 2 * switch.PARALLEL_ROWS
+    N = 2 * rows.PARALLEL_ROWS
     escorts, target = rng.normal(size=(N, 8, 3)), rng.normal(size=(N, 3)) * 0.5
     expected = target_inside_hull(escorts, target).tolist()  # the parent's team exists now
     context = multiprocessing.get_context("fork")
@@ -87,10 +88,72 @@ def test_a_forked_child_gets_its_own_team():
 def test_woken_ahead_of_work_the_workers_still_serve_every_post():
     import time
 
-    team = Team(2, spin_us=50.0)
+    team = Team(2, spin_us=50.0, adaptive=False)
     out = np.zeros(9)
     for k in range(20):
         team.expect()  # woken with nothing posted: they poll, time out and sleep again
         time.sleep(0.001 * (k % 3))
         team.run(_fill, [(0, 3), (3, 6), (6, 9)], (out, float(k)))
         np.testing.assert_array_equal(out, k + np.arange(9.0))
+
+
+def test_the_team_stops_splitting_while_splits_lose_to_one_thread_and_tries_again():
+    """Workers that come late (descheduled by other work: here a share that sleeps) make a
+    split slower than the caller alone; after a losing stretch the caller runs the rows alone
+    for ``BACKOFF`` kernels, then splits again."""
+    import time
+
+    from escort_env.core.compiled.team import BACKOFF
+
+    team = Team(1, spin_us=0.0, wait_us=0.0, adaptive=True)
+
+    def late(lo, hi, out):
+        if lo > 0:
+            time.sleep(0.002)
+        out[lo:hi] = 1.0
+
+    out = np.zeros(4)
+    splits = 0
+    while team.try_claim():
+        try:
+            team.run(late, [(0, 2), (2, 4)], (out,))
+        finally:
+            team.release()
+        splits += 1
+        assert splits < 50, "the team never backed off"
+    assert splits >= 5  # a stretch, not one slow split
+    skipped = 1 + sum(not team.try_claim() for _ in range(BACKOFF - 1))
+    assert skipped == BACKOFF and team.skipped == BACKOFF
+    assert team.try_claim()  # and then it tries again
+    team.release()
+    team.close()
+
+
+def test_a_closed_team_stops_its_threads_and_takes_no_work():
+    team = Team(2, spin_us=50.0, adaptive=False)
+    out = np.zeros(9)
+    team.run(_fill, [(0, 3), (3, 6), (6, 9)], (out, 1.0))
+    team.close()
+    assert not any(t.is_alive() for t in team._threads)
+    assert not team.try_claim()
+    team.close()  # twice is harmless
+
+
+def test_one_team_per_process_even_when_threads_race_to_make_it(monkeypatch):
+    monkeypatch.setattr(rows, "THREADS", 3)
+    rows.close_team()
+    made = []
+    barrier = threading.Barrier(8)
+
+    def first_use():
+        barrier.wait()
+        made.append(rows._workers())
+
+    threads = [threading.Thread(target=first_use) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len({id(team) for team in made}) == 1 and made[0].size == 2
+    rows.close_team()
+    assert rows._team is None and not any(t.is_alive() for t in made[0]._threads)

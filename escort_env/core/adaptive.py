@@ -39,9 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import adaptive_tick as adaptive_tick_compiled
-from .compiled import enabled as use_compiled
-from .compiled import tracking_input as tracking_input_compiled
+from .compiled import control as control_kernels
+from .compiled.dispatch import accelerated
 from .dynamics import hand_force_to_body, regressor
 from .validation import coerce_fields, require_at_most, require_nonnegative, require_positive
 
@@ -58,6 +57,7 @@ __all__ = [
 ]
 
 
+@accelerated(control_kernels.tracking_input)
 def tracking_input(
     pitch: Array,
     yaw: Array,
@@ -89,10 +89,6 @@ def tracking_input(
     Returns:
         (τ̄ (..., 3) body input before saturation, the regressor Y (..., 3, 12), ṽ (..., 3)).
     """
-    if use_compiled():
-        return tracking_input_compiled(
-            pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, phi_hat, k_a, extra, trig
-        )
     v_err = hand_velocity - v_ref
     Y = regressor(pitch, yaw, body_velocity[..., 1], body_velocity[..., 2], hand_velocity, v_ref, v_ref_dot)
     tau = -k_a * v_err + np.einsum("...ij,...j->...i", Y, phi_hat)
@@ -131,6 +127,52 @@ class ParameterEstimator:
         else:
             self.phi_hat[np.asarray(mask)] = self.start
 
+    def _tick_kernel(
+        self,
+        pitch,
+        yaw,
+        body_velocity,
+        hand_velocity,
+        hand_length,
+        v_ref,
+        v_ref_dot,
+        dt,
+        extra=None,
+        limits=None,
+        message_age=None,
+        trig=None,
+        saturate=False,
+    ) -> Array:
+        g = self.gains
+        stale = None
+        if g.adapt_freeze and message_age is not None:
+            stale = np.max(message_age, axis=-1, keepdims=True) > g.stale_after
+        tau_bar, self.phi_hat = control_kernels.adaptive_tick(
+            pitch,
+            yaw,
+            body_velocity,
+            hand_velocity,
+            hand_length,
+            v_ref,
+            v_ref_dot,
+            self.phi_hat,
+            g.k_a,
+            extra,
+            self._guard,
+            g.adapt_freeze,
+            limits,
+            stale,
+            g.gamma * dt,
+            g.adapt_sigma,
+            self.nominal,
+            self.lower,
+            self.upper,
+            trig,
+            saturate,
+        )
+        return tau_bar
+
+    @accelerated(_tick_kernel)
     def tick(
         self,
         pitch: Array,
@@ -153,34 +195,6 @@ class ParameterEstimator:
         saturation, or with ``saturate`` clipped to ``limits`` (the freezing sees it unclipped).
         The escorts' law and the HOV's autopilot both run this."""
         g = self.gains
-        if use_compiled():
-            stale = None
-            if g.adapt_freeze and message_age is not None:
-                stale = np.max(message_age, axis=-1, keepdims=True) > g.stale_after
-            tau_bar, self.phi_hat = adaptive_tick_compiled(
-                pitch,
-                yaw,
-                body_velocity,
-                hand_velocity,
-                hand_length,
-                v_ref,
-                v_ref_dot,
-                self.phi_hat,
-                g.k_a,
-                extra,
-                self._guard,
-                g.adapt_freeze,
-                limits,
-                stale,
-                g.gamma * dt,
-                g.adapt_sigma,
-                self.nominal,
-                self.lower,
-                self.upper,
-                trig,
-                saturate,
-            )
-            return tau_bar
         tau_bar, Y, v_err = tracking_input(
             pitch, yaw, body_velocity, hand_velocity, hand_length, v_ref, v_ref_dot, self.phi_hat, g.k_a, extra
         )

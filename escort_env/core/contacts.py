@@ -11,10 +11,9 @@ from typing import Callable
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import obstacle_clearance as obstacle_clearance_compiled
-from .compiled import period_contacts as period_contacts_compiled
-from .compiled import vehicle_gaps as vehicle_gaps_compiled
+from .compiled import contacts as contact_kernels
+from .compiled import geometry as geometry_kernels
+from .compiled.dispatch import accelerated
 from .obstacles import FAR_DISTANCE, ObstacleField
 from .state import SimParams
 
@@ -59,23 +58,20 @@ class Contacts:
         if not self.obstacles.num_slots:
             clearance = np.full(center.shape[:-1], FAR_DISTANCE)
             return np.zeros(clearance.shape, dtype=bool), clearance
-        if use_compiled():
-            clearance = obstacle_clearance_compiled(
-                self.obstacles, center, time, FAR_DISTANCE, self.params.collision_radius
-            )
-        else:
-            distance, _ = self.obstacles.signed_distance(center, time, normals=False)
-            clearance = distance.min(axis=-1) - self.params.collision_radius
+        clearance = self.obstacles.clearance(center, time, self.params.collision_radius)
         return clearance < 0.0, clearance
 
+    def _gaps_kernel(self, center: Array) -> tuple[Array, Array]:
+        i, j = self._pairs
+        return geometry_kernels.vehicle_gaps(center, i, j, 2.0 * self.params.collision_radius)
+
+    @accelerated(_gaps_kernel, eligible=lambda self, center: len(self._pairs[0]) > 0)
     def vehicle_gaps(self, center: Array) -> tuple[Array, Array]:
         """Vehicle contact (B, n) and hull-to-hull gap of every pair (B, P) [m] of the centres (B, n, 3)."""
         i, j = self._pairs
         hit = np.zeros(center.shape[:-1], dtype=bool)
         if not len(i):
             return hit, np.zeros((center.shape[0], 0))
-        if use_compiled():
-            return vehicle_gaps_compiled(center, i, j, 2.0 * self.params.collision_radius)
         d = center[:, i, :] - center[:, j, :]
         gap = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2) - 2.0 * self.params.collision_radius
         close = gap < 0.0
@@ -102,17 +98,9 @@ class Contacts:
         time = start_time + self.params.control_dt
         K = self.params.substeps
         obstacle_travel = self._obstacle_speed_bound * self.params.control_dt
-        i, j = self._pairs
-        if use_compiled() and len(i):
-            # the end's queries and the broad phase in one pass (the kernel's docstring)
-            obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle = period_contacts_compiled(
-                self.obstacles, end, time, FAR_DISTANCE, self.params.collision_radius, travel, obstacle_travel, i, j
-            )
-        else:
-            obstacle_contact, clearance = self.obstacle_clearance(end, time)
-            vehicle_contact, gap = self.vehicle_gaps(end)
-            near_obstacle = K > 1 and np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
-            near_vehicle = K > 1 and len(i) and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+        obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle = self._end_contacts(
+            end, time, travel, obstacle_travel
+        )
         if K == 1:
             return obstacle_contact, vehicle_contact, clearance
         if near_obstacle or near_vehicle:
@@ -123,3 +111,23 @@ class Contacts:
                 if near_vehicle:
                     vehicle_contact |= self.vehicle_gaps(center)[0]
         return obstacle_contact, vehicle_contact, clearance
+
+    def _end_contacts_kernel(self, end: Array, time: Array, travel: Array, obstacle_travel: Array):
+        # the end's queries and the broad phase in one pass (the kernel's docstring)
+        i, j = self._pairs
+        radius = self.params.collision_radius
+        return contact_kernels.period_contacts(
+            self.obstacles, end, time, FAR_DISTANCE, radius, travel, obstacle_travel, i, j
+        )
+
+    @accelerated(_end_contacts_kernel, eligible=lambda self, *args: len(self._pairs[0]) > 0)
+    def _end_contacts(self, end: Array, time: Array, travel: Array, obstacle_travel: Array):
+        """At the period's end: obstacle contact (B, n), clearance (B, n) [m], vehicle contact
+        (B, n), and whether any vehicle may have touched an obstacle, or another vehicle, at an
+        earlier substep instant (the Lipschitz bound of ``during_step``)."""
+        i, j = self._pairs
+        obstacle_contact, clearance = self.obstacle_clearance(end, time)
+        vehicle_contact, gap = self.vehicle_gaps(end)
+        near_obstacle = np.any(clearance - travel - obstacle_travel[:, None] <= 0.0)
+        near_vehicle = len(i) > 0 and np.any(gap - travel[:, i] - travel[:, j] <= 0.0)
+        return obstacle_contact, clearance, vehicle_contact, near_obstacle, near_vehicle

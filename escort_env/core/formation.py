@@ -21,8 +21,8 @@ from typing import Callable
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import inside_hull as inside_hull_compiled
+from .compiled import hull as hull_kernels
+from .compiled.dispatch import accelerated
 from .rigidity import as_edges, minimally_rigid_edges
 from .validation import coerce_fields
 
@@ -252,14 +252,23 @@ def target_inside_hull(escorts: Array, target: Array, margin: float = 0.0) -> Ar
     batch = np.broadcast_shapes(escorts.shape[:-2], target.shape[:-1])
     if k < 4:
         return np.zeros(batch, dtype=bool)
-    tri = _triples(k)
-    if use_compiled():
-        if escorts.shape[:-2] != batch:  # broadcast_to only where needed: it costs µs per call
-            escorts = np.broadcast_to(escorts, batch + (k, 3))
-        if target.shape[:-1] != batch:
-            target = np.broadcast_to(target, batch + (3,))
-        flat_escorts, flat_target = escorts.reshape(-1, k, 3), target.reshape(-1, 3)
-        return inside_hull_compiled(flat_escorts, flat_target, tri, margin).reshape(batch)
+    return _inside_hull(escorts, target, _triples(k), margin, batch)
+
+
+def _hull_kernel(escorts: Array, target: Array, tri: Array, margin: float, batch: tuple[int, ...]) -> Array:
+    k = escorts.shape[-2]
+    if escorts.shape[:-2] != batch:  # broadcast_to only where needed: it costs µs per call
+        escorts = np.broadcast_to(escorts, batch + (k, 3))
+    if target.shape[:-1] != batch:
+        target = np.broadcast_to(target, batch + (3,))
+    flat_escorts, flat_target = escorts.reshape(-1, k, 3), target.reshape(-1, 3)
+    return hull_kernels.inside_hull(flat_escorts, flat_target, tri, margin).reshape(batch)
+
+
+@accelerated(_hull_kernel)
+def _inside_hull(escorts: Array, target: Array, tri: Array, margin: float, batch: tuple[int, ...]) -> Array:
+    """``target_inside_hull`` for k ≥ 4 escorts (..., k, 3), target (..., 3) and the triples
+    ``tri`` (C(k, 3), 3), broadcast to ``batch``."""
     a, b, c = (escorts[..., tri[:, m], :] for m in range(3))
     normal = np.cross(b - a, c - a)
     norm = np.linalg.norm(normal, axis=-1)

@@ -23,13 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import obstacle_clearance as obstacle_clearance_compiled
-from .compiled import scale_step as scale_step_compiled
-from .compiled import scaled_distances as scaled_distances_compiled
-from .compiled import spiral_reference as spiral_reference_compiled
+from .compiled import elementwise as elementwise_kernels
+from .compiled import planning as planning_kernels
+from .compiled import route as route_kernels
+from .compiled.dispatch import accelerated
 from .formation import Formation, min_safe_scale
-from .obstacles import FAR_DISTANCE, ObstacleField
+from .obstacles import ObstacleField
 from .planner import Planner, PlannerParams
 from .validation import coerce_fields, require_positive
 
@@ -85,9 +84,10 @@ class Route:
 
     def reference(self, t: Array) -> tuple[Array, Array, Array]:
         """Reference point, velocity and acceleration at times t (B,), each (B, 3)."""
-        t = np.asarray(t, dtype=float)
-        if self.kind == "spiral" and t.ndim == 1 and use_compiled():
-            return spiral_reference_compiled(self, t)
+        return self._reference(np.asarray(t, dtype=float))
+
+    @accelerated(route_kernels.spiral_reference, eligible=lambda self, t: self.kind == "spiral" and t.ndim == 1)
+    def _reference(self, t: Array) -> tuple[Array, Array, Array]:
         if self.kind == "goal":
             p = np.broadcast_to(np.array(self.goal), t.shape + (3,)).copy()
             return p, np.zeros_like(p), np.zeros_like(p)
@@ -231,14 +231,7 @@ class Guidance:
     def _target_scale(self, obstacles: ObstacleField, time: Array) -> Array:
         if not self.reconfig.enabled or obstacles.num_slots == 0:
             return np.ones(self.num_scenes)
-        if use_compiled():
-            free = obstacle_clearance_compiled(
-                obstacles, self.planner.state.position[:, None, :], time, FAR_DISTANCE, 0.0
-            )
-            free = free[:, 0]
-        else:
-            sdf, _ = obstacles.signed_distance(self.planner.state.position[:, None, :], time, normals=False)
-            free = sdf[:, 0].min(axis=-1)
+        free = obstacles.clearance(self.planner.state.position[:, None, :], time)[:, 0]
         target = (free - self.hull_radius - self.reconfig.clearance) / self.nominal_radius
         return np.minimum(np.maximum(target, self.min_scale), 1.0)  # np.clip's values, half its overhead
 
@@ -249,21 +242,9 @@ class Guidance:
         self.planner.step(goal, ref_v, obstacles, time, self.envelope(), dt, mask)
         target = self._target_scale(obstacles, time + dt)
         w = self.reconfig.bandwidth
-        if use_compiled():
-            self.scale, self.scale_rate, self.scale_accel = scale_step_compiled(
-                self.scale, self.scale_rate, self.scale_accel, target, mask, w, dt, self.min_scale
-            )
-            return self.output(time + dt)
-        rows = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
-        accel = w * w * (target - self.scale) - 2 * w * self.scale_rate
-        rate = self.scale_rate + dt * accel
-        scale = self.scale + dt * rate
-        floor = scale < self.min_scale
-        scale = np.where(floor, self.min_scale, scale)
-        rate = np.where(floor & (rate < 0), 0.0, rate)
-        self.scale_accel = np.where(rows, (rate - self.scale_rate) / dt, self.scale_accel)
-        self.scale = np.where(rows, scale, self.scale)
-        self.scale_rate = np.where(rows, rate, self.scale_rate)
+        self.scale, self.scale_rate, self.scale_accel = scale_filter_step(
+            self.scale, self.scale_rate, self.scale_accel, target, mask, w, dt, self.min_scale
+        )
         return self.output(time + dt)
 
     def output(self, time: Array) -> GuidanceOutput:
@@ -271,13 +252,7 @@ class Guidance:
         ps = self.planner.state
         d0 = self.nominal_distances
         # d = s d°, ḋ = ṡ d°, d/dt(d ḋ) = (ṡ² + s s̈) d°²  (A = s I, docs/equations.md §4)
-        if use_compiled() and d0.ndim == 1:
-            distance, distance_rate, dv_rate = scaled_distances_compiled(
-                d0, self.scale, self.scale_rate, self.scale_accel
-            )
-        else:
-            s, sd, sdd = self.scale[:, None], self.scale_rate[:, None], self.scale_accel[:, None]
-            distance, distance_rate, dv_rate = s * d0, sd * d0, (sd**2 + s * sdd) * d0**2
+        distance, distance_rate, dv_rate = scaled_distances(d0, self.scale, self.scale_rate, self.scale_accel)
         goal, _, _ = self.reference(time)
         return GuidanceOutput(
             waypoint=ps.position.copy(),
@@ -329,3 +304,41 @@ class ExpertInput:
     target_accel: Array | None = None
     message_age: Array | None = None
     attitude_trig: Array | None = None
+
+
+@accelerated(planning_kernels.scale_step)
+def scale_filter_step(
+    scale: Array,
+    rate: Array,
+    accel: Array,
+    target: Array,
+    rows: Array | None,
+    bandwidth: float,
+    dt: float,
+    min_scale: float,
+) -> tuple[Array, Array, Array]:
+    """One period of the formation scale's critically damped second-order filter towards
+    ``target`` (B,), floored at ``min_scale`` (its rate zeroed there when falling): the new
+    (scale s, rate ṡ [1/s], acceleration s̈ [1/s²]), each (B,), for the scenes in ``rows`` (B,)
+    bool (all when None); the others keep theirs."""
+    w = bandwidth
+    rows = np.ones(scale.shape[0], dtype=bool) if rows is None else np.asarray(rows)
+    new_accel = w * w * (target - scale) - 2 * w * rate
+    new_rate = rate + dt * new_accel
+    new_scale = scale + dt * new_rate
+    floor = new_scale < min_scale
+    new_scale = np.where(floor, min_scale, new_scale)
+    new_rate = np.where(floor & (new_rate < 0), 0.0, new_rate)
+    return (
+        np.where(rows, new_scale, scale),
+        np.where(rows, new_rate, rate),
+        np.where(rows, (new_rate - rate) / dt, accel),
+    )
+
+
+@accelerated(elementwise_kernels.scaled_distances, eligible=lambda nominal, *scale: np.ndim(nominal) == 1)
+def scaled_distances(nominal: Array, scale: Array, rate: Array, accel: Array) -> tuple[Array, Array, Array]:
+    """d = s d°, ḋ = ṡ d° and d/dt(d ḋ) = (ṡ² + s s̈) d°², each (B, l) [m, m/s, m²/s²], for the
+    nominal distances d° (l,) [m] and the scale s, ṡ, s̈ (B,) (A = s I, docs/equations.md §4)."""
+    s, sd, sdd = scale[:, None], rate[:, None], accel[:, None]
+    return s * nominal, sd * nominal, (sd**2 + s * sdd) * nominal**2

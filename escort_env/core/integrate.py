@@ -1,9 +1,8 @@
 """The integrators: how one control period of the vehicle model (eq. 3) advances every vehicle.
 
-``Integrator`` holds what integration needs beyond the state: the rigid-body parameters and the
-matrices derived from them, the uniform current, the current field and the actuator lag. Its
-``advance`` runs one control period with the scheme ``SimParams.integrator`` names (the
-schemes and their fallbacks are described there).
+``Integrator`` holds what integration needs beyond the state (rigid-body parameters and their
+matrices, the currents, the actuator lag); its ``advance`` runs one control period with the
+scheme ``SimParams.integrator`` names (the schemes and their fallbacks are described there).
 
 The integration state is packed in one (..., 8) array (``pack``/``unpack``, layout below) so
 that a Runge-Kutta stage is one array operation rather than one per field: at small B numpy's
@@ -17,8 +16,8 @@ from typing import Callable
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import exact_period as exact_period_compiled
+from .compiled import physics as physics_kernels
+from .compiled.dispatch import accelerated
 from .contacts import path_length
 from .disturbances import CurrentField
 from .dynamics import heading
@@ -201,37 +200,7 @@ class Integrator:
         coeffs, weights = self._exact_coefficients(T, QUADRATURE)
         # the uniform current's speed per scene (B,) [m/s]: part of the path-length bound
         speed = np.sqrt(np.sum(self.current**2, axis=-1)) if self.has_current else np.zeros(len(s.pitch))
-        if use_compiled() and self.current_field is None:
-            uniform = self.current[:, None, :] if self.has_current else None
-            center, pitch, yaw, eta, bound, travel, near = exact_period_compiled(
-                coeffs,
-                weights,
-                s.center,
-                s.pitch,
-                s.yaw,
-                s.body_velocity,
-                a_c,
-                a_0,
-                uniform,
-                T,
-                self._damping_rate_diag,
-                speed,
-                self.params.pitch_limit,
-            )
-            field = None
-        else:
-            center, pitch, yaw, eta = _empty_like(s)
-            bound = self._rate_bound(a_c, a_0, s.body_velocity)
-            center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
-                coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
-            )
-            speed = speed[:, None]
-            if field is not None:
-                speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
-            travel = T * (bound[..., 0] + speed)
-            # Vehicles whose pitch may reach its envelope within the period: the envelope's
-            # projection makes their motion piecewise, so they go substep by substep.
-            near = np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit
+        center, pitch, yaw, eta, travel, near, field = self._closed_form(s, a_c, a_0, coeffs, weights, speed)
         piecewise = bool(near.any())
         if piecewise:
             x, lim, centers = self._exact_substeps(s, near, tau, applied0)
@@ -247,6 +216,46 @@ class Integrator:
             return out
 
         return Motion(center, pitch, yaw, eta, limited, travel, intermediate)
+
+    def _closed_form_kernel(self, s: SimState, a_c: Array, a_0: Array, coeffs, weights, speed: Array):
+        T = self.params.control_dt
+        uniform = self.current[:, None, :] if self.has_current else None
+        center, pitch, yaw, eta, _, travel, near = physics_kernels.exact_period(
+            coeffs,
+            weights,
+            s.center,
+            s.pitch,
+            s.yaw,
+            s.body_velocity,
+            a_c,
+            a_0,
+            uniform,
+            T,
+            self._damping_rate_diag,
+            speed,
+            self.params.pitch_limit,
+        )
+        return center, pitch, yaw, eta, travel, near, None
+
+    @accelerated(_closed_form_kernel, eligible=lambda self, *args: self.current_field is None)
+    def _closed_form(self, s: SimState, a_c: Array, a_0: Array, coeffs, weights, speed: Array):
+        """The period's closed form for every vehicle: centre, pitch, yaw, body velocity, the path
+        length bound ``travel`` (B, n) [m], the vehicles whose pitch may reach its envelope in
+        the period (``near``) and the field's samples (or None); ``speed``: the current's (B,)."""
+        T = self.params.control_dt
+        center, pitch, yaw, eta = _empty_like(s)
+        bound = self._rate_bound(a_c, a_0, s.body_velocity)
+        center[:], pitch[:], yaw[:], eta[:], field = self._exact_interval(
+            coeffs, weights, s.center, s.pitch, s.yaw, s.body_velocity, a_c, a_0, T, s.time
+        )
+        speed = speed[:, None]
+        if field is not None:
+            speed = speed + 1.5 * field[0]  # margin: the samples bound the field's speed only approximately
+        travel = T * (bound[..., 0] + speed)
+        # Vehicles whose pitch may reach its envelope within the period: the envelope's
+        # projection makes their motion piecewise, so they go substep by substep.
+        near = np.abs(s.pitch) + T * bound[..., 1] > self.params.pitch_limit
+        return center, pitch, yaw, eta, travel, near, field
 
     # ------------------------------------------------------------------ substep integrators
     def derivative(self, x: Array, accel_input: Array, time: Array) -> Array:

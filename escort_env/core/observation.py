@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import observe as observe_compiled
+from .compiled import geometry as geometry_kernels
+from .compiled.dispatch import accelerated
 from .messages import MessageField, Received
 from .obstacles import ObstacleField
 
@@ -105,6 +105,52 @@ def _check_out(out: Array, rows: tuple[int, int], size: int) -> None:
         )
 
 
+def _observe_kernel(
+    agents,
+    pitch,
+    yaw,
+    body_velocity,
+    hand_position,
+    hand_velocity,
+    distance,
+    distance_rate,
+    tracking_error,
+    desired_velocity,
+    table,
+    obstacles,
+    time,
+    layout,
+    sensor_range,
+    received=None,
+    attitude_trig=None,
+    out=None,
+) -> Array:
+    if out is not None:
+        _check_out(out, (hand_position.shape[0], len(agents)), layout.size)
+    return geometry_kernels.observe(
+        agents,
+        pitch,
+        yaw,
+        body_velocity,
+        hand_position,
+        hand_velocity,
+        distance,
+        distance_rate,
+        tracking_error,
+        desired_velocity,
+        table,
+        obstacles,
+        time,
+        layout.size,
+        layout.num_obstacles,
+        sensor_range,
+        received,
+        attitude_trig,
+        out,
+    )
+
+
+@accelerated(_observe_kernel)
 def observe(
     agents: Array,
     pitch: Array,
@@ -140,28 +186,6 @@ def observe(
     """
     if out is not None:
         _check_out(out, (hand_position.shape[0], len(agents)), layout.size)
-    if use_compiled():
-        return observe_compiled(
-            agents,
-            pitch,
-            yaw,
-            body_velocity,
-            hand_position,
-            hand_velocity,
-            distance,
-            distance_rate,
-            tracking_error,
-            desired_velocity,
-            table,
-            obstacles,
-            time,
-            layout.size,
-            layout.num_obstacles,
-            sensor_range,
-            received,
-            attitude_trig,
-            out,
-        )
     nbr, edge, mask = (t[agents] for t in table)  # (A, D)
     B, A = hand_position.shape[0], len(agents)
     p_i = hand_position[:, agents]  # (B, A, 3)

@@ -22,9 +22,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import obstacle_distance as obstacle_distance_compiled
-from .compiled.switch import constant
+from .compiled import geometry as geometry_kernels
+from .compiled.arrays import constant
+from .compiled.dispatch import accelerated
 from .validation import coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
@@ -222,6 +222,21 @@ class ObstacleField:
         w = self.angular_frequency[..., None]
         return self.velocity + self.amplitude * w * np.cos(w * t + self.phase)
 
+    def _clearance_kernel(self, points: Array, t: Array, inflate: float = 0.0) -> Array:
+        return geometry_kernels.obstacle_clearance(self, points, t, FAR_DISTANCE, inflate)
+
+    @accelerated(_clearance_kernel)
+    def clearance(self, points: Array, t: Array, inflate: float = 0.0) -> Array:
+        """The least signed distance (B, P) [m] from each point (B, P, 3) to any obstacle's
+        surface at the scenes' times ``t`` (B,) [s], less ``inflate`` [m] (a hull's radius); for a
+        field with slots (``num_slots`` > 0)."""
+        distance, _ = self.signed_distance(points, t, normals=False)
+        return distance.min(axis=-1) - inflate
+
+    def _distance_kernel(self, points: Array, t: Array, normals: bool = True) -> tuple[Array, None]:
+        return geometry_kernels.obstacle_distance(self, np.asarray(points, dtype=float), t, FAR_DISTANCE), None
+
+    @accelerated(_distance_kernel, eligible=lambda self, points, t, normals=True: not normals)
     def signed_distance(self, points: Array, t: Array, normals: bool = True) -> tuple[Array, Array | None]:
         """Signed distance from points to every obstacle's surface, and the outward normal.
 
@@ -235,8 +250,6 @@ class ObstacleField:
             normal (B, P, K, 3), unit outward direction (the gradient of the distance), or None.
         """
         points = np.asarray(points, dtype=float)
-        if not normals and use_compiled():
-            return obstacle_distance_compiled(self, points, t, FAR_DISTANCE), None
         q = points[:, :, None, :] - self.centers(t)[:, None, :, :]
         radius = self.radius[:, None, :]
         # Sphere: ‖q‖ − r.

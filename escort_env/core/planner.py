@@ -51,8 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import planner_step as planner_step_compiled
+from .compiled import planning as planning_kernels
+from .compiled.dispatch import accelerated
 from .obstacles import ObstacleField
 from .validation import coerce_fields, require_nonnegative, require_positive
 
@@ -322,13 +322,24 @@ class Planner:
             envelope: formation envelope radius per scene (B,) [m].
             dt: control period [s].
         """
-        if use_compiled():
-            self.state = PlannerState(
-                **planner_step_compiled(
-                    self.params, self.state, goal, reference_velocity, obstacles, time, envelope, dt, mask
-                )
-            )
-            return self.state
+        self.state = self._advanced(goal, reference_velocity, obstacles, time, envelope, dt, mask)
+        return self.state
+
+    def _advanced_kernel(self, *args) -> PlannerState:
+        return PlannerState(**planning_kernels.planner_step(self.params, self.state, *args))
+
+    @accelerated(_advanced_kernel)
+    def _advanced(
+        self,
+        goal: Array,
+        reference_velocity: Array,
+        obstacles: ObstacleField,
+        time: Array,
+        envelope: Array,
+        dt: float,
+        mask: Array | None,
+    ) -> PlannerState:
+        """The state ``step`` moves to (``step``'s arguments); the planner's own is not changed."""
         p = self.params
         s = self.state
         v_cmd, d_min = self.field(s.position, goal, reference_velocity, obstacles, time, envelope, s.velocity)
@@ -350,7 +361,7 @@ class Planner:
         escaping = (s.escaping | new_stall) & (speed < 4 * max(p.stall_speed, 1e-3)) | new_stall
         update = np.ones(self.num_scenes, dtype=bool) if mask is None else np.asarray(mask)
         sel = update[:, None]
-        self.state = PlannerState(
+        return PlannerState(
             position=np.where(sel, position, s.position),
             velocity=np.where(sel, velocity, s.velocity),
             acceleration=np.where(sel, accel, s.acceleration),
@@ -359,7 +370,6 @@ class Planner:
             stalls=s.stalls + (new_stall & update),
             escaping=np.where(update, escaping, s.escaping),
         )
-        return self.state
 
 
 def _saturate(v: Array, limit: float) -> Array:

@@ -10,10 +10,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .compiled import edge_columns as edge_columns_compiled
-from .compiled import edge_deviation as edge_deviation_compiled
-from .compiled import enabled as use_compiled
-from .compiled import step_outcome as step_outcome_compiled
+from .compiled import geometry as geometry_kernels
+from .compiled import outcome as outcome_kernels
+from .compiled.dispatch import accelerated
 from .formation import target_inside_hull
 
 Array = np.ndarray
@@ -34,12 +33,14 @@ __all__ = [
 HULL_MIN_ESCORTS = 4
 
 
+@accelerated(
+    lambda hand_position, distance, edges: geometry_kernels.edge_deviation(hand_position, np.asarray(edges), distance),
+    eligible=lambda hand_position, distance, edges: np.ndim(hand_position) == 3,
+)
 def edge_deviation(hand_position: Array, distance: Array, edges: Array) -> Array:
     """Signed ‖p_i − p_j‖ − d_ij of every edge, (..., l) [m], for (..., n, 3) positions and
     (..., l) desired distances; positive where the pair is too far apart."""
     e = np.asarray(edges)
-    if use_compiled() and np.ndim(hand_position) == 3:
-        return edge_deviation_compiled(hand_position, e, distance)
     gap = hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :]
     return np.linalg.norm(gap, axis=-1) - distance
 
@@ -88,6 +89,32 @@ class StepOutcome(NamedTuple):
     any_contact: Array  #: any vehicle of the scene did (B,) bool
 
 
+def _step_outcome_kernel(
+    hand_position, distance, edges, waypoint, hov, goal, tolerance, obstacle_contact, vehicle_contact, vehicles
+) -> StepOutcome:
+    # one pass per scene (``compiled.outcome``), the same numbers
+    first, second = geometry_kernels.edge_columns(np.asarray(edges))
+    return StepOutcome(
+        *outcome_kernels.step_outcome(
+            hand_position,
+            distance,
+            first,
+            second,
+            waypoint,
+            hov,
+            goal,
+            tolerance,
+            obstacle_contact,
+            vehicle_contact,
+            np.asarray(vehicles, dtype=np.int64),
+        )
+    )
+
+
+@accelerated(
+    _step_outcome_kernel,
+    eligible=lambda hand_position, distance, edges, *rest: np.ndim(hand_position) == 3 and len(edges) > 0,
+)
 def step_outcome(
     hand_position: Array,
     distance: Array,
@@ -103,26 +130,7 @@ def step_outcome(
     """The rules above applied to B scenes at once: positions (B, n, 3) [m], desired distances
     (B, l) [m] of ``edges`` (l, 2), the HOV's waypoint (B, 3) [m] and index ``hov``, the goal and
     its tolerance (``goal_reached``), the contact flags (B, n) and the agents' vehicles (A,)."""
-    e = np.asarray(edges)
-    if use_compiled() and np.ndim(hand_position) == 3 and len(e):
-        # one pass per scene (``compiled.outcome``), the same numbers
-        first, second = edge_columns_compiled(e)
-        return StepOutcome(
-            *step_outcome_compiled(
-                hand_position,
-                distance,
-                first,
-                second,
-                waypoint,
-                hov,
-                goal,
-                tolerance,
-                obstacle_contact,
-                vehicle_contact,
-                np.asarray(vehicles, dtype=np.int64),
-            )
-        )
-    edge_error = edge_errors(hand_position, distance, e)
+    edge_error = edge_errors(hand_position, distance, np.asarray(edges))
     touched = obstacle_contact | vehicle_contact
     hov_position = hand_position[:, hov]
     return StepOutcome(

@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import agent_rewards as agent_rewards_compiled
-from .compiled import edge_sums as edge_sums_compiled
-from .compiled import enabled as use_compiled
+from .compiled import reward as kernels
+from .compiled.dispatch import accelerated
 from .validation import coerce_fields, require_nonnegative
 
 Array = np.ndarray
@@ -46,6 +45,13 @@ class RewardWeights:
         require_nonnegative(self, ("formation", "tracking", "control", "collision", "escort"))
 
 
+@accelerated(kernels.edge_sums, eligible=kernels.edge_sums_eligible)
+def own_edge_sums(edge_error: Array, incidence: Array) -> Array:
+    """Σ over each agent's edges of e², (B, A), for ``edge_error`` (B, l) and ``incidence`` (A, l)."""
+    return edge_error**2 @ incidence.T
+
+
+@accelerated(kernels.agent_rewards, eligible=kernels.rewards_eligible)
 def agent_rewards(
     weights: RewardWeights,
     edge_error: Array,
@@ -65,24 +71,8 @@ def agent_rewards(
         contact: the agents' vehicles touched something this step (B, A).
         escorted: HOV inside the hull (B,).
     """
-    if use_compiled():
-        fused = agent_rewards_compiled(
-            (weights.formation, weights.tracking, weights.control, weights.collision, weights.escort),
-            edge_error,
-            incidence,
-            tracking_error,
-            actions,
-            contact,
-            escorted,
-        )
-        if fused is not None:
-            return fused
     degree = np.maximum(incidence.sum(axis=-1), 1.0)
-    per_agent = None
-    if use_compiled() and incidence.ndim == 2 and edge_error.ndim == 2:
-        per_agent = edge_sums_compiled(edge_error, incidence)  # None unless the incidence is 0/1
-    if per_agent is None:
-        per_agent = edge_error**2 @ incidence.T
+    per_agent = own_edge_sums(edge_error, incidence)
     agents = contact.shape[-1]
     # the per-scene terms weighted first, then repeated per agent: the same products as weighting
     # the broadcast array, without np.broadcast_to's per-call cost

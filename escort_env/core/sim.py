@@ -32,10 +32,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import hand_kinematics as hand_kinematics_compiled
-from .compiled import outside_envelope as outside_envelope_compiled
-from .compiled import saturate_finite as saturate_finite_compiled
+from .compiled import elementwise as elementwise_kernels
+from .compiled import physics as physics_kernels
+from .compiled.dispatch import accelerated
+from .compiled.rows import expect_rows
 from .contacts import Contacts
 from .disturbances import CurrentField
 from .dynamics import VehicleParams, attitude_trig, hand_position, hand_velocity, heading, kinetic_energy
@@ -314,17 +314,24 @@ class Sim:
         self._state = value
         self._derived = {}
 
-    def _hand_kinematics(self) -> None:
+    def _kinematics_kernel(self) -> tuple[Array, Array, Array]:
         s = self.state
-        if use_compiled():
-            # without a field the kernel adds each scene's uniform current (B, 3) itself
-            water = self.current if self.current_field is None else self.water_velocity(s.center, s.time)
-            p, v, trig = hand_kinematics_compiled(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
-        else:
-            water = self.water_velocity(s.center, s.time)
-            p = hand_position(s.center, s.pitch, s.yaw, self.hand_length)
-            v = hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + water
-            trig = attitude_trig(s.pitch, s.yaw)
+        # without a field the kernel adds each scene's uniform current (B, 3) itself
+        water = self.current if self.current_field is None else self.water_velocity(s.center, s.time)
+        return physics_kernels.hand_kinematics(s.center, s.pitch, s.yaw, s.body_velocity, self.hand_length, water)
+
+    @accelerated(_kinematics_kernel)
+    def _kinematics(self) -> tuple[Array, Array, Array]:
+        """The hand points' positions (B, n, 3) [m] and velocities (B, n, 3) [m/s], water included,
+        and the attitude's (cos θ, sin θ, cos φ, sin φ) (B, n, 4) in the current state."""
+        s = self.state
+        water = self.water_velocity(s.center, s.time)
+        p = hand_position(s.center, s.pitch, s.yaw, self.hand_length)
+        v = hand_velocity(s.pitch, s.yaw, s.body_velocity, self.hand_length) + water
+        return p, v, attitude_trig(s.pitch, s.yaw)
+
+    def _hand_kinematics(self) -> None:
+        p, v, trig = self._kinematics()
         for name, value in (("hand_position", p), ("hand_velocity", v), ("attitude_trig", trig)):
             value.setflags(write=False)
             self._derived[name] = value
@@ -378,15 +385,29 @@ class Sim:
             raise ValueError(f"tau_bar must be finite; found {arr[tuple(bad)]} at index {bad}")
         return arr
 
+    def _saturated_kernel(self, tau_bar: Array) -> Array:
+        tau, bad = elementwise_kernels.saturate_finite(tau_bar, self._limits)
+        return tau if bad < 0 else Sim._saturated.reference(self, tau_bar)  # which says what is wrong
+
+    def _saturation_eligible(self, tau_bar) -> bool:
+        return (
+            type(tau_bar) is np.ndarray
+            and tau_bar.dtype == np.float64
+            and tau_bar.shape == (self.num_scenes, self.num_vehicles, 3)
+            and tau_bar.flags.c_contiguous
+        )
+
+    @accelerated(_saturated_kernel, eligible=_saturation_eligible)
     def _saturated(self, tau_bar: Array) -> Array:
         """τ̄ checked (``validate_input``) and clipped to the actuator limits, per channel."""
-        if use_compiled() and type(tau_bar) is np.ndarray and tau_bar.dtype == np.float64:
-            if tau_bar.shape == (self.num_scenes, self.num_vehicles, 3) and tau_bar.flags.c_contiguous:
-                tau, bad = saturate_finite_compiled(tau_bar, self._limits)
-                if bad < 0:
-                    return tau  # else validate_input below says what is wrong
         # minimum/maximum rather than np.clip: the same values (τ̄ is finite here), half the overhead
         return np.minimum(np.maximum(self.validate_input(tau_bar), -self._limits), self._limits)
+
+    def expect_step(self) -> None:
+        """Say that a control period's work over these scenes follows shortly (the world calls it
+        before its controllers run): the kernels' sleeping threads are woken now, while Python
+        prepares the first kernel, rather than when it is posted."""
+        expect_rows(self.num_scenes * self.num_vehicles)
 
     def step(self, tau_bar: Array) -> SimState:
         """Advance every scene by one control period under the held input ``tau_bar`` (B, n, 3)."""
@@ -430,11 +451,13 @@ class Sim:
     #: blow-up (an unstable integrator step, an absurd configuration), never motion.
     ENVELOPE = {"position": 1.0e6, "speed": 1.0e3, "rate": 1.0e3}
 
+    def _envelope_kernel(self, center: Array, eta: Array, pitch: Array, yaw: Array) -> Array:
+        e = self.ENVELOPE
+        return physics_kernels.outside_envelope(center, eta, pitch, yaw, e["position"], e["speed"], e["rate"])
+
+    @accelerated(_envelope_kernel)
     def _outside_envelope(self, center: Array, eta: Array, pitch: Array, yaw: Array) -> Array:
         """(B,) True where any vehicle of the scene is non-finite or outside ``ENVELOPE``."""
-        if use_compiled():
-            e = self.ENVELOPE
-            return outside_envelope_compiled(center, eta, pitch, yaw, e["position"], e["speed"], e["rate"])
         with np.errstate(invalid="ignore"):
             bad = ~(np.abs(center) <= self.ENVELOPE["position"]).all(axis=(1, 2))
             bad |= ~(np.abs(eta[..., 0]) <= self.ENVELOPE["speed"]).all(axis=1)

@@ -11,9 +11,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .compiled import enabled as use_compiled
-from .compiled import wrap_angles as wrap_angles_compiled
-from .compiled.switch import contiguous
+from .compiled import elementwise as elementwise_kernels
+from .compiled.arrays import contiguous
+from .compiled.dispatch import accelerated
 from .obstacles import FAR_DISTANCE
 from .validation import coerce_fields, require_at_most
 
@@ -217,10 +217,12 @@ class SimState:
         return SimState(**{f.name: np.array(getattr(self, f.name)[b : b + 1], copy=True) for f in fields(self)})
 
 
+@accelerated(
+    lambda angle: elementwise_kernels.wrap_angles(contiguous(angle)),  # (B, n): the same bits, one pass
+    eligible=lambda angle: type(angle) is np.ndarray and angle.dtype == np.float64 and angle.ndim == 2,
+)
 def wrap_angle(angle: Array) -> Array:
     """Wrap to [−π, π)."""
-    if use_compiled() and type(angle) is np.ndarray and angle.dtype == np.float64 and angle.ndim == 2:
-        return wrap_angles_compiled(contiguous(angle))  # (B, n): the same bits, one pass
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 

@@ -13,8 +13,8 @@ import numpy as np
 
 from .actuation import LagCompensator
 from .adaptive import Gains, ParameterEstimator
-from .compiled import desired_velocity as desired_velocity_compiled
-from .compiled import enabled as use_compiled
+from .compiled import elementwise as elementwise_kernels
+from .compiled.dispatch import accelerated
 
 Array = np.ndarray
 
@@ -26,6 +26,23 @@ __all__ = ["TargetAutopilot", "desired_velocity"]
 KERNEL_ROWS = 64
 
 
+def _float_rows(a, rows: int) -> bool:
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (rows, 3)
+
+
+def _desired_velocity_eligible(waypoint, waypoint_velocity, waypoint_accel, hov_position, hov_velocity, k_t) -> bool:
+    rows = np.shape(waypoint)[0] if np.ndim(waypoint) == 2 else 0
+    if rows < KERNEL_ROWS or np.size(k_t) not in (1, rows):
+        return False
+    return all(_float_rows(a, rows) for a in (waypoint, waypoint_velocity, waypoint_accel, hov_position, hov_velocity))
+
+
+@accelerated(
+    lambda *arrays_and_gain: elementwise_kernels.desired_velocity(
+        *arrays_and_gain[:5], np.asarray(arrays_and_gain[5], dtype=float).reshape(-1)
+    ),
+    eligible=_desired_velocity_eligible,
+)
 def desired_velocity(
     waypoint: Array,
     waypoint_velocity: Array,
@@ -36,18 +53,8 @@ def desired_velocity(
 ) -> tuple[Array, Array]:
     """v_d = v_t + k_t e_t (46c) and its rate v̇_t + k_t (v_t − ṗ_n), each (B, 3); ``k_t`` a
     number or one per scene (B, 1)."""
-    rows = np.shape(waypoint)[0] if np.ndim(waypoint) == 2 else 0
-    if use_compiled() and rows >= KERNEL_ROWS and np.ndim(hov_position) == 2:
-        gain = np.asarray(k_t, dtype=float).reshape(-1)
-        arrays = (waypoint, waypoint_velocity, waypoint_accel, hov_position, hov_velocity)
-        if len(gain) in (1, rows) and all(_float_rows(a, rows) for a in arrays):
-            return desired_velocity_compiled(*arrays, gain)
     e_t = waypoint - hov_position
     return waypoint_velocity + k_t * e_t, waypoint_accel + k_t * (waypoint_velocity - hov_velocity)
-
-
-def _float_rows(a, rows: int) -> bool:
-    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (rows, 3)
 
 
 class TargetAutopilot:

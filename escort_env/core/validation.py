@@ -8,7 +8,13 @@ from typing import Any, Iterable
 
 import numpy as np
 
-__all__ = ["coerce_fields", "require_at_most", "require_positive", "require_nonnegative"]
+from .compiled import elementwise as elementwise_kernels
+from .compiled.dispatch import accelerated
+
+__all__ = ["coerce_fields", "require_at_most", "require_positive", "require_nonnegative", "unit_actions"]
+
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+_UNIT = np.ones(3)  # the actions' bounds, ±1 per channel
 
 
 def coerce_fields(obj: Any) -> None:
@@ -67,3 +73,33 @@ def require_at_most(obj: Any, name: str, bound: float, unit: str, why: str) -> N
             f"{type(obj).__name__}.{name} must be at most {bound:g}{' ' + unit if unit else ''} in magnitude ({why}), "
             f"got {getattr(obj, name)!r}"
         )
+
+
+def _unit_actions_kernel(actions, rows: int) -> np.ndarray:
+    # the check and np.clip's values in one pass (a NaN: the reference says what is wrong)
+    clipped, bad = elementwise_kernels.saturate_finite(actions, _UNIT)
+    return clipped if bad < 0 else unit_actions.reference(actions, rows)
+
+
+@accelerated(
+    _unit_actions_kernel,
+    eligible=lambda actions, rows: (
+        type(actions) is np.ndarray
+        and actions.shape == (rows, 3)
+        and actions.dtype in _FLOATS
+        and actions.flags.c_contiguous
+    ),
+)
+def unit_actions(actions, rows: int) -> np.ndarray:
+    """A front's normalised actions (rows, 3), checked (shape, finite) and clipped to [-1, 1],
+    as float64; a clear ``ValueError`` for a wrong shape or a non-finite value."""
+    a = np.asarray(actions, dtype=float)
+    if a.shape != (rows, 3):
+        raise ValueError(
+            f"actions must have shape ({rows}, 3) (one row per scene × agent: surge, pitch, "
+            f"yaw in [-1, 1]), got {a.shape}"
+        )
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0].tolist()
+        raise ValueError(f"actions must be finite; found {a[tuple(bad)]} at row {bad[0]}")
+    return np.clip(a, -1.0, 1.0)

@@ -1,10 +1,17 @@
 """Compiled (numba) kernels for the loops that dominate an environment step.
 
-Each kernel computes what one numpy function of ``core`` (or ``baselines``) computes, named in
-its docstring; that numpy function stays the reference. It calls the kernel when ``enabled()``
-and its inputs have the shapes the kernel handles, and otherwise runs its own numpy code.
-``tests/test_compiled.py`` holds every kernel equal to its reference, from random and
-adversarial inputs.
+Each kernel computes what one numpy function of the core computes; that function is its
+reference and the spec. The pair is declared once, at the reference, with
+``@dispatch.accelerated(kernel, eligible=...)``: the decorated function calls the kernel when
+the kernels are on and the arguments are eligible, and its own numpy code otherwise. Nothing
+outside ``escort_env.core`` calls a kernel. ``tests/test_compiled.py`` and
+``tests/test_compiled_step.py`` hold every kernel to its reference, from random and adversarial
+inputs, and prove with ``trace()`` that the kernel ran.
+
+The modules by job: ``dispatch`` (the switch, the declaration, the trace), ``rows`` (splitting
+a kernel's rows over threads), ``team`` (our worker threads), ``arrays`` (inputs laid out for a
+kernel, constants, per-configuration tables), ``jit_options`` (the compile options); the rest
+hold the kernels, by subject.
 
 Why compiled code here: in these functions numpy builds many small temporaries per call,
 (B, n, K, 3) arrays for a handful of numbers per scene at large B, and at B = 1 it pays its
@@ -21,6 +28,7 @@ from __future__ import annotations
 
 from .contacts import period_contacts
 from .control import adaptive_tick, tracking_input
+from .dispatch import REGISTRY, Trace, accelerated, available, disabled, enabled, set_enabled, trace
 from .elementwise import desired_velocity, saturate_finite, scaled_distances, wrap_angles
 from .formation import formation_reference
 from .geometry import (
@@ -37,13 +45,16 @@ from .physics import exact_period, hand_kinematics, outside_envelope
 from .planning import planner_step, scale_step
 from .reward import agent_rewards, edge_sums
 from .route import spiral_reference
-from .switch import available, disabled, enabled, set_enabled
 
 __all__ = [
     "available",
     "enabled",
     "set_enabled",
     "disabled",
+    "accelerated",
+    "trace",
+    "Trace",
+    "REGISTRY",
     "inside_hull",
     "obstacle_distance",
     "obstacle_clearance",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import _field_arrays, _gap
-from .switch import rows_kernel as _rows
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from .switch import as_rows, constant
-from .switch import jit as _jit
-from .switch import rows_kernel as _rows
+from .arrays import as_rows, constant
+from .jit_options import jit as _jit
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 
@@ -169,7 +169,7 @@ def tracking_input(
     v_ref_dot: Array,
     phi_hat: Array,
     k_a: float,
-    extra: Array | None,
+    extra: Array | None = None,
     trig: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """``adaptive.tracking_input`` (τ̄ (..., 3), Y (..., 3, 12), ṽ (..., 3)); ``trig`` (..., 4):

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import jit
-from .switch import rows_kernel as _rows
+from .jit_options import jit
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 

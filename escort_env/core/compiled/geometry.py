@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows, contiguous, kept_per
-from .switch import jit as _jit
-from .switch import rows_kernel as _rows
+from .arrays import as_rows, contiguous, kept_per
+from .jit_options import jit as _jit
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 

@@ -1,6 +1,5 @@
-"""The options every kernel is compiled with, in one place: ``switch`` re-exports ``jit`` to the
-kernels, and the worker team (``team``), which ``switch`` starts, compiles its polling loops
-with it too (importing it from ``switch`` would close an import circle)."""
+"""The options every kernel is compiled with, in one place (the kernels, the row splitter and
+the worker team's polling loops all compile with ``jit``)."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import _deviation
-from .switch import rows_kernel as _rows
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 

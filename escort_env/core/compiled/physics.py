@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import as_rows, kept_per
-from .switch import rows_kernel as _rows
+from .arrays import as_rows, kept_per
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 

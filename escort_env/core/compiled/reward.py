@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import jit, kept_per
-from .switch import rows_kernel as _rows
+from .arrays import kept_per
+from .jit_options import jit
+from .rows import rows_kernel as _rows
 
 Array = np.ndarray
 
-__all__ = ["edge_sums", "agent_rewards"]
+__all__ = ["edge_sums", "edge_sums_eligible", "agent_rewards", "rewards_eligible"]
 
 
 @jit
@@ -56,14 +57,20 @@ def _edge_table(incidence: Array) -> tuple[Array, Array] | None:
     return edges, count
 
 
-def edge_sums(edge_error: Array, incidence: Array) -> Array | None:
-    """Σ over agent a's edges of e² (B, A) for ``edge_error`` (B, l) and a 0/1 ``incidence``
-    (A, l); None for any other incidence (the caller's product handles it)."""
+def _table(incidence: Array) -> tuple[Array, Array] | None:
     # kept per incidence array: the task holds one for its life and never changes it
-    table = kept_per(_tables, incidence, lambda: _edge_table(incidence))
-    if table is None:
-        return None
-    edges, count = table
+    return kept_per(_tables, incidence, lambda: _edge_table(incidence))
+
+
+def edge_sums_eligible(edge_error: Array, incidence: Array) -> bool:
+    """Whether ``edge_sums`` applies: a 0/1 incidence (A, l) and errors (B, l)."""
+    return np.ndim(incidence) == 2 and np.ndim(edge_error) == 2 and _table(incidence) is not None
+
+
+def edge_sums(edge_error: Array, incidence: Array) -> Array:
+    """Σ over agent a's edges of e² (B, A) for ``edge_error`` (B, l) and a 0/1 ``incidence``
+    (A, l)."""
+    edges, count = _table(incidence)
     error = np.ascontiguousarray(edge_error, dtype=np.float64)
     out = np.empty((error.shape[0], edges.shape[0]))
     _edge_sums(error.shape[0], error, edges, count, out)
@@ -104,35 +111,38 @@ def _agent_rewards(
             total[b, a] = ((((0.0 + f) + t) + c) + k_) + e
 
 
-def agent_rewards(
-    weights: tuple[float, float, float, float, float],
-    edge_error: Array,
-    incidence: Array,
-    tracking_error: Array,
-    actions: Array,
-    contact: Array,
-    escorted: Array,
-) -> tuple[Array, dict[str, Array]] | None:
-    """The rewards (B, A) and their terms, as ``reward.agent_rewards`` returns them, for
-    ``weights`` (formation, tracking, control, collision, escort); None unless the incidence
-    is 0/1 and the inputs are float64 (B, l), (B,), (B, A, 3) and bool (B, A), (B,)."""
+_KINDS = (np.float64, np.float64, np.float64, np.bool_, np.bool_)
+
+
+def rewards_eligible(weights, edge_error, incidence, tracking_error, actions, contact, escorted) -> bool:
+    """Whether ``agent_rewards`` applies: a 0/1 incidence (A, l), float64 errors (B, l), tracking
+    errors (B,) and actions (B, A, 3), bool contacts (B, A) and hull flags (B,)."""
     inputs = (edge_error, tracking_error, actions, contact, escorted)
-    kinds = (np.float64, np.float64, np.float64, np.bool_, np.bool_)
-    if any(type(x) is not np.ndarray or x.dtype != kind for x, kind in zip(inputs, kinds)):
-        return None
+    if any(type(x) is not np.ndarray or x.dtype != kind for x, kind in zip(inputs, _KINDS)):
+        return False
     if np.ndim(incidence) != 2 or edge_error.ndim != 2 or np.shape(incidence)[1] != edge_error.shape[1]:
-        return None
-    table = kept_per(_tables, incidence, lambda: _edge_table(incidence))
+        return False
+    table = _table(incidence)
     if table is None:
-        return None
-    edges, count = table
-    B, A = edge_error.shape[0], edges.shape[0]
+        return False
+    B, A = edge_error.shape[0], table[0].shape[0]
     shapes = ((B, edge_error.shape[1]), (B,), (B, A, 3), (B, A), (B,))
-    if any(x.shape != shape for x, shape in zip(inputs, shapes)):
-        return None
+    return all(x.shape == shape for x, shape in zip(inputs, shapes))
+
+
+def agent_rewards(
+    weights, edge_error: Array, incidence: Array, tracking_error: Array, actions: Array, contact: Array, escorted: Array
+) -> tuple[Array, dict[str, Array]]:
+    """The rewards (B, A) and their terms, as ``reward.agent_rewards`` returns them, for
+    ``weights`` (a ``RewardWeights``) and inputs that ``rewards_eligible`` accepts."""
+    edges, count = _table(incidence)
+    B, A = edge_error.shape[0], edges.shape[0]
     # the contacts of the agents' vehicles are a strided view of all vehicles' (a copy is cheap)
-    edge_error, tracking_error, actions, contact, escorted = map(np.ascontiguousarray, inputs)
+    edge_error, tracking_error, actions, contact, escorted = map(
+        np.ascontiguousarray, (edge_error, tracking_error, actions, contact, escorted)
+    )
+    w = np.array([weights.formation, weights.tracking, weights.control, weights.collision, weights.escort])
     out = np.empty((6, B, A))
-    _agent_rewards(B, edge_error, edges, count, tracking_error, actions, contact, escorted, np.array(weights), *out)
+    _agent_rewards(B, edge_error, edges, count, tracking_error, actions, contact, escorted, w, *out)
     names = ("formation", "tracking", "control", "collision", "escort")
     return out[5], dict(zip(names, out[:5]))

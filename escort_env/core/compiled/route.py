@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .switch import jit as _jit
+from .jit_options import jit as _jit
 
 Array = np.ndarray
 

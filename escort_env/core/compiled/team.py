@@ -34,10 +34,21 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency
     intrinsic = None
 
-__all__ = ["Team", "SPIN_US", "SETTLE_US"]
+__all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "BACKOFF"]
 
-#: How long a worker (and the caller) polls before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
+#: How long a worker polls for its next share before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
 SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
+
+#: How long the caller polls for the workers' completion before it sleeps [µs] (``ESCORT_ENV_WAIT_US``).
+WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "1000")))
+
+#: Kernels the caller runs alone after a stretch of splits that lost against one thread.
+BACKOFF = 200
+
+#: The weight of the latest split in the running share of losing splits.
+LOSS_WEIGHT = 0.1
+
+_ADAPTIVE = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
 
 #: How long a worker that has seen a job waits before it asks for the GIL [µs]: the caller is
 #: still in Python for a few µs after posting, and a worker that asked then would sleep on the
@@ -106,6 +117,16 @@ if intrinsic is not None:
         return _cycles()
 
     @jit
+    def _publish(counter, value):  # pragma: no cover - compiled
+        """``counter[0] = value``, released: what this thread wrote before is seen first."""
+        _store_release(counter, value)
+
+    @jit
+    def _read(counter):  # pragma: no cover - compiled
+        """``counter[0]``, acquired: what its writer wrote before it is seen."""
+        return _load_acquire(counter)
+
+    @jit
     def _poll(counter, value, until_equal, cycles):  # pragma: no cover - compiled
         """Read ``counter[0]`` until it equals ``value`` (``until_equal``) or differs from it
         (True), or until ``cycles`` cycles have passed (False)."""
@@ -121,7 +142,7 @@ if intrinsic is not None:
         """A worker's turn between jobs, all without the GIL: publish job ``number`` as done,
         poll for the next (True when one is posted), and having seen it wait ``settle`` cycles."""
         _store_release(finished, number)
-        if not _poll(posted, number, False, cycles):
+        if cycles <= 0 or not _poll(posted, number, False, cycles):
             return False
         start = _cycles()
         while _cycles() - start < settle:
@@ -129,7 +150,7 @@ if intrinsic is not None:
         return True
 
 else:  # pragma: no cover
-    _read_cycles = _poll = _finish_and_poll = None
+    _read_cycles = _poll = _finish_and_poll = _publish = _read = None
 
 
 def cycles_per_us() -> float:
@@ -146,13 +167,24 @@ class Team:
     """``workers`` threads that each run one share of a kernel's rows. ``run(kernel, shares,
     args)`` runs ``kernel(lo, hi, *args)`` for each (lo, hi) of ``shares``: the first on the
     calling thread, the others on the workers, and returns when all are done (re-raising a
-    worker's exception). One caller at a time: ``try_claim`` says whether the team is free."""
+    worker's exception). One caller at a time: ``try_claim`` says whether the team is free.
 
-    def __init__(self, workers: int, spin_us: float = SPIN_US):
-        rate = cycles_per_us() if spin_us > 0 else 0.0
+    ``spin_us``: how long a worker polls for its next share after one before it sleeps (0:
+    it sleeps at once); ``wait_us``: how long the caller polls for the workers' completion
+    before it sleeps. ``adaptive``: stop splitting for a while when splitting has been slower
+    than the caller's share times the number of shares (what one thread would have taken):
+    the workers have been descheduled by other work on the machine."""
+
+    def __init__(
+        self, workers: int, spin_us: float | None = None, wait_us: float | None = None, adaptive: bool | None = None
+    ):
+        spin_us = SPIN_US if spin_us is None else spin_us
+        wait_us = WAIT_US if wait_us is None else wait_us
+        rate = cycles_per_us() if _poll is not None and (spin_us > 0 or wait_us > 0) else 0.0
         self.size = workers
         self.polls = rate > 0  # else the threads only sleep and wake, as a thread pool's do
-        self._cycles, self._settle = int(spin_us * rate), int(SETTLE_US * rate)
+        self._cycles, self._wait, self._settle = int(spin_us * rate), int(wait_us * rate), int(SETTLE_US * rate)
+        self.adaptive = _ADAPTIVE if adaptive is None else adaptive
         self._claim = threading.Lock()
         # one 64-byte line per worker, so that one's polling does not slow another's stores
         self._posted = np.zeros((workers, 8), dtype=np.int64)
@@ -162,22 +194,37 @@ class Team:
         self._wake = [threading.Event() for _ in range(workers)]
         self._done = threading.Event()
         self._number = 0
-        for w in range(workers):
-            threading.Thread(target=self._work, args=(w,), name=f"escort-env-{w}", daemon=True).start()
+        self._closed = False
+        self._losing = 0.0  # a running share of recent splits that lost against one thread
+        self._serial_left = 0  # splits still to be skipped after a losing stretch
+        self.splits = self.skipped = 0  # counters, for the benchmark and the tests
+        self._threads = [
+            threading.Thread(target=self._work, args=(w,), name=f"escort-env-{w}", daemon=True) for w in range(workers)
+        ]
+        for thread in self._threads:
+            thread.start()
 
     def try_claim(self) -> bool:
-        """Take the team (False, without waiting, when another caller has it)."""
-        return self._claim.acquire(blocking=False)
+        """Take the team (False, without waiting, when another caller has it or it is closed)."""
+        if self._closed or not self._claim.acquire(blocking=False):
+            return False
+        if self._serial_left > 0:  # a losing stretch: the caller runs the rows alone for a while
+            self._serial_left -= 1
+            self.skipped += 1
+            self._claim.release()
+            return False
+        return True
 
     def release(self) -> None:
         self._claim.release()
 
     def expect(self) -> None:
-        """Wake the sleeping workers now, ahead of work that will come within about
-        ``SPIN_US``: they are then polling when it is posted, instead of taking their 40-100 µs
-        to wake up then."""
-        for wake in self._wake:
-            wake.set()
+        """Wake the sleeping workers now, ahead of work that will come shortly: they are then
+        polling (for up to ``spin_us``) when it is posted, instead of taking their 40-100 µs
+        to wake up then. Nothing to do when they sleep at once or the team is backing off."""
+        if self.polls and self._cycles > 0 and self._serial_left == 0:
+            for wake in self._wake:
+                wake.set()
 
     def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> None:
         """Run the shares (the caller holds the claim); at most ``size + 1`` of them."""
@@ -185,28 +232,54 @@ class Team:
         number = self._number
         self._done.clear()
         helpers = len(shares) - 1
+        start = time.perf_counter()
         for w in range(helpers):
             self._jobs[w] = (kernel, shares[w + 1], args)
-            self._posted[w, 0] = number  # a plain store; the worker's acquiring read sees it
+            _publish(self._posted[w], number)  # released: the job is seen before the number
             self._wake[w].set()
         lo, hi = shares[0]
         try:
             kernel(lo, hi, *args)
         finally:
+            own = time.perf_counter() - start
             for w in range(helpers):
                 self._wait_finished(w, number)
+        if self.adaptive:
+            self._judge(own * len(shares), time.perf_counter() - start)
+        self.splits += 1
         for w in range(helpers):
             error, self._errors[w] = self._errors[w], None
             if error is not None:
                 raise error
 
+    def _judge(self, alone: float, split: float) -> None:
+        """Keep a running share of the splits that took longer than one thread would have
+        (``alone``: the caller's share times the shares); past one half, run alone for
+        ``BACKOFF`` kernels, then try again."""
+        self._losing += LOSS_WEIGHT * ((split > alone) - self._losing)
+        if self._losing > 0.5:
+            self._serial_left = BACKOFF
+            self._losing = 0.5 - LOSS_WEIGHT  # one more loss after the pause backs off again
+
+    def close(self) -> None:
+        """Stop the workers (they finish a share they hold) and wait for them; the team runs
+        nothing after this (``try_claim`` says False)."""
+        if self._closed:
+            return
+        with self._claim:
+            self._closed = True
+            for wake in self._wake:
+                wake.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+
     def _wait_finished(self, w: int, number: int) -> None:
         view = self._finished[w]
-        while not (self.polls and _poll(view, number, True, self._cycles)):
-            if view[0] == number:
-                return
-            # a worker sets _done just before it publishes its number: look again then
-            self._done.wait(0.002)
+        if self.polls and self._wait > 0 and _poll(view, number, True, self._wait):
+            return
+        while _read(view) != number:
+            # a worker publishes its number, then sets _done: after clearing, look again
+            self._done.wait(0.01)
             self._done.clear()
 
     def _work(self, w: int) -> None:
@@ -216,15 +289,16 @@ class Team:
             if not (self.polls and _finish_and_poll(finished, seen, posted, self._cycles, self._settle)):
                 wake.wait()
                 wake.clear()
-                if posted[0] == seen:  # woken ahead of work (``expect``): poll for it
+                if self._closed:
+                    return
+                if _read(posted) == seen:  # woken ahead of work (``expect``): poll for it
                     continue
-            seen = int(posted[0])
+            seen = int(_read(posted))
             kernel, (lo, hi), args = self._jobs[w]
             self._jobs[w] = None
             try:
                 kernel(lo, hi, *args)
             except BaseException as error:  # handed to the caller, which re-raises it
                 self._errors[w] = error
-            if not self.polls:
-                finished[0] = seen
+            _publish(finished, seen)
             self._done.set()
