@@ -5,9 +5,12 @@ each way of splitting a kernel's rows, on a quiet machine and beside a learner.
 
 Each threading choice runs in its own process (the choice is made at import):
 
-* ``team``: the package's worker team (``compiled/team.py``), as shipped;
-* ``team, spin 1 ms``: the team as it was before this table, polling up to 1 ms after each
-  share on both sides (``ESCORT_ENV_SPIN_US=1000``);
+* ``team``: the package's worker team (``compiled/team.py``), as shipped: no polling, each
+  kernel backs off to one thread while its splits lose (``team.Payoff``);
+* ``team, always split``: the same without the back-off (``ESCORT_ENV_TEAM_ADAPT=0``);
+* ``team, polling 1 ms``: with the back-off, but the workers poll up to 1 ms for their next
+  share and the caller up to 1 ms for their completion (``ESCORT_ENV_SPIN_US=1000``);
+* ``team before``: the team as it was before this table (polling 1 ms, always split);
 * ``one thread``: ``ESCORT_ENV_THREADS=1``;
 * ``numba tbb / omp / workqueue``: numba's ``parallel=True`` over the same shares, on each
   threading layer that loads here (``ESCORT_ENV_THREADING=numba``, ``NUMBA_THREADING_LAYER``).
@@ -38,11 +41,9 @@ from pathlib import Path
 
 CHOICES = {
     "team": {},
-    "team, old (1 ms)": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000", "ESCORT_ENV_TEAM_ADAPT": "0"},
-    "team 1ms+back": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000", "ESCORT_ENV_TEAM_ADAPT": "1"},
-    "team 200+back": {"ESCORT_ENV_SPIN_US": "200", "ESCORT_ENV_WAIT_US": "200", "ESCORT_ENV_TEAM_ADAPT": "1"},
-    "team 0+back": {"ESCORT_ENV_SPIN_US": "0", "ESCORT_ENV_WAIT_US": "0", "ESCORT_ENV_TEAM_ADAPT": "1"},
-    "team 0": {"ESCORT_ENV_SPIN_US": "0", "ESCORT_ENV_WAIT_US": "0", "ESCORT_ENV_TEAM_ADAPT": "0"},
+    "team, always split": {"ESCORT_ENV_TEAM_ADAPT": "0"},
+    "team, polling 1 ms": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000"},
+    "team before": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000", "ESCORT_ENV_TEAM_ADAPT": "0"},
     "one thread": {"ESCORT_ENV_THREADS": "1"},
     "numba tbb": {"ESCORT_ENV_THREADING": "numba", "NUMBA_THREADING_LAYER": "tbb"},
     "numba omp": {"ESCORT_ENV_THREADING": "numba", "NUMBA_THREADING_LAYER": "omp"},
@@ -136,16 +137,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", help="write the measurements here")
     args = parser.parse_args(argv)
     results: dict[str, dict[str, list[float]]] = {c: {k: [] for k in CONDITIONS} for c in args.choices}
-    notes: dict[str, str] = {}
+    notes: dict[str, dict[str, str]] = {c: {} for c in args.choices}
     for _ in range(args.repeats):
         for condition in CONDITIONS:
             for choice in args.choices:
                 got = _child(choice, args.scenes, args.steps, condition)
                 if "error" in got:
-                    notes[choice] = got["error"]
+                    notes[choice]["error"] = got["error"]
                     continue
                 results[choice][condition].append(got["ms_per_step"])
-                notes.setdefault(choice, got["threading"])
+                notes[choice][condition] = got["threading"]
     print(f"B = {args.scenes}, {os.cpu_count()} cores; ms per EscortVecEnv.step, median [range] of {args.repeats}")
     print(f"{'threading':<18}" + "".join(f"{c:>24}" for c in CONDITIONS))
     for choice, by in results.items():
@@ -153,7 +154,10 @@ def main(argv: list[str] | None = None) -> dict:
         for condition in CONDITIONS:
             v = sorted(by[condition])
             cells.append(f"{v[len(v) // 2]:7.2f} [{v[0]:.2f}-{v[-1]:.2f}]" if v else "—")
-        print(f"{choice:<18}" + "".join(f"{c:>24}" for c in cells) + f"   {notes.get(choice, '')}")
+        print(f"{choice:<18}" + "".join(f"{c:>24}" for c in cells))
+    print("who split the kernels (the last repeat of each condition):")
+    for choice, by in notes.items():
+        print(f"  {choice}: " + "; ".join(f"{k}: {v}" for k, v in by.items()))
     if args.json:
         Path(args.json).write_text(json.dumps({"scenes": args.scenes, "results": results, "notes": notes}, indent=1))
     return results

@@ -19,7 +19,7 @@ def _fill(lo, hi, out, value):
 
 @pytest.mark.parametrize("spin_us", [0.0, 200.0])
 def test_team_runs_every_share_once(spin_us):
-    team = Team(2, spin_us=spin_us, wait_us=spin_us, adaptive=False)
+    team = Team(2, spin_us=spin_us, wait_us=spin_us)
     assert team.polls == (spin_us > 0 and cycles_per_us() > 0)
     for k in range(200):  # many posts in a row: each one seen once, none lost
         out = np.full(30, -1.0)
@@ -32,7 +32,7 @@ def test_team_runs_every_share_once(spin_us):
 
 
 def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
-    team = Team(1, spin_us=100.0, adaptive=False)
+    team = Team(1, spin_us=100.0)
 
     def kernel(lo, hi, out):
         if lo > 0:
@@ -47,7 +47,7 @@ def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
 
 
 def test_a_second_caller_runs_its_rows_alone_while_the_team_is_taken():
-    team = Team(1, spin_us=100.0, adaptive=False)
+    team = Team(1, spin_us=100.0)
     assert team.try_claim()
     seen = []
     other = threading.Thread(target=lambda: seen.append(team.try_claim()))
@@ -88,7 +88,7 @@ def test_a_forked_child_gets_its_own_team():
 def test_woken_ahead_of_work_the_workers_still_serve_every_post():
     import time
 
-    team = Team(2, spin_us=50.0, adaptive=False)
+    team = Team(2, spin_us=50.0)
     out = np.zeros(9)
     for k in range(20):
         team.expect()  # woken with nothing posted: they poll, time out and sleep again
@@ -97,15 +97,15 @@ def test_woken_ahead_of_work_the_workers_still_serve_every_post():
         np.testing.assert_array_equal(out, k + np.arange(9.0))
 
 
-def test_the_team_stops_splitting_while_splits_lose_to_one_thread_and_tries_again():
+def test_a_kernel_stops_splitting_while_its_splits_lose_to_one_thread_and_tries_again():
     """Workers that come late (descheduled by other work: here a share that sleeps) make a
-    split slower than the caller alone; after a losing stretch the caller runs the rows alone
-    for ``BACKOFF`` kernels, then splits again."""
+    split slower than the caller alone; after a losing stretch the kernel runs on the caller
+    alone for ``BACKOFF`` calls, then splits again."""
     import time
 
-    from escort_env.core.compiled.team import BACKOFF
+    from escort_env.core.compiled.team import BACKOFF, Payoff
 
-    team = Team(1, spin_us=0.0, wait_us=0.0, adaptive=True)
+    team, payoff = Team(1, spin_us=0.0, wait_us=0.0), Payoff()
 
     def late(lo, hi, out):
         if lo > 0:
@@ -114,23 +114,23 @@ def test_the_team_stops_splitting_while_splits_lose_to_one_thread_and_tries_agai
 
     out = np.zeros(4)
     splits = 0
-    while team.try_claim():
+    while payoff.split_now():
+        assert team.try_claim()
         try:
-            team.run(late, [(0, 2), (2, 4)], (out,))
+            payoff.record(*team.run(late, [(0, 2), (2, 4)], (out,)), shares=2)
         finally:
             team.release()
         splits += 1
-        assert splits < 50, "the team never backed off"
+        assert splits < 50, "the kernel never backed off"
     assert splits >= 5  # a stretch, not one slow split
-    skipped = 1 + sum(not team.try_claim() for _ in range(BACKOFF - 1))
-    assert skipped == BACKOFF and team.skipped == BACKOFF
-    assert team.try_claim()  # and then it tries again
-    team.release()
+    alone = 1 + sum(not payoff.split_now() for _ in range(BACKOFF - 1))
+    assert alone == BACKOFF == payoff.alone
+    assert payoff.split_now()  # and then it tries again
     team.close()
 
 
 def test_a_closed_team_stops_its_threads_and_takes_no_work():
-    team = Team(2, spin_us=50.0, adaptive=False)
+    team = Team(2, spin_us=50.0)
     out = np.zeros(9)
     team.run(_fill, [(0, 3), (3, 6), (6, 9)], (out, 1.0))
     team.close()

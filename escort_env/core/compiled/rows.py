@@ -124,11 +124,15 @@ def describe() -> str:
         layer = numba.threading_layer() if _numba_used else numba.config.THREADING_LAYER
         return f"numba {layer}, {THREADS} threads"
     team = _team
-    extra = f", {team.skipped} of {team.splits + team.skipped} splits run alone" if team is not None else ""
+    alone = sum(p.alone for p in _payoffs if p)
+    extra = f", {alone} of {team.splits + alone} large kernels run alone" if team is not None else ""
     return f"team of {THREADS} threads{extra}"
 
 
 _numba_used = False
+
+#: every split kernel's ``team.Payoff`` (reports)
+_payoffs: list = []
 
 
 def _numba_driver(serial):
@@ -153,6 +157,7 @@ def rows_kernel(fn=None, *, light: bool = False):
         return lambda f: rows_kernel(f, light=light)
     serial = fn if hasattr(fn, "py_func") else jit(fn)  # a numba dispatcher already, or to compile
     driver = []
+    payoff = None
 
     def run(rows: int, *args) -> None:
         if rows < (LIGHT_PARALLEL_ROWS if light else PARALLEL_ROWS) or THREADS == 1:
@@ -166,14 +171,24 @@ def rows_kernel(fn=None, *, light: bool = False):
                 _numba_used = True
             driver[0](rows, THREADS, *args)
             return
+        nonlocal payoff
+        if payoff is None:
+            from .team import ADAPTIVE, Payoff
+
+            payoff = Payoff() if ADAPTIVE else False
+            _payoffs.append(payoff)
         team = _workers()
-        if not team.try_claim():  # another thread's kernel has the team, or it is backing off
-            serial(0, rows, *args)
+        if (payoff and not payoff.split_now()) or not team.try_claim():
+            serial(0, rows, *args)  # splitting has been losing, or another thread's kernel has the team
             return
         try:
-            team.run(serial, [(rows * c // THREADS, rows * (c + 1) // THREADS) for c in range(THREADS)], args)
+            own, whole = team.run(
+                serial, [(rows * c // THREADS, rows * (c + 1) // THREADS) for c in range(THREADS)], args
+            )
         finally:
             team.release()
+        if payoff:
+            payoff.record(own, whole, THREADS)
 
     run.serial = serial
     return run

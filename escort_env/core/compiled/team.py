@@ -34,13 +34,13 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency
     intrinsic = None
 
-__all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "BACKOFF"]
+__all__ = ["Team", "Payoff", "SPIN_US", "WAIT_US", "SETTLE_US", "BACKOFF", "ADAPTIVE"]
 
 #: How long a worker polls for its next share before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
-SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
+SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "0"))
 
 #: How long the caller polls for the workers' completion before it sleeps [µs] (``ESCORT_ENV_WAIT_US``).
-WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "1000")))
+WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "0")))
 
 #: Kernels the caller runs alone after a stretch of splits that lost against one thread.
 BACKOFF = 200
@@ -48,7 +48,8 @@ BACKOFF = 200
 #: The weight of the latest split in the running share of losing splits.
 LOSS_WEIGHT = 0.1
 
-_ADAPTIVE = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
+#: Whether kernels judge their splits (``Payoff``; ``ESCORT_ENV_TEAM_ADAPT=0``: always split).
+ADAPTIVE = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
 
 #: How long a worker that has seen a job waits before it asks for the GIL [µs]: the caller is
 #: still in Python for a few µs after posting, and a worker that asked then would sleep on the
@@ -171,9 +172,7 @@ class Team:
 
     ``spin_us``: how long a worker polls for its next share after one before it sleeps (0:
     it sleeps at once); ``wait_us``: how long the caller polls for the workers' completion
-    before it sleeps. ``adaptive``: stop splitting for a while when splitting has been slower
-    than the caller's share times the number of shares (what one thread would have taken):
-    the workers have been descheduled by other work on the machine."""
+    before it sleeps. Whether to split at all is each kernel's ``Payoff``."""
 
     def __init__(
         self, workers: int, spin_us: float | None = None, wait_us: float | None = None, adaptive: bool | None = None
@@ -184,7 +183,6 @@ class Team:
         self.size = workers
         self.polls = rate > 0  # else the threads only sleep and wake, as a thread pool's do
         self._cycles, self._wait, self._settle = int(spin_us * rate), int(wait_us * rate), int(SETTLE_US * rate)
-        self.adaptive = _ADAPTIVE if adaptive is None else adaptive
         self._claim = threading.Lock()
         # one 64-byte line per worker, so that one's polling does not slow another's stores
         self._posted = np.zeros((workers, 8), dtype=np.int64)
@@ -195,9 +193,7 @@ class Team:
         self._done = threading.Event()
         self._number = 0
         self._closed = False
-        self._losing = 0.0  # a running share of recent splits that lost against one thread
-        self._serial_left = 0  # splits still to be skipped after a losing stretch
-        self.splits = self.skipped = 0  # counters, for the benchmark and the tests
+        self.splits = 0  # kernels run split, for the reports
         self._threads = [
             threading.Thread(target=self._work, args=(w,), name=f"escort-env-{w}", daemon=True) for w in range(workers)
         ]
@@ -208,11 +204,6 @@ class Team:
         """Take the team (False, without waiting, when another caller has it or it is closed)."""
         if self._closed or not self._claim.acquire(blocking=False):
             return False
-        if self._serial_left > 0:  # a losing stretch: the caller runs the rows alone for a while
-            self._serial_left -= 1
-            self.skipped += 1
-            self._claim.release()
-            return False
         return True
 
     def release(self) -> None:
@@ -222,12 +213,13 @@ class Team:
         """Wake the sleeping workers now, ahead of work that will come shortly: they are then
         polling (for up to ``spin_us``) when it is posted, instead of taking their 40-100 µs
         to wake up then. Nothing to do when they sleep at once or the team is backing off."""
-        if self.polls and self._cycles > 0 and self._serial_left == 0:
+        if self.polls and self._cycles > 0:
             for wake in self._wake:
                 wake.set()
 
-    def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> None:
-        """Run the shares (the caller holds the claim); at most ``size + 1`` of them."""
+    def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> tuple[float, float]:
+        """Run the shares (the caller holds the claim); at most ``size + 1`` of them. Returns the
+        seconds the caller's own share took and the seconds the whole split took."""
         self._number += 1
         number = self._number
         self._done.clear()
@@ -244,22 +236,13 @@ class Team:
             own = time.perf_counter() - start
             for w in range(helpers):
                 self._wait_finished(w, number)
-        if self.adaptive:
-            self._judge(own * len(shares), time.perf_counter() - start)
+        whole = time.perf_counter() - start
         self.splits += 1
         for w in range(helpers):
             error, self._errors[w] = self._errors[w], None
             if error is not None:
                 raise error
-
-    def _judge(self, alone: float, split: float) -> None:
-        """Keep a running share of the splits that took longer than one thread would have
-        (``alone``: the caller's share times the shares); past one half, run alone for
-        ``BACKOFF`` kernels, then try again."""
-        self._losing += LOSS_WEIGHT * ((split > alone) - self._losing)
-        if self._losing > 0.5:
-            self._serial_left = BACKOFF
-            self._losing = 0.5 - LOSS_WEIGHT  # one more loss after the pause backs off again
+        return own, whole
 
     def close(self) -> None:
         """Stop the workers (they finish a share they hold) and wait for them; the team runs
@@ -302,3 +285,31 @@ class Team:
                 self._errors[w] = error
             _publish(finished, seen)
             self._done.set()
+
+
+class Payoff:
+    """Whether splitting one kernel pays, judged from its own recent splits: a split loses when
+    it took longer than the caller's share times the number of shares (what one thread would
+    have taken), which happens when other work on the machine deschedules a worker, or when a
+    kernel is too small for the workers' wake-ups. Past half of the recent splits lost, the
+    kernel runs on the caller alone for ``BACKOFF`` calls, then tries a split again."""
+
+    def __init__(self) -> None:
+        self.losing = 0.0  # a running share of recent splits that lost
+        self.alone_left = 0  # calls still to run alone
+        self.alone = 0  # calls run alone so far (reports)
+
+    def split_now(self) -> bool:
+        """Whether this call should split (False while backing off; counts the call)."""
+        if self.alone_left > 0:
+            self.alone_left -= 1
+            self.alone += 1
+            return False
+        return True
+
+    def record(self, own: float, whole: float, shares: int) -> None:
+        """A split's outcome: the caller's share took ``own`` [s], the split ``whole`` [s]."""
+        self.losing += LOSS_WEIGHT * ((whole > own * shares) - self.losing)
+        if self.losing > 0.5:
+            self.alone_left = BACKOFF
+            self.losing = 0.5 - LOSS_WEIGHT  # one more loss after the pause backs off again
