@@ -10,8 +10,8 @@ from tests.extras import REQUIRED
 
 # module file -> the library its extra installs
 _OPTIONAL = {
-    "escort_env/torchrl.py": "torchrl",
-    "escort_env/benchmarl.py": "benchmarl",
+    "escort_env/fronts/torchrl.py": "torchrl",
+    "escort_env/fronts/benchmarl.py": "benchmarl",
     "training/rllib.py": "ray",
     "training/rllib_env.py": "ray",
 }

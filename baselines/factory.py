@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from escort_env.core.adaptive import Gains
+from escort_env.core.control.adaptive import Gains
 from escort_env.policy import FormationPolicy, PerReceiverPolicy
 
 from .rg_sapf import RGSAPFExpert
@@ -25,7 +25,7 @@ def make_expert(
     policy_class: type = RGSAPFExpert,
     **kwargs: Any,
 ) -> FormationPolicy:
-    """A policy for ``num_scenes`` scenes of ``spec`` (an ``escort_env.spec.EscortSpec``).
+    """A policy for ``num_scenes`` scenes of ``spec`` (an ``escort_env.task.spec.EscortSpec``).
 
     Args:
         spec: the task; its formation, control period, actuator limits and acoustic link are used.

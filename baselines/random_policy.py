@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.formation import Formation
-from escort_env.core.guidance import ExpertInput
+from escort_env.core.control.formation import Formation
+from escort_env.core.guidance.guidance import ExpertInput
 
 __all__ = ["RandomPolicy"]
 

@@ -28,20 +28,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.actuation import LagCompensator
-from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator
-from escort_env.core.dynamics import VehicleParams, parameter_vector
-from escort_env.core.formation import Formation
-from escort_env.core.formation_law import controlled_incidence, formation_reference
-from escort_env.core.guidance import ExpertInput
-from escort_env.core.target import desired_velocity
+from escort_env.core.control.adaptive import GAIN_PRESETS, Gains
+from escort_env.core.control.formation import Formation
+from escort_env.core.control.formation_law import controlled_incidence, formation_reference
+from escort_env.core.control.target import desired_velocity
+from escort_env.core.control.tracker import AdaptiveTracker
+from escort_env.core.guidance.guidance import ExpertInput
+from escort_env.core.physics.dynamics import VehicleParams, parameter_vector
 
 Array = np.ndarray
 
 __all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
 
 
-class RGSAPFExpert:
+class RGSAPFExpert(AdaptiveTracker):
     """Batched RG-SAPF formation controller (eq. 46).
 
     Args:
@@ -78,33 +78,17 @@ class RGSAPFExpert:
                 raise ValueError(f"unknown gain preset {gains!r}; expected one of {sorted(GAIN_PRESETS)}")
             gains = GAIN_PRESETS[gains]
         self.formation = formation
-        self.gains = gains
         self.num_scenes = num_scenes
-        self.control_dt = control_dt
         self.control_target = control_target
         n = formation.num_vehicles
         self.controlled = np.arange(n) if control_target else np.arange(n - 1)
         # the controlled vehicles are the first m: a slice selects their rows without a copy
         self._rows = slice(0, len(self.controlled))
         self._incidence = controlled_incidence(np.asarray(formation.edges), self.controlled, n)
-        self.limits = None if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
         nominal = parameter_vector(vehicle if vehicle is not None else VehicleParams())
-        self.estimator = ParameterEstimator((num_scenes, len(self.controlled)), nominal, gains)
+        super().__init__((num_scenes, len(self.controlled)), nominal, gains, control_dt, actuator_limits, actuator_lag)
         self.last_beta = np.zeros((num_scenes, len(formation.edges)))
         self.cross_factor = gains.delay_weight(link_delay)
-        self.compensator = LagCompensator(
-            (num_scenes, len(self.controlled)), actuator_lag, gains.lag_response, control_dt, self.limits
-        )
-
-    @property
-    def phi_hat(self) -> Array:
-        """ϕ̂ (B, m, 12) of the controlled vehicles."""
-        return self.estimator.phi_hat
-
-    def reset(self, mask: Array | None = None) -> None:
-        """ϕ̂ ← its start (ϕ₀, or 0 with the paper's gains) for the scenes in ``mask`` (all by default)."""
-        self.estimator.reset(mask)
-        self.compensator.reset(mask)
 
     def act(self, obs: ExpertInput) -> Array:
         """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""

@@ -59,7 +59,7 @@ TOLERANCE = 1e-9
 
 # ---------------------------------------------------------------------------- the CLI
 def cli_case(name: str, args: list[str]) -> tuple[str, list[dict]]:
-    from escort_env.cli import main
+    from escort_env.tools.cli import main
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "out.json"

@@ -1,12 +1,12 @@
 """Simulator throughput at several batch sizes: ``python benchmarks/bench_sim.py [B ...]``.
 
-The same as ``escort-env bench`` (and ``make bench``); see ``escort_env/bench.py``.
+The same as ``escort-env bench`` (and ``make bench``); see ``escort_env/tools/bench.py``.
 """
 
 import sys
 
 from baselines import make_expert
-from escort_env.bench import main
+from escort_env.tools.bench import main
 
 if __name__ == "__main__":
     sizes = [int(a) for a in sys.argv[1:]] or [1, 16, 256, 1024, 4096]

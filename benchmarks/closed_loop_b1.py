@@ -12,10 +12,10 @@ import sys
 import time
 
 from baselines import make_expert
-from escort_env.episode import run_policy
-from escort_env.history import History
 from escort_env.scenarios import make_scenario
-from escort_env.spec import EscortSpec
+from escort_env.task.history import History
+from escort_env.task.spec import EscortSpec
+from escort_env.tools.episode import run_policy
 from escort_env.world import World
 
 

@@ -19,9 +19,9 @@ import functools
 import numpy as np
 
 from baselines import make_expert
-from escort_env.episode import run_scenario
 from escort_env.scenarios import make_scenario
-from escort_env.spec import EscortSpec
+from escort_env.task.spec import EscortSpec
+from escort_env.tools.episode import run_scenario
 
 ALPHAS = (1.0, 0.5, 0.3, 0.15)
 

@@ -71,7 +71,7 @@ def _measure(scenes: int, steps: int, condition: str) -> dict:
     """In the child: build the environment, warm up, time ``steps`` steps."""
     import numpy as np
 
-    from escort_env.vector import EscortVecEnv
+    from escort_env.fronts.vector import EscortVecEnv
 
     venv = EscortVecEnv(num_scenes=scenes, scenario="static_obstacles", record_metrics=False)
     venv.seed(0)
@@ -134,12 +134,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--steps", type=int, default=150)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--choices", nargs="+", default=list(CHOICES), choices=list(CHOICES))
+    parser.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     parser.add_argument("--json", help="write the measurements here")
     args = parser.parse_args(argv)
-    results: dict[str, dict[str, list[float]]] = {c: {k: [] for k in CONDITIONS} for c in args.choices}
+    results: dict[str, dict[str, list[float]]] = {c: {k: [] for k in args.conditions} for c in args.choices}
     notes: dict[str, dict[str, str]] = {c: {} for c in args.choices}
     for _ in range(args.repeats):
-        for condition in CONDITIONS:
+        for condition in args.conditions:
             for choice in args.choices:
                 got = _child(choice, args.scenes, args.steps, condition)
                 if "error" in got:
@@ -148,10 +149,10 @@ def main(argv: list[str] | None = None) -> dict:
                 results[choice][condition].append(got["ms_per_step"])
                 notes[choice][condition] = got["threading"]
     print(f"B = {args.scenes}, {os.cpu_count()} cores; ms per EscortVecEnv.step, median [range] of {args.repeats}")
-    print(f"{'threading':<18}" + "".join(f"{c:>24}" for c in CONDITIONS))
+    print(f"{'threading':<18}" + "".join(f"{c:>24}" for c in args.conditions))
     for choice, by in results.items():
         cells = []
-        for condition in CONDITIONS:
+        for condition in args.conditions:
             v = sorted(by[condition])
             cells.append(f"{v[len(v) // 2]:7.2f} [{v[0]:.2f}-{v[-1]:.2f}]" if v else "—")
         print(f"{choice:<18}" + "".join(f"{c:>24}" for c in cells))

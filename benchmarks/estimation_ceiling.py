@@ -40,12 +40,12 @@ import numpy as np
 
 import escort_env.world as world_module
 from baselines import make_expert
-from escort_env.core.estimation import steady_state_gain
-from escort_env.core.metrics import MetricParams, confidence_interval, paired_difference
-from escort_env.core.predicates import edge_deviation
-from escort_env.episode import run_scenario, step_policy
+from escort_env.core.rules.metrics import MetricParams, confidence_interval, paired_difference
+from escort_env.core.rules.predicates import edge_deviation
+from escort_env.core.sensing.estimation import steady_state_gain
 from escort_env.scenarios import Scenario, make_scenario
-from escort_env.spec import EscortSpec
+from escort_env.task.spec import EscortSpec
+from escort_env.tools.episode import run_scenario, step_policy
 from escort_env.world import World
 
 #: σ_a of the filter that is told the true acceleration [m/s²]: what is left to it is how the

@@ -16,9 +16,9 @@ import json
 import time
 
 from baselines import make_expert
-from escort_env.episode import run_scenario
-from escort_env.robustness import summarize_episodes
 from escort_env.scenarios import make_scenario
+from escort_env.tools.episode import run_scenario
+from escort_env.tools.robustness import summarize_episodes
 
 
 def row(scenario: str, preset: str, seconds: float | None, seeds: list[int], gains: str) -> dict:

@@ -26,10 +26,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from baselines import make_expert  # noqa: E402
-from escort_env.core.adaptive import GAIN_PRESETS  # noqa: E402
-from escort_env.episode import run_policy, run_scenario  # noqa: E402
+from escort_env.core.control.adaptive import GAIN_PRESETS  # noqa: E402
 from escort_env.scenarios import make_scenario  # noqa: E402
-from escort_env.spec import EscortSpec  # noqa: E402
+from escort_env.task.spec import EscortSpec  # noqa: E402
+from escort_env.tools.episode import run_policy, run_scenario  # noqa: E402
 from escort_env.world import World  # noqa: E402
 
 

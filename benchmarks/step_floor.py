@@ -24,8 +24,8 @@ import argparse
 
 import numpy as np
 
-from escort_env.bench import bench_vmas, clocked, time_per_call
-from escort_env.vector import EscortVecEnv
+from escort_env.fronts.vector import EscortVecEnv
+from escort_env.tools.bench import bench_vmas, clocked, time_per_call
 
 
 def time_parts(num_scenes: int, min_time: float) -> dict[str, float]:

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from . import _moved
 from .config import EscortConfig, load_config, make_config, with_overrides
 from .core import Obstacle, Sim, SimParams, VehicleParams
 from .scenarios import Scenario, make_scenario
-from .spec import EscortSpec
+from .task.spec import EscortSpec
+
+_moved.install()  # the flat layout's module names, for one release (``_moved``)
 
 __version__ = "0.1.0"
 
@@ -56,7 +59,7 @@ def vector_env(num_scenes: int = 16, scenario: str = "spiral", **config: Any):
     """The stable-baselines3 ``VecEnv`` over ``num_scenes`` scenes, one row per (scene, escort)
     (``vector.EscortVecEnv``; keywords as ``EscortParallelEnv``: ``max_cycles``,
     ``target_is_agent``, ``overrides``, ...). Needs stable-baselines3 (the ``train`` extra)."""
-    from .vector import EscortVecEnv
+    from .fronts.vector import EscortVecEnv
 
     return EscortVecEnv(num_scenes=num_scenes, scenario=scenario, **config)
 

@@ -30,9 +30,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from .core.dynamics import VehicleParams
-from .core.formation import Formation, make_formation
-from .core.state import InitialConditions, SimParams
+from .core.control.formation import Formation, make_formation
+from .core.physics.dynamics import VehicleParams
+from .core.physics.state import InitialConditions, SimParams
 from .core.validation import coerce_fields, require_at_most
 
 __all__ = [

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from .parallel import EscortParallelEnv
+from .fronts.parallel import EscortParallelEnv
 
 __all__ = ["parallel_env", "env", "raw_env"]
 

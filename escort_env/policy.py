@@ -11,8 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .core.guidance import ExpertInput
-from .core.messages import ReceiverViews
+from .core.guidance.guidance import ExpertInput
+from .core.sensing.messages import ReceiverViews
 
 Array = np.ndarray
 

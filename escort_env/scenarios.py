@@ -28,8 +28,11 @@ import numpy as np
 import yaml
 
 from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
-from .core.adaptive import GAIN_PRESETS, Gains
-from .core.disturbances import (
+from .core.control.adaptive import GAIN_PRESETS, Gains
+from .core.guidance.guidance import ReconfigParams, Route
+from .core.guidance.planner import PlannerParams
+from .core.physics.obstacles import Obstacle
+from .core.sensing.disturbances import (
     AcousticLink,
     CurrentField,
     DisturbanceConfig,
@@ -37,10 +40,7 @@ from .core.disturbances import (
     SensorNoise,
     make_disturbances,
 )
-from .core.estimation import NavigationParams
-from .core.guidance import ReconfigParams, Route
-from .core.obstacles import Obstacle
-from .core.planner import PlannerParams
+from .core.sensing.estimation import NavigationParams
 from .core.validation import coerce_fields, require_at_most
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]

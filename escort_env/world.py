@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .core.disturbances import AcousticChannel
-from .core.dynamics import VehicleParams, parameter_vector
-from .core.estimation import NavigationFilter
-from .core.guidance import ExpertInput, Guidance, GuidanceOutput
-from .core.messages import Received, ReceiverViews, compose_messages, receiver_views
-from .core.obstacles import Obstacle
-from .core.sim import Sim, scene_seeds
-from .core.target import TargetAutopilot, desired_velocity
+from .core.control.target import TargetAutopilot, desired_velocity
+from .core.guidance.guidance import ExpertInput, Guidance, GuidanceOutput
+from .core.physics.dynamics import VehicleParams, parameter_vector
+from .core.physics.obstacles import Obstacle
+from .core.physics.sim import Sim, scene_seeds
+from .core.sensing.disturbances import AcousticChannel
+from .core.sensing.estimation import NavigationFilter
+from .core.sensing.messages import Received, ReceiverViews, compose_messages, receiver_views
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
@@ -65,7 +65,7 @@ class World:
         self._tau = np.zeros((B, sim.num_vehicles, 3))  # advance()'s whole τ̄, written every period
         #: (B,) factor on the autopilot's waypoint gain k_t, set by a residual agent on the HOV
         #: (``training.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
-        self.waypoint_gain: Array | None = None
+        self._waypoint_gain: Array | None = None  # the last period's factor on the HOV's k_t (advance)
         self.disturbances = d = scenario.disturbances
         #: each scene's disturbance magnitude this episode (B,) (``Scenario.disturbance_magnitude``)
         self.magnitude = np.ones(B)
@@ -131,8 +131,8 @@ class World:
         self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
         self.autopilot.reset(None if mask is None else rows)
         self.autopilot_tau[rows] = 0.0
-        if self.waypoint_gain is not None:
-            self.waypoint_gain[rows] = 1.0
+        if self._waypoint_gain is not None:
+            self._waypoint_gain[rows] = 1.0
         # NaN: not measured yet in that scene (the HOV's IMU needs one period)
         if self._hov_velocity is None or mask is None:
             self._hov_velocity = np.full((B, 3), np.nan)
@@ -170,14 +170,24 @@ class World:
             message = compose_messages(position, velocity, self.hov, e_t, v_d, self._hov_accel, scale)
             self.received = self.channel.transmit(message, sim.rngs)
 
+    @property
+    def waypoint_gain(self) -> Array | None:
+        """The factor (B,) on the HOV autopilot's k_t that the last period used (``advance``;
+        None: the gains' k_t), read-only."""
+        if self._waypoint_gain is None:
+            return None
+        view = self._waypoint_gain.view()
+        view.setflags(write=False)
+        return view
+
     def broadcast(self) -> tuple[Array, Array]:
         """The HOV's broadcast from its own navigation solution: tracking error e_t = p_t − p_n and
         desired velocity v_d (eq. 46c), (B, 3) each."""
         g, hov = self.guide, self.hov
         p, p_dot = self.measured[0][:, hov], self.measured[1][:, hov]
         k_t = self.autopilot.gains.k_t
-        if self.waypoint_gain is not None:
-            k_t = k_t * self.waypoint_gain[:, None]
+        if self._waypoint_gain is not None:
+            k_t = k_t * self._waypoint_gain[:, None]
         v_d, _ = desired_velocity(g.waypoint, g.waypoint_velocity, g.waypoint_accel, p, p_dot, k_t)
         return g.waypoint - p, v_d
 
@@ -226,13 +236,22 @@ class World:
         )
 
     # ------------------------------------------------------------------ step
-    def advance(self, tau_controlled: Array, control_target: bool = False, on_autopilot: bool = False) -> None:
+    def advance(
+        self,
+        tau_controlled: Array,
+        control_target: bool = False,
+        on_autopilot: bool = False,
+        waypoint_gain: Array | None = None,
+    ) -> None:
         """One control period with τ̄ (B, m, 3) for the escorts (m = n − 1) or, with
         ``control_target``, all n vehicles; otherwise the HOV follows its autopilot. With both
         ``control_target`` and ``on_autopilot`` the HOV's entry is added to its autopilot's τ̄
-        (a residual on top of it; the sum clipped to the limits). Then the guidance advances,
-        the HOV's acceleration is measured and the next reading is taken."""
+        (a residual on top of it; the sum clipped to the limits). ``waypoint_gain`` (B,): a
+        factor on the autopilot's k_t for this period, which its broadcast then uses too (None:
+        the gains' k_t). Then the guidance advances, the HOV's acceleration is measured and the
+        next reading is taken."""
         sim, hov = self.sim, self.hov
+        self._waypoint_gain = None if waypoint_gain is None else np.array(waypoint_gain, dtype=float).reshape(-1)
         sim.expect_step()
         # every entry is written below, and Sim.step reads the buffer without keeping it (its
         # saturation makes the copy it holds): one buffer, not 0.2 MB zeroed per period at B = 1024
@@ -254,7 +273,7 @@ class World:
                 g.waypoint,
                 g.waypoint_velocity,
                 g.waypoint_accel,
-                self.waypoint_gain,
+                self._waypoint_gain,
                 sim.attitude_trig[:, hov],
             )
             if control_target:

@@ -17,7 +17,7 @@ N_STEPS = 8
 
 
 def _cap_episodes() -> None:
-    from escort_env.spec import EscortSpec
+    from escort_env.task.spec import EscortSpec
 
     make = EscortSpec.make.__func__
 
@@ -86,7 +86,7 @@ def _cap_rllib() -> None:
 
 
 def _cap_robustness() -> None:
-    import escort_env.robustness as robustness
+    import escort_env.tools.robustness as robustness
 
     sweep = robustness.sweep
 

@@ -89,11 +89,59 @@ def test_nothing_above_the_core_calls_a_kernel():
     assert not {m: t for m, t in bad.items() if t}
 
 
+#: The layers from the bottom up; a module may import its own layer and those below it. The
+#: data modules (config, scenarios) and the policy interface sit just above the core.
+LAYERS = (
+    ("escort_env.core",),
+    ("escort_env.config", "escort_env.scenarios", "escort_env.policy", "escort_env.extras", "escort_env._moved"),
+    ("escort_env.world",),
+    ("escort_env.task",),
+    ("escort_env.fronts", "escort_env.escort_v0"),
+    ("escort_env.tools", "escort_env"),
+)
+
+
+def _layer(module: str) -> int | None:
+    best = None
+    for k, names in enumerate(LAYERS):
+        for name in names:
+            if _is_package_of(name, module) and (best is None or len(name) > len(best[1])):
+                best = (k, name)
+    return None if best is None else best[0]
+
+
+def test_each_layer_imports_only_itself_and_the_layers_below():
+    bad = {}
+    for m, targets in GRAPH.items():
+        if not _is_package_of("escort_env", m) or m == "escort_env":
+            continue
+        up = sorted(t for t in targets if _is_package_of("escort_env", t) and (_layer(t) or 0) > _layer(m))
+        if up:
+            bad[m] = up
+    assert not bad, f"imports upwards: {bad}"
+
+
+def test_the_layers_are_folders():
+    for folder in (
+        "core/physics",
+        "core/control",
+        "core/guidance",
+        "core/sensing",
+        "core/rules",
+        "task",
+        "fronts",
+        "tools",
+    ):
+        assert (ROOT / "escort_env" / folder / "__init__.py").is_file(), folder
+    flat = sorted(p.name for p in (ROOT / "escort_env" / "core").glob("*.py"))
+    assert flat == ["__init__.py", "acceleration.py", "validation.py"], flat
+
+
 def test_the_package_never_imports_baselines_or_training_except_the_cli():
     bad = {
         m: sorted(t for t in targets if t.split(".")[0] in ("baselines", "training"))
         for m, targets in GRAPH.items()
-        if _is_package_of("escort_env", m) and m != "escort_env.cli"
+        if _is_package_of("escort_env", m) and m != "escort_env.tools.cli"
     }
     assert not {m: t for m, t in bad.items() if t}
 
@@ -120,6 +168,6 @@ def test_no_module_over_500_lines(folder):
 
 def test_the_rules_see_the_imports_they_check():
     # guards the checker itself: a known one-way edge and a known lazy import are found
-    assert "escort_env.world" in GRAPH["escort_env.task"]
-    assert "training.train" in GRAPH["escort_env.cli"]
-    assert "baselines" in GRAPH["escort_env.cli"]
+    assert "escort_env.world" in GRAPH["escort_env.task.escort_task"]
+    assert "training.train" in GRAPH["escort_env.tools.cli"]
+    assert "baselines" in GRAPH["escort_env.tools.cli"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import escort_env
-from escort_env.core.sim import Sim
+from escort_env.core.physics.sim import Sim
 
 
 def _episode(env, steps: int, rng) -> dict:
@@ -97,7 +97,7 @@ def test_bad_and_absurd_values_are_refused_naming_the_field(override, names):
 
 def test_numbers_written_as_strings_are_read_as_numbers():
     # YAML 1.1 reads 5e-3 (no dot) as a string; the dataclasses take it as the number it spells
-    from escort_env.core.state import SimParams
+    from escort_env.core.physics.state import SimParams
 
     assert SimParams(control_dt="5e-3").control_dt == 0.005
     env = escort_env.parallel_env(scenario="spiral", overrides=["duration=1e3"])
@@ -182,7 +182,7 @@ def test_adversarial_configurations_stay_finite_and_in_their_spaces():
 def test_navigation_gain_for_noise_levels_orders_of_magnitude_apart():
     import scipy.linalg
 
-    from escort_env.core.estimation import _riccati_by_recursion, steady_state_gain
+    from escort_env.core.sensing.estimation import _riccati_by_recursion, steady_state_gain
 
     dt = 0.01
     F = np.array([[1.0, dt], [0.0, 1.0]])
@@ -215,7 +215,7 @@ def test_scenario_file_values_are_checked(tmp_path, text, says):
 
 
 def test_an_obstacle_too_large_to_mean_is_refused():
-    from escort_env.core.obstacles import Obstacle
+    from escort_env.core.physics.obstacles import Obstacle
 
     with pytest.raises(ValueError, match="Obstacle.radius must be at most"):
         Obstacle(center=(0.0, 0.0, 0.0), radius=1e30)  # put observations outside their space at reset
@@ -244,8 +244,8 @@ def test_training_configuration_ranges(changes, says):
 
 def test_a_controller_that_blows_up_is_named_not_the_simulator_input():
     from baselines import make_expert
-    from escort_env.episode import step_policy
-    from escort_env.spec import EscortSpec
+    from escort_env.task.spec import EscortSpec
+    from escort_env.tools.episode import step_policy
     from escort_env.world import World
 
     spec = EscortSpec.make("spiral")

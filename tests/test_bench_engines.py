@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from escort_env.bench_engines import bench_engines, format_engines
+from escort_env.tools.bench_engines import bench_engines, format_engines
 from tests.extras import need
 
 need("torchrl")

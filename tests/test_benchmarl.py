@@ -13,8 +13,8 @@ from tests.extras import need
 
 need("benchmarl")
 
-from escort_env.benchmarl import EscortBenchmarlTask, learning_curve, run_benchmarl  # noqa: E402
 from escort_env.extras import MissingExtraError  # noqa: E402
+from escort_env.fronts.benchmarl import EscortBenchmarlTask, learning_curve, run_benchmarl  # noqa: E402
 from escort_env.scenarios import SCENARIOS  # noqa: E402
 
 TINY = dict(num_envs=4, max_cycles=8, frames_per_batch=64, epochs=1, minibatch_size=32, num_cells=(16,))
@@ -55,6 +55,6 @@ def test_bad_configs_fail_clearly(tmp_path):
 def test_a_missing_benchmarl_names_the_extra(monkeypatch):
     for module in ("benchmarl", "benchmarl.environments", "benchmarl.environments.common"):
         monkeypatch.setitem(sys.modules, module, None)
-    monkeypatch.delitem(sys.modules, "escort_env.benchmarl")
+    monkeypatch.delitem(sys.modules, "escort_env.fronts.benchmarl")
     with pytest.raises(MissingExtraError, match=r"pip install 'escort-env\[benchmarl\]'"):
-        importlib.import_module("escort_env.benchmarl")
+        importlib.import_module("escort_env.fronts.benchmarl")

@@ -4,7 +4,7 @@ import json
 import subprocess
 import sys
 
-from escort_env.cli import main
+from escort_env.tools.cli import main
 
 
 def test_demo_prints_metrics_and_writes_figures(tmp_path, capsys):
@@ -45,7 +45,9 @@ def test_bench_reports_rates(tmp_path, capsys):
 
 
 def test_console_script_entry_point():
-    out = subprocess.run([sys.executable, "-m", "escort_env.cli", "--help"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "escort_env.tools.cli", "--help"], capture_output=True, text=True, check=True
+    )
     assert "demo" in out.stdout and "bench" in out.stdout
 
 

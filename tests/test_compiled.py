@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 from escort_env.core import compiled
-from escort_env.core.adaptive import tracking_input
-from escort_env.core.contacts import Contacts
-from escort_env.core.dynamics import attitude_trig
-from escort_env.core.formation import _inside_hull, target_inside_hull
-from escort_env.core.formation_law import formation_reference, reference_velocity
-from escort_env.core.messages import MESSAGE_SIZE, MessageField, Received
-from escort_env.core.observation import ObservationLayout, neighbour_table, observe
-from escort_env.core.obstacles import Obstacle, ObstacleField
-from escort_env.core.rigidity import minimally_rigid_edges
-from escort_env.core.state import SimParams
+from escort_env.core.control.adaptive import tracking_input
+from escort_env.core.control.formation import _inside_hull, target_inside_hull
+from escort_env.core.control.formation_law import formation_reference, reference_velocity
+from escort_env.core.control.rigidity import minimally_rigid_edges
+from escort_env.core.physics.contacts import Contacts
+from escort_env.core.physics.dynamics import attitude_trig
+from escort_env.core.physics.obstacles import Obstacle, ObstacleField
+from escort_env.core.physics.state import SimParams
+from escort_env.core.rules.observation import ObservationLayout, neighbour_table, observe
+from escort_env.core.sensing.messages import MESSAGE_SIZE, MessageField, Received
 from tests.kernels import assert_close, both, kernels_off, kernels_on
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
@@ -209,9 +209,9 @@ def test_tracking_input_equals_reference():
 @pytest.mark.parametrize("lag", [0.0, 0.3])
 @pytest.mark.parametrize("current", [False, True])
 def test_exact_period_equals_reference(lag, current):
-    from escort_env.core.dynamics import VehicleParams
-    from escort_env.core.integrate import Integrator
-    from escort_env.core.sim import InitialConditions, Sim
+    from escort_env.core.physics.dynamics import VehicleParams
+    from escort_env.core.physics.integrate import Integrator
+    from escort_env.core.physics.sim import InitialConditions, Sim
 
     rng = np.random.default_rng(5)
     B, n = 16, 5
@@ -243,7 +243,7 @@ def test_exact_period_equals_reference(lag, current):
 @pytest.mark.parametrize("method", ["sapf", "apf"])
 @pytest.mark.parametrize("exponent", [2.0, 1.5])
 def test_planner_step_equals_reference(method, exponent):
-    from escort_env.core.planner import Planner, PlannerParams
+    from escort_env.core.guidance.planner import Planner, PlannerParams
 
     rng = np.random.default_rng(6)
     B = 64
@@ -287,8 +287,8 @@ def test_planner_step_equals_reference(method, exponent):
 
 @pytest.mark.parametrize("water", ["none", "uniform", "field"])
 def test_hand_kinematics_and_vehicle_gaps_equal_reference(water):
-    from escort_env.core.disturbances import CurrentField
-    from escort_env.core.sim import InitialConditions, Sim
+    from escort_env.core.physics.sim import InitialConditions, Sim
+    from escort_env.core.sensing.disturbances import CurrentField
 
     rng = np.random.default_rng(8)
     B, n = 12, 6
@@ -348,8 +348,8 @@ def test_cholesky_and_lu_fallback_solve_like_numpy():
 
 @pytest.mark.parametrize("preset", ["default", "paper", "plain"])
 def test_adaptive_tick_equals_reference(preset):
-    from escort_env.core.adaptive import GAIN_PRESETS, ParameterEstimator
-    from escort_env.core.dynamics import VehicleParams, parameter_vector
+    from escort_env.core.control.adaptive import GAIN_PRESETS, ParameterEstimator
+    from escort_env.core.physics.dynamics import VehicleParams, parameter_vector
 
     rng = np.random.default_rng(10)
     shape = (30, 8)
@@ -395,7 +395,7 @@ def test_adaptive_tick_equals_reference(preset):
 
 
 def test_edge_deviation_equals_reference():
-    from escort_env.core.predicates import edge_deviation
+    from escort_env.core.rules.predicates import edge_deviation
 
     rng = np.random.default_rng(11)
     p = rng.normal(size=(40, 9, 3)) * 5
@@ -415,12 +415,12 @@ def test_closed_loop_metrics_equal_with_kernels_on_and_off(name, overrides):
     """The whole closed loop (world, expert, metrics) over 5 s: the kernels change nothing beyond
     rounding (the expert's kernels sum in another order; everything else is bit-identical)."""
     from baselines import make_expert
-    from escort_env.core.contacts import Contacts
-    from escort_env.core.formation import _inside_hull
-    from escort_env.core.planner import Planner
-    from escort_env.core.sim import Sim
-    from escort_env.episode import run_scenario
+    from escort_env.core.control.formation import _inside_hull
+    from escort_env.core.guidance.planner import Planner
+    from escort_env.core.physics.contacts import Contacts
+    from escort_env.core.physics.sim import Sim
     from escort_env.scenarios import make_scenario
+    from escort_env.tools.episode import run_scenario
 
     scenario = make_scenario(name).replace(duration=5.0).with_overrides(overrides)
     ref, fast = both(

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from escort_env.core import compiled
-from escort_env.core.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
-from escort_env.core.state import SimParams
+from escort_env.core.physics.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
+from escort_env.core.physics.state import SimParams
 from tests.kernels import both
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 
 
 def test_envelope_check_equals_reference_with_nan_inf_and_out_of_range():
-    from escort_env.core.sim import InitialConditions, Sim
+    from escort_env.core.physics.sim import InitialConditions, Sim
 
     rng = np.random.default_rng(11)
     B, n = 40, 4
@@ -49,7 +49,7 @@ def test_period_contact_pass_equals_the_references_and_its_broad_phase_covers_th
     contact: the same clearances (bits) and contact flags; the broad phase says "near" wherever
     the reference does (and may say it a hair beyond, which changes no contact); both of its
     answers come up."""
-    from escort_env.core.contacts import Contacts
+    from escort_env.core.physics.contacts import Contacts
     from tests.test_compiled import _field
 
     rng = np.random.default_rng(12)
@@ -117,8 +117,8 @@ def test_period_contact_pass_equals_the_references_and_its_broad_phase_covers_th
 def test_a_near_miss_takes_the_substep_checks_with_the_kernels_on():
     """With the kernels on, a fast vehicle's pass by an obstacle goes through the substep checks
     (the fused pass's broad phase) and reports what the reference reports."""
-    from escort_env.core.contacts import Contacts
-    from escort_env.core.sim import InitialConditions, Sim
+    from escort_env.core.physics.contacts import Contacts
+    from escort_env.core.physics.sim import InitialConditions, Sim
 
     field = [Obstacle(center=(2.25, 0.0, 0.0), radius=0.05)]  # between two period ends
     ic = InitialConditions(hand_positions=((0.0, 0.0, 0.0), (0.0, 30.0, 0.0)))
@@ -146,9 +146,9 @@ def test_formation_scale_filter_equals_reference():
     """Guidance.step's scale filter and the distances scaled by it, kernels against numpy:
     masked scenes, the floor, obstacles near and far (the target scale moves between the floor
     and 1)."""
-    from escort_env.core.formation import cube_formation
-    from escort_env.core.guidance import Guidance, ReconfigParams, Route, scale_filter_step, scaled_distances
-    from escort_env.core.planner import Planner, PlannerParams
+    from escort_env.core.control.formation import cube_formation
+    from escort_env.core.guidance.guidance import Guidance, ReconfigParams, Route, scale_filter_step, scaled_distances
+    from escort_env.core.guidance.planner import Planner, PlannerParams
 
     rng = np.random.default_rng(13)
     B = 16
@@ -184,8 +184,8 @@ def test_formation_reference_lanes_equal_the_scene_by_scene_kernel_bit_for_bit()
     kernel touching only the structural non-zeros of G, Ġ and the factor, for the escorts-only
     law and the full law (the HOV controlled too: a denser S)."""
     from escort_env.core.compiled import formation as control
-    from escort_env.core.formation_law import controlled_incidence as _controlled_incidence
-    from escort_env.core.rigidity import minimally_rigid_edges
+    from escort_env.core.control.formation_law import controlled_incidence as _controlled_incidence
+    from escort_env.core.control.rigidity import minimally_rigid_edges
 
     rng = np.random.default_rng(14)
     B, n = 2 * control.LANES + 5, 9
@@ -226,8 +226,8 @@ def test_cholesky_pattern_holds_every_non_zero_of_the_factor():
     of its fill-ins is non-zero in those factors. The named scenarios' frameworks list their edges
     in an order that keeps the factor sparse (why the lane kernel skips the rest)."""
     from escort_env.core.compiled import formation as control
-    from escort_env.core.formation_law import controlled_incidence as _controlled_incidence
-    from escort_env.core.rigidity import minimally_rigid_edges
+    from escort_env.core.control.formation_law import controlled_incidence as _controlled_incidence
+    from escort_env.core.control.rigidity import minimally_rigid_edges
 
     rng = np.random.default_rng(5)
     n = 9
@@ -246,7 +246,7 @@ def test_cholesky_pattern_holds_every_non_zero_of_the_factor():
             seen |= np.abs(L) > 1e-14
         np.testing.assert_array_equal(seen, pattern)
     from baselines import make_expert
-    from escort_env.spec import EscortSpec
+    from escort_env.task.spec import EscortSpec
 
     for name in ("spiral", "static_obstacles"):
         expert = make_expert(EscortSpec.make(name), 1)
@@ -259,7 +259,7 @@ def test_hull_lanes_equal_the_row_by_row_kernel(margin):
     """The hull test's lane kernel gives the row-by-row kernel's answers: whole blocks and the
     tail, targets in and out, coincident escorts, a flat hull, a NaN target."""
     from escort_env.core.compiled import hull as geometry
-    from escort_env.core.formation import _triples, cube_formation
+    from escort_env.core.control.formation import _triples, cube_formation
 
     rng = np.random.default_rng(15)
     N, k = 2 * geometry.HULL_LANES + 7, 8
@@ -281,7 +281,7 @@ def test_reward_edge_sums_equal_the_product():
     """The rewards' formation term: each agent's own edges summed in a kernel (no BLAS call)
     equals the reference's product with the incidence to rounding (BLAS sums in its own order),
     also for an agent without edges; an incidence that is not 0/1 goes to the product."""
-    from escort_env.core.reward import own_edge_sums
+    from escort_env.core.rules.reward import own_edge_sums
 
     rng = np.random.default_rng(21)
     B, A, l = 300, 8, 21
@@ -304,7 +304,7 @@ def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
     each agent's edges left to right, so the two agree to a few ulp, not to the bit (on an
     AMD EPYC without AVX-512, 2 of 2056 entries differ by 1 ulp); the total inherits that."""
     from escort_env.core.compiled import reward as reward_kernels
-    from escort_env.core.reward import RewardWeights, agent_rewards, own_edge_sums
+    from escort_env.core.rules.reward import RewardWeights, agent_rewards, own_edge_sums
 
     rng = np.random.default_rng(22)
     B, A, l = 257, 8, 21
@@ -343,7 +343,7 @@ def test_fused_rewards_match_the_reference_and_step_aside_for_other_inputs():
 def test_spiral_reference_equals_reference(ramp_time):
     """The spiral route's reference kernel gives the numpy reference's bits: before, at and after
     the ramp, at t = 0, and at long times (large angles)."""
-    from escort_env.core.guidance import Route
+    from escort_env.core.guidance.guidance import Route
 
     route = Route(kind="spiral", radius=12.5, angular_rate=0.07, climb_rate=-0.2, phase=0.3, ramp_time=ramp_time)
     rng = np.random.default_rng(5)
@@ -360,8 +360,8 @@ def test_heading_wrap_and_input_saturation_give_the_references_bits():
     """``wrap_angles`` is ``state.wrap_angle`` to the bit (at ±π, multiples of 2π, ±0, huge
     angles); ``saturate_finite`` is the step's clip and the fronts' action clip, and finds the
     first non-finite value (which the reference then names)."""
-    from escort_env.core.sim import InitialConditions, Sim
-    from escort_env.core.state import wrap_angle
+    from escort_env.core.physics.sim import InitialConditions, Sim
+    from escort_env.core.physics.state import wrap_angle
     from escort_env.core.validation import unit_actions
 
     rng = np.random.default_rng(23)
@@ -400,7 +400,7 @@ def test_heading_wrap_and_input_saturation_give_the_references_bits():
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_sim_step_names_a_non_finite_input_with_the_kernels_on(bad):
-    from escort_env.core.sim import InitialConditions, Sim
+    from escort_env.core.physics.sim import InitialConditions, Sim
 
     sim = Sim(3, InitialConditions(hand_positions=((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))), SimParams())
     tau = np.zeros((3, 2, 3))
@@ -414,8 +414,8 @@ def test_sim_step_names_a_non_finite_input_with_the_kernels_on(bad):
 def test_step_outcome_equals_its_reference_with_nan_and_ties(goal):
     """``predicates.step_outcome``, kernel against numpy: edge errors and their maximum (a NaN
     scene stays NaN, ties), tracking error, the goal test at its tolerance, contact flags."""
-    from escort_env.core.formation import cube_formation
-    from escort_env.core.predicates import step_outcome
+    from escort_env.core.control.formation import cube_formation
+    from escort_env.core.rules.predicates import step_outcome
 
     rng = np.random.default_rng(31)
     formation = cube_formation()
@@ -475,7 +475,7 @@ def test_vec_env_action_check_and_clip_equal_the_reference(dtype):
 def test_desired_velocity_equals_its_reference_on_views(per_scene):
     """``target.desired_velocity`` (eq. 46c), kernel against numpy, for the HOV's rows as views
     into (B, n, 3) arrays and a gain that is one number or one per scene (B, 1)."""
-    from escort_env.core.target import desired_velocity
+    from escort_env.core.control.target import desired_velocity
 
     rng = np.random.default_rng(43)
     B, n = 97, 9  # from target.KERNEL_ROWS scenes on

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from escort_env.core import compiled
-from escort_env.core.adaptive import tracking_input
-from escort_env.core.formation import target_inside_hull
+from escort_env.core.control.adaptive import tracking_input
+from escort_env.core.control.formation import target_inside_hull
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from escort_env.core.disturbances import AcousticChannel, AcousticLink, CurrentField, ModelMismatch, SensorNoise
+from escort_env.core.sensing.disturbances import AcousticChannel, AcousticLink, CurrentField, ModelMismatch, SensorNoise
 from escort_env.scenarios import Scenario, make_scenario
 from escort_env.world import World
 
@@ -114,8 +114,8 @@ def test_acoustic_delay_and_dropout_scale_per_scene():
 def test_the_current_field_scales_per_scene_on_every_integrator_path():
     """A batch whose scenes scale the field by m moves as batches with the field itself scaled by
     m: the closed form, the substeps near the pitch envelope, and the RK4 integrator."""
-    from escort_env.core.sim import InitialConditions, Sim
-    from escort_env.core.state import INTEGRATORS, SimParams
+    from escort_env.core.physics.sim import InitialConditions, Sim
+    from escort_env.core.physics.state import INTEGRATORS, SimParams
 
     field = CurrentField(uniform=(0.2, -0.1, 0.05), gust=(0.1, 0.05, 0.0), gust_frequency=0.5, shear=0.01)
     scale = np.array([0.0, 0.5, 2.0])
@@ -155,7 +155,7 @@ def test_the_current_field_scales_per_scene_on_every_integrator_path():
 
 def test_a_randomised_episode_runs_under_the_expert_without_nan():
     from baselines import make_expert
-    from escort_env.episode import run_scenario
+    from escort_env.tools.episode import run_scenario
 
     scenario = randomised(0.0, 1.5, "harsh", "static_obstacles").replace(duration=5.0)
     metrics, arrays = run_scenario(scenario, make_expert, [0, 1, 2], progress=False)

@@ -5,7 +5,8 @@ import pytest
 
 import escort_env
 from baselines import make_expert
-from escort_env.core.disturbances import (
+from escort_env.core.physics.sim import InitialConditions, Sim
+from escort_env.core.sensing.disturbances import (
     DISTURBANCE_PRESETS,
     CurrentField,
     DisturbanceConfig,
@@ -13,9 +14,8 @@ from escort_env.core.disturbances import (
     SensorNoise,
     make_disturbances,
 )
-from escort_env.core.sim import InitialConditions, Sim
-from escort_env.episode import run_scenario
 from escort_env.scenarios import make_scenario
+from escort_env.tools.episode import run_scenario
 
 
 def unpowered(field):
@@ -148,7 +148,7 @@ def test_expert_under_the_realistic_preset_stays_finite():
 
 
 def test_acoustic_messages_arrive_exactly_delay_later_and_dropped_ones_are_masked():
-    from escort_env.core.disturbances import AcousticChannel, AcousticLink
+    from escort_env.core.sensing.disturbances import AcousticChannel, AcousticLink
 
     channel = AcousticChannel(AcousticLink(delay=0.03), 0.01)
     rng = [np.random.default_rng(0)]

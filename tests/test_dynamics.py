@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from escort_env.core.dynamics import (
+from escort_env.core.physics.dynamics import (
     VehicleParams,
     body_acceleration,
     euler_lagrange,

@@ -6,8 +6,15 @@ import pytest
 from scipy.linalg import expm
 
 import escort_env
-from escort_env.core.exact import gauss_legendre, lag_response, lag_response_integral, phi1, phi2, response_coefficients
-from escort_env.core.obstacles import Obstacle
+from escort_env.core.physics.exact import (
+    gauss_legendre,
+    lag_response,
+    lag_response_integral,
+    phi1,
+    phi2,
+    response_coefficients,
+)
+from escort_env.core.physics.obstacles import Obstacle
 
 RATES = [0.0, 1e-9, 1e-4, 0.05, 0.8, 10.0, 26.7, 100.0, 400.0]
 INSTANTS = [1e-6, 1e-3, 0.01, 0.3]
@@ -80,7 +87,7 @@ def test_exact_steps_match_fine_rk4(rng, lag, current):
 
 def test_exact_steps_under_the_realistic_current_field_match_fine_rk4(rng):
     """Gust, shear and a vortex: the Gauss rule on the Hermite path stays within 1e-8 m of fine RK4."""
-    from escort_env.core.disturbances import CurrentField
+    from escort_env.core.sensing.disturbances import CurrentField
 
     field = CurrentField(
         uniform=(0.15, 0.1, 0.0),
@@ -127,7 +134,7 @@ def test_exact_contacts_are_checked_at_the_substep_instants():
     """A 250 m/s vehicle crosses a 0.2 m obstacle between two control instants: still seen."""
     sim = escort_env.Sim(
         1,
-        escort_env.core.state.InitialConditions(
+        escort_env.core.physics.state.InitialConditions(
             hand_positions=((0.0, 0.0, 0.0),), position_noise=0.0, attitude="aligned"
         ),
         obstacles=[Obstacle(center=(1.6, 0.0, 0.0), radius=0.1)],

@@ -5,13 +5,13 @@ import pytest
 
 import escort_env
 from baselines import RGSAPFExpert, formation_reference
-from escort_env.core.adaptive import pitch_guard
-from escort_env.core.formation import cube_formation
-from escort_env.core.guidance import Route
-from escort_env.core.predicates import edge_errors
-from escort_env.core.rigidity import rigidity_matrix
-from escort_env.episode import run_policy, step_policy
+from escort_env.core.control.adaptive import pitch_guard
+from escort_env.core.control.formation import cube_formation
+from escort_env.core.control.rigidity import rigidity_matrix
+from escort_env.core.guidance.guidance import Route
+from escort_env.core.rules.predicates import edge_errors
 from escort_env.scenarios import Scenario
+from escort_env.tools.episode import run_policy, step_policy
 from escort_env.world import World
 
 
@@ -177,7 +177,7 @@ def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
 
 
 def test_rg_apf_is_the_same_law_in_a_world_with_the_apf_planner():
-    from escort_env.cli import POLICIES, load_policy_class
+    from escort_env.tools.cli import POLICIES, load_policy_class
 
     assert load_policy_class("rg-apf") is load_policy_class("rg-sapf") is RGSAPFExpert
     assert POLICIES["rg-apf"].overrides == ("planner.method=apf",) and POLICIES["rg-sapf"].overrides == ()
@@ -193,7 +193,7 @@ def test_lyapunov_function_does_not_increase_along_a_spiral():
     close to the formation (5 cm, at rest) so that neither the actuator limits nor the pitch
     guard act — the proof assumes neither; the true ϕ is known here.
     """
-    from escort_env.core.dynamics import VehicleParams, euler_lagrange, parameter_vector
+    from escort_env.core.physics.dynamics import VehicleParams, euler_lagrange, parameter_vector
 
     rollout, f = spiral_rollout(
         "paper",
@@ -214,7 +214,7 @@ def test_lyapunov_function_does_not_increase_along_a_spiral():
     for _ in range(3000):
         obs = rollout.expert_input()
         hov = 8
-        from escort_env.core.target import desired_velocity
+        from escort_env.core.control.target import desired_velocity
 
         v_d, v_d_dot = desired_velocity(
             obs.waypoint,

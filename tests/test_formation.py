@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from escort_env.core.formation import (
+from escort_env.core.control.formation import (
     cube_formation,
     desired_distances,
     desired_positions,

@@ -8,10 +8,10 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import escort_env
-from escort_env.core.dynamics import euler_lagrange, inverse_hand_jacobian, regressor
-from escort_env.core.obstacles import Obstacle
-from escort_env.core.sim import Sim
-from escort_env.core.state import InitialConditions, SimParams
+from escort_env.core.physics.dynamics import euler_lagrange, inverse_hand_jacobian, regressor
+from escort_env.core.physics.obstacles import Obstacle
+from escort_env.core.physics.sim import Sim
+from escort_env.core.physics.state import InitialConditions, SimParams
 
 OBSTACLES = [
     Obstacle(center=(0.0, 0.0, 0.0), radius=3.0),

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from escort_env.core.predicates import edge_errors
+from escort_env.core.rules.predicates import edge_errors
 from training.config import TrainConfig
 from training.gate import gate_factor, measured_edge_error
 from training.residual import ResidualConfig, ResidualVecEnv

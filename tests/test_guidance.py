@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from escort_env.core.formation import cube_formation, min_safe_scale
-from escort_env.core.guidance import Guidance, ReconfigParams, Route
-from escort_env.core.metrics import episode_metrics
-from escort_env.core.obstacles import Obstacle, ObstacleField
-from escort_env.core.planner import PlannerParams
+from escort_env.core.control.formation import cube_formation, min_safe_scale
+from escort_env.core.guidance.guidance import Guidance, ReconfigParams, Route
+from escort_env.core.guidance.planner import PlannerParams
+from escort_env.core.physics.obstacles import Obstacle, ObstacleField
+from escort_env.core.rules.metrics import episode_metrics
 
 
 def test_spiral_reference_is_consistent():

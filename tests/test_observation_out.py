@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from escort_env.core import compiled
-from escort_env.core.messages import MESSAGE_SIZE, Received
-from escort_env.core.observation import ObservationLayout, neighbour_table, observe
-from escort_env.core.obstacles import Obstacle, ObstacleField
-from escort_env.core.rigidity import minimally_rigid_edges
+from escort_env.core.control.rigidity import minimally_rigid_edges
+from escort_env.core.physics.obstacles import Obstacle, ObstacleField
+from escort_env.core.rules.observation import ObservationLayout, neighbour_table, observe
+from escort_env.core.sensing.messages import MESSAGE_SIZE, Received
 from tests.test_compiled import observe_arguments
 
 

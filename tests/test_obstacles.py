@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from escort_env.core.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
+from escort_env.core.physics.obstacles import FAR_DISTANCE, Obstacle, ObstacleField
 
 
 def _field():

@@ -129,8 +129,8 @@ def test_expert_metrics_agree_with_the_core(disturbances):
     """The expert acting through the environment (on its observations' measurements and, behind
     an acoustic link, on every vehicle's delayed view) gives the metrics of the expert on the core."""
     from baselines import RGSAPFExpert, make_expert
-    from escort_env.episode import run_scenario
     from escort_env.scenarios import make_scenario
+    from escort_env.tools.episode import run_scenario
 
     steps = 700
     scenario = make_scenario("seamount").replace(duration=steps * 0.01).with_overrides(list(disturbances))

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from escort_env.core.obstacles import Obstacle, ObstacleField
-from escort_env.core.planner import Planner, PlannerParams, attraction_gain, repulsive_gain_bounds
+from escort_env.core.guidance.planner import Planner, PlannerParams, attraction_gain, repulsive_gain_bounds
+from escort_env.core.physics.obstacles import Obstacle, ObstacleField
 
 
 def run(method, goal, obstacles, steps, dt=0.05, envelope=1.0, **kwargs):

@@ -80,7 +80,7 @@ def test_every_readme_block_and_command_runs(tmp_path, name):
             ran += 1
         elif kind in ("bash", "sh", ""):
             for args in _commands(text):
-                main = "import readme_budget, sys; from escort_env.cli import main; sys.exit(main(sys.argv[1:]))"
+                main = "import readme_budget, sys; from escort_env.tools.cli import main; sys.exit(main(sys.argv[1:]))"
                 what = f"{name}:{line}: escort-env {' '.join(args)}"
                 _run(["-c", main, *args], tmp_path, what, args[0] in ("train", "evaluate"))
                 ran += 1

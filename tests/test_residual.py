@@ -8,8 +8,8 @@ pytest.importorskip("stable_baselines3")
 import functools
 
 from baselines import RGSAPFExpert, make_expert
-from escort_env.episode import run_scenario
 from escort_env.scenarios import make_scenario
+from escort_env.tools.episode import run_scenario
 from training.residual import ResidualConfig, ResidualVecEnv
 
 
@@ -117,7 +117,7 @@ def test_observing_only_the_decision_ticks_changes_nothing(history):
     with one observation per row straight into the next window; every row, reward, done and
     terminal observation equals what observing every tick and copying gives, through episodes
     that end in the middle of a decision (13 ticks, 5 per decision) under the acoustic link."""
-    from escort_env.task import EscortTask
+    from escort_env.task.escort_task import EscortTask
 
     def run(eager: bool):
         venv = ResidualVecEnv(

@@ -9,8 +9,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from baselines import make_expert
-from escort_env import robustness
 from escort_env.scenarios import make_scenario
+from escort_env.tools import robustness
 from training.robustness import add_residual, main, residual_curves
 from training.train import TrainConfig, train
 
@@ -77,7 +77,7 @@ def test_the_command_adds_the_residual_to_a_written_sweep(zero_residual, tmp_pat
 
 
 def test_escort_env_robustness_draws_a_residual_beside_the_expert(zero_residual, tmp_path):
-    from escort_env.cli import main as cli
+    from escort_env.tools.cli import main as cli
 
     out = tmp_path / "sweep"
     args = ["robustness", "--axes", "loss", "--seeds", "2", "--seconds", "6", "--gains", "default", "--quiet"]

@@ -5,8 +5,8 @@ import itertools
 import numpy as np
 import pytest
 
-from escort_env.core.formation import cube_formation, tetrahedron_formation, triangle_formation
-from escort_env.core.rigidity import (
+from escort_env.core.control.formation import cube_formation, tetrahedron_formation, triangle_formation
+from escort_env.core.control.rigidity import (
     apply_rigidity,
     apply_rigidity_transpose,
     edge_function,

@@ -18,7 +18,7 @@ ray = need("ray")
 
 from ray.rllib.env.env_context import EnvContext  # noqa: E402
 
-from escort_env.parallel import EscortParallelEnv  # noqa: E402
+from escort_env.fronts.parallel import EscortParallelEnv  # noqa: E402
 from training.residual import ResidualConfig, ResidualVecEnv  # noqa: E402
 from training.rllib import (  # noqa: E402
     RLlibConfig,
@@ -323,7 +323,7 @@ def test_clear_errors_for_bad_values(tmp_path):
             RLlibConfig(**bad)
     with pytest.raises(ValueError, match="no Ray cluster answers"):
         _reachable("127.0.0.1:1")  # at once, where ray.init would retry for minutes
-    from escort_env.cli import main
+    from escort_env.tools.cli import main
 
     assert main(["train", "--engine", "rllib", "--iterations", "0", "--out", str(tmp_path / "x")]) == 2
     assert main(["train", "--engine", "rllib", "--out", str(tmp_path / "none"), "--resume"]) == 2
@@ -342,7 +342,7 @@ def test_a_missing_ray_names_the_extra_to_install(monkeypatch, capsys, tmp_path)
         monkeypatch.delitem(sys.modules, f"training.{name}", raising=False)
     with pytest.raises(MissingExtraError, match=r"pip install 'escort-env\[rllib\]'"):
         importlib.import_module("training.rllib_env")
-    from escort_env.cli import main
+    from escort_env.tools.cli import main
 
     # the CLI imports the SB3 trainer afresh (it never needs Ray), which hands --engine rllib on
     assert main(["train", "--engine", "rllib", "--out", str(tmp_path)]) == 2

@@ -15,14 +15,14 @@ import scipy.linalg
 
 import escort_env
 from baselines import make_expert
-from escort_env.core.actuation import LagCompensator
-from escort_env.core.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, adaptation_frozen, tracking_input
-from escort_env.core.disturbances import DISTURBANCE_PRESETS, AcousticLink, make_disturbances
-from escort_env.core.dynamics import VehicleParams, hand_jacobian, parameter_vector, regressor
-from escort_env.core.estimation import NavigationFilter, NavigationParams, steady_state_gain
-from escort_env.episode import run_policy
+from escort_env.core.control.actuation import LagCompensator
+from escort_env.core.control.adaptive import GAIN_PRESETS, Gains, ParameterEstimator, adaptation_frozen, tracking_input
+from escort_env.core.physics.dynamics import VehicleParams, hand_jacobian, parameter_vector, regressor
+from escort_env.core.sensing.disturbances import DISTURBANCE_PRESETS, AcousticLink, make_disturbances
+from escort_env.core.sensing.estimation import NavigationFilter, NavigationParams, steady_state_gain
 from escort_env.scenarios import make_scenario
-from escort_env.spec import EscortSpec
+from escort_env.task.spec import EscortSpec
+from escort_env.tools.episode import run_policy
 from escort_env.world import World
 
 PHI0 = parameter_vector(VehicleParams())
@@ -263,7 +263,7 @@ def test_robustness_command_writes_strict_json_and_a_figure(tmp_path):
     robust expert no worse than the printed law under a thruster lag."""
     import json
 
-    from escort_env.cli import main
+    from escort_env.tools.cli import main
 
     out = tmp_path / "rob"
     args = ["robustness", "--axes", "lag", "--seeds", "1", "--seconds", "6", "--quiet", "--out", str(out)]
@@ -275,7 +275,7 @@ def test_robustness_command_writes_strict_json_and_a_figure(tmp_path):
     assert np.all(robust <= plain)
     assert (out / "robustness.png").stat().st_size > 10_000
     with pytest.raises(ValueError, match="unknown robustness axis"):
-        from escort_env.robustness import sweep
+        from escort_env.tools.robustness import sweep
 
         sweep(make_scenario("spiral"), {}, [0], axes=["storm"])
 

@@ -196,7 +196,7 @@ def test_kill_minus_nine_during_checkpoint_writes_leaves_an_intact_checkpoint(tm
 )
 def test_cli_user_errors_are_one_line_and_exit_code_2(args, says):
     proc = subprocess.run(
-        [sys.executable, "-m", "escort_env.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "escort_env.tools.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr

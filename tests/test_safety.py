@@ -6,10 +6,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from escort_env.core.dynamics import VehicleParams, hand_jacobian, inverse_hand_jacobian
-from escort_env.core.obstacles import Obstacle
-from escort_env.core.sim import InitialConditions, Sim
-from escort_env.core.state import SimParams
+from escort_env.core.physics.dynamics import VehicleParams, hand_jacobian, inverse_hand_jacobian
+from escort_env.core.physics.obstacles import Obstacle
+from escort_env.core.physics.sim import InitialConditions, Sim
+from escort_env.core.physics.state import SimParams
 from training.envs import make_venv
 from training.evaluate import run_episodes
 from training.safety import SafetyLayer

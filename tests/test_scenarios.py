@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from baselines import make_expert
-from escort_env.cli import main
-from escort_env.core.metrics import METRIC_KEYS
-from escort_env.episode import run_scenario
+from escort_env.core.rules.metrics import METRIC_KEYS
 from escort_env.scenarios import SCENARIOS, Scenario, make_scenario
+from escort_env.tools.cli import main
+from escort_env.tools.episode import run_scenario
 
 expert = make_expert
 
@@ -114,8 +114,8 @@ def test_pool_triangle_under_visual_noise_keeps_the_formation_within_a_metre():
 
 def test_expert_passes_an_obstacle_straight_between_start_and_goal():
     """The APF local minimum in closed loop: the cube escort goes round and reaches the goal."""
-    from escort_env.core.guidance import Route
-    from escort_env.core.obstacles import Obstacle
+    from escort_env.core.guidance.guidance import Route
+    from escort_env.core.physics.obstacles import Obstacle
 
     scenario = Scenario(
         "blocked",

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import escort_env
-from escort_env.core.dynamics import VehicleParams
-from escort_env.core.integrate import (
+from escort_env.core.physics.dynamics import VehicleParams
+from escort_env.core.physics.integrate import (
     ATTITUDE,
     BODY_VELOCITY,
     CENTER,
@@ -18,9 +18,9 @@ from escort_env.core.integrate import (
     pack,
     unpack,
 )
-from escort_env.core.obstacles import Obstacle
-from escort_env.core.sim import Sim
-from escort_env.core.state import InitialConditions, SimParams, normalize_attitude
+from escort_env.core.physics.obstacles import Obstacle
+from escort_env.core.physics.sim import Sim
+from escort_env.core.physics.state import InitialConditions, SimParams, normalize_attitude
 
 
 def one_vehicle(params=None, vehicle=None, obstacles=(), num_scenes=1, **initial):
@@ -184,7 +184,7 @@ def test_hydrostatic_restoring_moment_levels_the_vehicle():
 def test_attitude_folding_keeps_the_heading():
     theta = np.linspace(-2 * np.pi, 2 * np.pi, 101)
     phi = np.linspace(0, 7, 101)
-    from escort_env.core.dynamics import heading
+    from escort_env.core.physics.dynamics import heading
 
     p2, y2, w2 = normalize_attitude(theta, phi, np.ones(101), pitch_limit=np.pi / 2 - 1e-12)
     np.testing.assert_allclose(heading(p2, y2), heading(theta, phi), atol=1e-9)
@@ -248,7 +248,7 @@ def test_moving_obstacle_contact_while_the_vehicle_stands_still():
 
 def test_packed_derivative_is_the_vehicle_model(rng):
     """The simulator inlines eq. 3a/3b on a packed state for speed; hold it to dynamics' reference."""
-    from escort_env.core.dynamics import body_acceleration, heading
+    from escort_env.core.physics.dynamics import body_acceleration, heading
 
     D = np.array([[0.5, 0.05, 0.0], [0.02, 0.05, 0.01], [0.0, 0.01, 0.8]])
     sim = escort_env.make_sim(

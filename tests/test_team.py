@@ -59,7 +59,7 @@ def test_a_second_caller_runs_its_rows_alone_while_the_team_is_taken():
 
 def _split_in_child(queue):
     # a kernel large enough to be split, in a process forked after the parent used the team
-    from escort_env.core.predicates import target_inside_hull
+    from escort_env.core.rules.predicates import target_inside_hull
 
     rng = np.random.default_rng(3)
     N = 2 * rows.PARALLEL_ROWS
@@ -70,7 +70,7 @@ def _split_in_child(queue):
 def test_a_forked_child_gets_its_own_team():
     if "fork" not in multiprocessing.get_all_start_methods():
         pytest.skip("no fork on this platform")
-    from escort_env.core.predicates import target_inside_hull
+    from escort_env.core.rules.predicates import target_inside_hull
 
     rng = np.random.default_rng(3)
     N = 2 * rows.PARALLEL_ROWS

@@ -18,7 +18,7 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from escort_env import escort_v0  # noqa: E402
 from escort_env.extras import MissingExtraError  # noqa: E402
-from escort_env.torchrl import EscortTorchRLEnv  # noqa: E402
+from escort_env.fronts.torchrl import EscortTorchRLEnv  # noqa: E402
 
 
 @pytest.mark.parametrize("options", [{}, {"target_is_agent": True, "scenario": "static_obstacles"}])
@@ -120,6 +120,6 @@ def test_bad_actions_give_clear_errors():
 def test_a_missing_torchrl_names_the_extra(monkeypatch):
     for module in ("tensordict", "torchrl", "torchrl.envs", "torchrl.data"):
         monkeypatch.setitem(sys.modules, module, None)  # import of these now raises ModuleNotFoundError
-    monkeypatch.delitem(sys.modules, "escort_env.torchrl")
+    monkeypatch.delitem(sys.modules, "escort_env.fronts.torchrl")
     with pytest.raises(MissingExtraError, match=r"pip install 'escort-env\[torchrl\]'"):
-        importlib.import_module("escort_env.torchrl")
+        importlib.import_module("escort_env.fronts.torchrl")

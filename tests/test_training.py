@@ -43,12 +43,12 @@ def strict_json(path: Path):
 
 def _cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
     """``escort-env ARGS`` in a fresh process, its output captured."""
-    cmd = [sys.executable, "-m", "escort_env.cli", *args]
+    cmd = [sys.executable, "-m", "escort_env.tools.cli", *args]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def _train_cli(out: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "escort_env.cli", "train", "--out", str(out), *TINY, *extra]
+    cmd = [sys.executable, "-m", "escort_env.tools.cli", "train", "--out", str(out), *TINY, *extra]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -208,7 +208,7 @@ def test_configuration_errors_are_clear(tmp_path):
     (tmp_path / "busy" / "x").write_text("")
     with pytest.raises(ValueError, match="not empty"):
         train(TrainConfig(out=str(tmp_path / "busy"), progress_bar=False))
-    from escort_env.cli import main
+    from escort_env.tools.cli import main
 
     assert main(["train", "--out", str(tmp_path / "none"), "--resume"]) == 2
     run = tmp_path / "a_run"  # a run folder instead of its policy: refused before any episode, with the way out
@@ -244,7 +244,7 @@ def test_confidence_interval_and_table():
 def test_paired_bootstrap_removes_the_between_seed_spread():
     from scipy import stats
 
-    from escort_env.core.metrics import paired_difference
+    from escort_env.core.rules.metrics import paired_difference
 
     rng = np.random.default_rng(3)
     seeds = rng.normal(0.0, 1.0, 32)  # a spread between seeds much larger than the effect

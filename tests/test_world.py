@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from baselines import make_expert
-from escort_env.core.adaptive import GAIN_PRESETS, Gains
-from escort_env.core.messages import MESSAGE_SIZE, MessageField, compose_messages
-from escort_env.core.predicates import edge_errors, goal_reached, hov_escorted, tracking_error
-from escort_env.episode import run_scenario
+from escort_env.core.control.adaptive import GAIN_PRESETS, Gains
+from escort_env.core.rules.predicates import edge_errors, goal_reached, hov_escorted, tracking_error
+from escort_env.core.sensing.messages import MESSAGE_SIZE, MessageField, compose_messages
 from escort_env.policy import PerReceiverPolicy
 from escort_env.scenarios import make_scenario
-from escort_env.spec import EscortSpec
+from escort_env.task.spec import EscortSpec
+from escort_env.tools.episode import run_scenario
 from escort_env.world import World
 
 
@@ -62,7 +62,7 @@ def test_goal_reached_uses_the_routes_one_tolerance_everywhere():
     assert goal_reached(np.zeros((2, 3)), None, 1.0).tolist() == [False, False]
     sc = make_scenario("pool_triangle").with_overrides(["route.goal_tolerance=6.0"])
     spec = EscortSpec.make(sc, max_cycles=6000)
-    from escort_env.parallel import EscortParallelEnv
+    from escort_env.fronts.parallel import EscortParallelEnv
 
     env = EscortParallelEnv(spec=spec)
     env.reset(seed=0)

@@ -215,7 +215,7 @@ class TrainConfig(JsonConfig):
             magnitude = tuple(float(x) for x in self.disturbance_magnitude)
             make_scenario(self.scenario).replace(disturbance_magnitude=magnitude)  # the scenario's own check
             object.__setattr__(self, "disturbance_magnitude", magnitude)
-        from escort_env.core.reward import RewardWeights
+        from escort_env.core.rules.reward import RewardWeights
 
         known = {f.name for f in dataclasses.fields(RewardWeights)}
         if not isinstance(self.reward, dict) or set(self.reward) - known:

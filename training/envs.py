@@ -1,6 +1,6 @@
 """The training and evaluation ``VecEnv`` of a run: residual on the expert, or from scratch.
 
-Both are built from one ``escort_env.spec.EscortSpec`` (scenario, overrides, episode length,
+Both are built from one ``escort_env.task.spec.EscortSpec`` (scenario, overrides, episode length,
 reward, termination), so a training run and its evaluation differ only where they say so.
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from escort_env.core.reward import RewardWeights
-from escort_env.spec import EscortSpec
-from escort_env.vector import EscortVecEnv
+from escort_env.core.rules.reward import RewardWeights
+from escort_env.fronts.vector import EscortVecEnv
+from escort_env.task.spec import EscortSpec
 
 from .residual import ResidualConfig, ResidualVecEnv
 

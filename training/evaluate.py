@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from escort_env.core.metrics import confidence_interval, paired_difference
-from escort_env.core.predicates import edge_errors
+from escort_env.core.rules.metrics import confidence_interval, paired_difference
+from escort_env.core.rules.predicates import edge_errors
 
 from .envs import make_venv, residual_options
 from .runs import check_policy_folder, load_policy, policy_config, read_evaluations

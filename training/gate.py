@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.observation import NEIGHBOUR_WIDTH, ObservationLayout
+from escort_env.core.rules.observation import NEIGHBOUR_WIDTH, ObservationLayout
 
 Array = np.ndarray
 

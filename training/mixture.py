@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from escort_env.core.disturbances import DISTURBANCE_PRESETS
+from escort_env.core.sensing.disturbances import DISTURBANCE_PRESETS
 from escort_env.scenarios import SCENARIOS
 
 Array = np.ndarray

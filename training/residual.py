@@ -37,9 +37,9 @@ import gymnasium
 import numpy as np
 
 from baselines import make_expert
-from escort_env.spec import EscortSpec
-from escort_env.task import OBSERVATION_BOUND, EscortTask
-from escort_env.vector import BatchVecEnv, empty_infos
+from escort_env.fronts.vector import BatchVecEnv, empty_infos
+from escort_env.task.escort_task import OBSERVATION_BOUND, EscortTask
+from escort_env.task.spec import EscortSpec
 
 from .gate import gate_factor, measured_edge_error
 from .safety import SafetyLayer
@@ -366,11 +366,12 @@ class ResidualVecEnv(BatchVecEnv):
         gate = self._gate
         if gate is not None:
             residual = residual * gate[..., None]
+        waypoint_gain = None
         if self.config.residual_form == "gain" and self.config.hov_residual:
-            # the HOV's autopilot k_t for this decision (World.reset puts a new episode's back to 1)
+            # the HOV's autopilot k_t for this decision's periods (the world's, not the policy's to set)
             scale = self.config.residual_scale if self.config.hov_gain_scale is None else self.config.hov_gain_scale
             lever = actions[:, -1, 0] if gate is None else gate[:, -1] * actions[:, -1, 0]
-            self.task.world.waypoint_gain = 1.0 + scale * lever
+            waypoint_gain = 1.0 + scale * lever
         B, A = self.num_scenes, self.agents_per_scene
         rewards = np.zeros((B, A))
         price = None  # the residual's own price per tick (none for the frozen escorts: they do not learn here)
@@ -387,7 +388,9 @@ class ResidualVecEnv(BatchVecEnv):
             command = self._command(expert_tau, residual)
             # the policy sees the last tick's observation alone (and an ending scene's): the ticks
             # between are not observed (4 of 5 observations at the default decision period)
-            result = self.task.step(command, on_autopilot=self.config.hov_residual, observe=False)
+            result = self.task.step(
+                command, on_autopilot=self.config.hov_residual, observe=False, waypoint_gain=waypoint_gain
+            )
             last_observed = None
             live = ~ended
             reward = result.reward

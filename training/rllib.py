@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from escort_env.core.reward import RewardWeights
+from escort_env.core.rules.reward import RewardWeights
 from escort_env.core.validation import coerce_fields
 from escort_env.extras import require
-from escort_env.spec import EscortSpec
+from escort_env.task.spec import EscortSpec
 
 from .config import JsonConfig
 from .rllib_env import MODES, BatchedEnvRunner, EscortRLlibEnv

@@ -3,7 +3,7 @@
 Two modes, both views of environments the project already has (no second simulator, no copy of
 the residual logic):
 
-* ``scratch``: ``escort_env.vector.EscortVecEnv`` with one scene, its rows the agents: the
+* ``scratch``: ``escort_env.fronts.vector.EscortVecEnv`` with one scene, its rows the agents: the
   policy's τ̄ alone, one decision per control tick (the observations and rewards of
   ``EscortParallelEnv``).
 * ``residual``: ``training.residual.ResidualVecEnv`` with one scene: the RG-SAPF expert runs
@@ -45,8 +45,8 @@ import gymnasium
 import numpy as np
 
 from escort_env.extras import require
-from escort_env.spec import EscortSpec
-from escort_env.vector import BatchVecEnv, EscortVecEnv
+from escort_env.fronts.vector import BatchVecEnv, EscortVecEnv
+from escort_env.task.spec import EscortSpec
 
 from .residual import ResidualConfig, ResidualVecEnv
 

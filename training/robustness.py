@@ -1,10 +1,10 @@
-"""A residual policy's robustness curves, beside the expert's (``escort_env.robustness``).
+"""A residual policy's robustness curves, beside the expert's (``escort_env.tools.robustness``).
 
 ``residual_curves`` runs a saved residual policy on the points of a robustness sweep: for every
 axis value, one fixed-length episode per seed in the residual environment the policy was
 trained on, with only that disturbance set; each point is summarised as the expert's are
-(``escort_env.robustness.summarize_episodes``). ``add_residual`` puts the curve into a sweep's
-result under a policy name, so that ``escort_env.robustness.plot`` draws it with the others;
+(``escort_env.tools.robustness.summarize_episodes``). ``add_residual`` puts the curve into a sweep's
+result under a policy name, so that ``escort_env.tools.robustness.plot`` draws it with the others;
 ``add_residual_curves`` does both on a sweep's own scenario, seeds, values, episode length and
 overrides. ``escort-env robustness --residual DIR`` calls it after its sweep; this module's
 command adds a residual to a sweep already written:
@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 from typing import Sequence
 
-from escort_env.robustness import AXES, plot, summarize_episodes, write_json
+from escort_env.tools.robustness import AXES, plot, summarize_episodes, write_json
 
 from .envs import make_venv, residual_options
 from .evaluate import _policy_act, run_episodes
@@ -77,7 +77,7 @@ def residual_curves(
 
 
 def add_residual(result: dict, curves: dict[str, list[dict]], name: str = "residual") -> dict:
-    """``result`` (a sweep's, ``escort_env.robustness.sweep``) with ``curves`` as policy ``name``
+    """``result`` (a sweep's, ``escort_env.tools.robustness.sweep``) with ``curves`` as policy ``name``
     on each of its axes; the values must be the sweep's."""
     for axis, points in curves.items():
         data = result["axes"][axis]

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from escort_env.core.dynamics import hand_jacobian
+from escort_env.core.physics.dynamics import hand_jacobian
 from escort_env.core.validation import require_nonnegative, require_positive
 
 Array = np.ndarray

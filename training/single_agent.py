@@ -16,7 +16,7 @@ import gymnasium
 import numpy as np
 
 from baselines import make_expert
-from escort_env.parallel import EscortParallelEnv
+from escort_env.fronts.parallel import EscortParallelEnv
 
 __all__ = ["SingleEscortEnv"]
 

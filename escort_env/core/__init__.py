@@ -4,11 +4,11 @@ Nothing here imports the rest of the project; the environments, the CLI and the 
 stand on it.
 """
 
-from .dynamics import VehicleParams
-from .formation import Formation, make_formation
-from .obstacles import Obstacle, ObstacleField
-from .sim import Sim
-from .state import InitialConditions, SimParams, SimState
+from .control.formation import Formation, make_formation
+from .physics.dynamics import VehicleParams
+from .physics.obstacles import Obstacle, ObstacleField
+from .physics.sim import Sim
+from .physics.state import InitialConditions, SimParams, SimState
 
 __all__ = [
     "VehicleParams",

@@ -1,0 +1,402 @@
+"""Disturbances: currents, sensor noise, model mismatch, actuator lag (acoustic delay and
+dropout come next).
+
+``CurrentField`` is the water's velocity at a position and time: a uniform part, a gust (a
+sinusoid in time), a linear shear with depth and a Lamb-Oseen vortex about a vertical axis;
+the simulator adds it to the kinematics at every Runge-Kutta stage. ``ModelMismatch`` draws
+each vehicle's mass, inertias and damping per episode around the nominal values, while the
+controllers keep the nominal ones. ``DisturbanceConfig`` gathers them with the sensor noise
+and the actuator lag; ``DISTURBANCE_PRESETS`` holds ``none``, ``pool`` and the graded
+``mild``, ``realistic``, ``harsh``.
+
+``SensorNoise`` perturbs every relative measurement an expert or agent receives: hand
+positions and hand velocities of all vehicles get independent zero-mean Gaussian noise of the
+configured standard deviation, drawn from each scene's own generator (so a seeded scene is
+reproducible). The truth in the simulator is never touched.
+
+``POOL_VISUAL_NOISE`` is our reading of the pool experiment (§6): relative positions from
+underwater cameras at 5-10 m range, σ = 0.15 m, and velocities differenced from them,
+σ = 0.1 m/s. The paper gives no figure; these are typical of monocular marker tracking in
+clear water at that range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..physics.dynamics import VehicleParams
+from ..validation import coerce_fields, require_at_most, require_nonnegative
+from .messages import Received
+
+Array = np.ndarray
+
+__all__ = [
+    "SensorNoise",
+    "POOL_VISUAL_NOISE",
+    "CurrentField",
+    "ModelMismatch",
+    "DisturbanceConfig",
+    "DISTURBANCE_PRESETS",
+    "make_disturbances",
+    "AcousticLink",
+    "AcousticChannel",
+]
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Attributes:
+    position_std: σ of the noise on each measured hand position coordinate [m].
+    velocity_std: σ of the noise on each measured hand velocity coordinate [m/s].
+    """
+
+    position_std: float = 0.0
+    velocity_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        require_nonnegative(self, ("position_std", "velocity_std"))
+        require_at_most(self, "position_std", 100.0, "m", "a sensor that says nothing")
+        require_at_most(self, "velocity_std", 100.0, "m/s", "a sensor that says nothing")
+
+    @property
+    def active(self) -> bool:
+        return self.position_std > 0 or self.velocity_std > 0
+
+    def apply(
+        self, position: Array, velocity: Array, rngs: Sequence[np.random.Generator], scale: Array | None = None
+    ) -> tuple[Array, Array]:
+        """Noisy copies of (B, n, 3) positions and velocities, scene b drawing from rngs[b];
+        ``scale`` (B,): a per-scene factor on both σ (None: the σ as they are)."""
+        if not self.active:
+            return position, velocity
+        noise = np.stack([rng.standard_normal((2,) + position.shape[1:]) for rng in rngs], axis=1)  # (2, B, n, 3)
+        if scale is not None:
+            noise = noise * np.asarray(scale, dtype=float)[None, :, None, None]
+        return position + self.position_std * noise[0], velocity + self.velocity_std * noise[1]
+
+
+POOL_VISUAL_NOISE = SensorNoise(position_std=0.15, velocity_std=0.1)
+
+
+def _vec3(owner: object, name: str) -> None:
+    arr = np.asarray(getattr(owner, name), dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{type(owner).__name__}.{name} must be 3 finite numbers, got {getattr(owner, name)!r}")
+    object.__setattr__(owner, name, tuple(float(x) for x in arr))
+
+
+@dataclass(frozen=True)
+class CurrentField:
+    """Water velocity c(p, t) [m/s], Earth frame:
+
+        c = uniform + gust ⊙ sin(ω t) + shear · (z − shear_depth) · shear_direction
+            + Γ / (2π r) (1 − exp(−r² / r_c²)) ê_θ      (Lamb-Oseen vortex about a vertical axis)
+
+    Attributes:
+        uniform: [m/s]. gust: amplitude per axis [m/s]. gust_frequency: ω [rad/s].
+        shear: [1/s] per metre of height above ``shear_depth`` [m], along ``shear_direction``.
+        vortex_strength: circulation Γ [m²/s]; vortex_center: axis (x, y, ·) [m];
+        vortex_core: r_c [m].
+    """
+
+    uniform: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_frequency: float = 0.0
+    shear: float = 0.0
+    shear_depth: float = 0.0
+    shear_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    vortex_strength: float = 0.0
+    vortex_center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vortex_core: float = 5.0
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        for name in ("uniform", "gust", "shear_direction", "vortex_center"):
+            _vec3(self, name)
+        for name in ("gust_frequency", "shear", "shear_depth", "vortex_strength"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"CurrentField.{name} must be finite, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.vortex_core) and self.vortex_core > 0):
+            raise ValueError(f"CurrentField.vortex_core must be a positive length, got {self.vortex_core!r}")
+        for name in ("uniform", "gust"):
+            require_at_most(self, name, 10.0, "m/s", "faster than any ocean current")
+        require_at_most(self, "shear", 1.0, "1/s", "a current changing by 1 m/s per metre of depth")
+        require_at_most(self, "vortex_strength", 1.0e4, "m²/s", "a whirlpool")
+
+    @property
+    def is_uniform(self) -> bool:
+        """True when c depends neither on position nor on time."""
+        return not (any(self.gust) or self.shear or self.vortex_strength)
+
+    def velocity(self, position: Array, time: Array) -> Array:
+        """c at positions (B, n, 3) and per-scene times (B,), shape (B, n, 3)."""
+        position = np.asarray(position, dtype=float)
+        out = np.zeros(position.shape)
+        out += self.uniform
+        if any(self.gust):
+            out += np.multiply.outer(np.sin(self.gust_frequency * np.asarray(time, dtype=float)), self.gust)[:, None, :]
+        if self.shear:
+            out += (self.shear * (position[..., 2:3] - self.shear_depth)) * self.shear_direction
+        if self.vortex_strength:
+            dx = position[..., 0] - self.vortex_center[0]
+            dy = position[..., 1] - self.vortex_center[1]
+            r2 = dx**2 + dy**2
+            # v_θ / r = Γ/(2π r²)(1 − e^{−r²/r_c²}), finite at the axis (→ Γ/(2π r_c²))
+            rc2 = self.vortex_core**2
+            small = r2 < 1e-12 * rc2
+            factor = np.where(small, 1.0 / rc2, -np.expm1(-r2 / rc2) / np.where(small, 1.0, r2))
+            omega = self.vortex_strength / (2 * np.pi) * factor
+            out[..., 0] -= omega * dy
+            out[..., 1] += omega * dx
+        return out
+
+
+@dataclass(frozen=True)
+class ModelMismatch:
+    """Per-episode, per-vehicle relative spread of the rigid-body parameters.
+
+    Each vehicle's mass, inertias and every damping entry are multiplied by factors drawn
+    uniformly in [1 − spread, 1 + spread]; the controllers keep the nominal values.
+    """
+
+    mass: float = 0.0
+    inertia: float = 0.0
+    damping: float = 0.0
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        require_nonnegative(self, ("mass", "inertia", "damping"))
+        for name in ("mass", "inertia", "damping"):
+            if getattr(self, name) >= 1:
+                raise ValueError(
+                    f"ModelMismatch.{name} is a relative spread and must be below 1, got {getattr(self, name)!r}"
+                )
+
+    @property
+    def active(self) -> bool:
+        return bool(self.mass or self.inertia or self.damping)
+
+    def scaled(self, factor: float) -> "ModelMismatch":
+        """Every spread times ``factor`` (at most ``MAX_SCALED``, a spread stays below 1)."""
+        return ModelMismatch(
+            *(min(getattr(self, name) * factor, self.MAX_SCALED) for name in ("mass", "inertia", "damping"))
+        )
+
+    #: the largest spread ``scaled`` gives
+    MAX_SCALED = 0.95
+
+    def draw(self, nominal: VehicleParams, n: int, rng: np.random.Generator) -> list[VehicleParams]:
+        """n perturbed copies of ``nominal``."""
+        out = []
+        for _ in range(n):
+            f_m, f_i1, f_i2 = 1 + rng.uniform(-1, 1, 3) * [self.mass, self.inertia, self.inertia]
+            f_d = 1 + rng.uniform(-1, 1, (3, 3)) * self.damping
+            D = nominal.damping_matrix * f_d
+            D = 0.5 * (D + D.T) if np.allclose(nominal.damping_matrix, nominal.damping_matrix.T) else D
+            out.append(
+                VehicleParams(
+                    mass=nominal.mass * f_m,
+                    inertia_pitch=nominal.inertia_pitch * f_i1,
+                    inertia_yaw=nominal.inertia_yaw * f_i2,
+                    damping=D,
+                    hand_length=nominal.hand_length,
+                )
+            )
+        return out
+
+
+@dataclass(frozen=True)
+class AcousticLink:
+    """Acoustic communication between vehicles.
+
+    Attributes:
+        delay: messages (a neighbour's hand position and velocity, the HOV's broadcast e_t and
+            v_d) arrive this many seconds after they were sent (rounded to whole control
+            periods, so 0.2 s is 0.2 s at any ``control_dt``).
+        dropout: probability in [0, 1) that a message from one sender to one receiver is lost,
+            drawn independently per pair and step. A lost message is never invented: the
+            receiver keeps the last one it got and the observation's mask for that neighbour is 0.
+    """
+
+    delay: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        if isinstance(self.delay, bool) or not (np.isfinite(self.delay) and self.delay >= 0):
+            raise ValueError(f"disturbances.acoustic.delay must be a time in seconds >= 0, got {self.delay!r}")
+        require_at_most(self, "delay", 60.0, "s", "messages a minute late")
+        if isinstance(self.dropout, bool) or not (0.0 <= self.dropout < 1.0):
+            raise ValueError(f"disturbances.acoustic.dropout must be a probability in [0, 1), got {self.dropout!r}")
+
+    def periods(self, control_dt: float) -> int:
+        """The delay in whole control periods of ``control_dt`` [s]."""
+        return int(round(self.delay / control_dt))
+
+    @property
+    def active(self) -> bool:
+        return self.delay > 0 or self.dropout > 0
+
+
+class AcousticChannel:
+    """The messages every receiver holds, for B scenes of n vehicles (state of an ``AcousticLink``).
+
+    ``control_dt`` [s] turns the link's delay into control periods.
+    ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m) (the layout
+    of ``messages.MessageField``), and returns a ``messages.Received``: what every receiver holds
+    of every sender, whether it arrived this period, whether any message from that sender ever
+    arrived (elsewhere the held values are zeros and must not be used) and its age.
+    """
+
+    def __init__(self, link: AcousticLink, control_dt: float) -> None:
+        self.link = link
+        self.control_dt = control_dt
+        self.delay = link.periods(control_dt)  # [control periods]
+        #: per-scene delays [control periods] and dropouts (B,) once ``set_scale`` was called;
+        #: None: every scene has the link's own
+        self.delays: Array | None = None
+        self.dropouts: Array | None = None
+        self._sent: list[Array] = []
+        self._held: Array | None = None
+        self._ever: Array | None = None
+        self._count: Array | None = None
+
+    def reset(self, mask: Array | None = None) -> None:
+        """Forget everything (or, with a boolean ``mask`` (B,), the scenes it selects)."""
+        if mask is None or self._held is None:
+            self._sent, self._held, self._ever, self._count = [], None, None, None
+            self.age = None
+            return
+        rows = np.asarray(mask, dtype=bool)
+        self._held[rows] = 0.0
+        self._ever[rows] = False
+        self.age[rows] = 0
+        self._count[rows] = 0
+
+    #: the largest dropout ``set_scale`` gives (a link that still carries something)
+    MAX_DROPOUT = 0.95
+
+    def set_scale(self, scale: Array, mask: Array | None = None) -> None:
+        """Scale the link per scene: scene b's messages ``scale[b]`` × the delay late (rounded to
+        whole periods) and lost with ``scale[b]`` × the dropout (at most ``MAX_DROPOUT``), for
+        the scenes of the boolean ``mask`` (B,) (all by default); call it after ``reset``."""
+        scale = np.asarray(scale, dtype=float)
+        B = len(scale)
+        if self.delays is None or len(self.delays) != B:
+            self.delays = np.full(B, self.delay, dtype=np.int64)
+            self.dropouts = np.full(B, self.link.dropout)
+        rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.delays[rows] = np.round(self.link.delay * scale[rows] / self.control_dt).astype(np.int64)
+        self.dropouts[rows] = np.minimum(self.link.dropout * scale[rows], self.MAX_DROPOUT)
+
+    #: ages [control periods] of the held messages (B, n, n) after the last ``transmit``
+    #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
+    age: Array | None = None
+
+    def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
+        B, n, m = message.shape
+        # one delay and dropout for every scene, or each scene's own (set_scale): the same steps
+        per_scene = self.delays is not None
+        delay = self.delays if per_scene else self.delay
+        dropout = self.dropouts if per_scene else np.full(B, self.link.dropout)
+        self._sent.append(np.array(message, copy=True))
+        self._sent = self._sent[-(int(np.max(delay)) + 1) :]
+        if self._held is None:
+            self._held = np.zeros((B, n, n, m))
+            self._ever = np.zeros((B, n, n), dtype=bool)
+            self.age = np.zeros((B, n, n), dtype=np.int64)
+            self._count = np.zeros(B, dtype=np.int64)
+        self._count += 1  # messages sent since each scene's reset
+        arrived = np.zeros((B, n, n), dtype=bool)
+        due_rows = self._count > delay  # a message sent `delay` periods ago is due now
+        if np.any(due_rows):
+            arrived[due_rows] = True
+            for b in np.flatnonzero(due_rows & (dropout > 0)):  # each scene's own generator, for reproducible scenes
+                arrived[b] = rngs[b].random((n, n)) >= dropout[b]
+            if per_scene:  # each scene's message from its own delay ago
+                due = np.zeros((B, n, m))
+                for d in np.unique(delay[due_rows]):
+                    scenes = due_rows & (delay == d)
+                    due[scenes] = self._sent[-(int(d) + 1)][scenes]
+            else:
+                due = self._sent[0]
+            # (B, 1, n, m): sender j's message, for every receiver
+            self._held = np.where(arrived[..., None], due[:, None, :, :], self._held)
+        eye = np.eye(n, dtype=bool)
+        self.age = np.where(arrived, delay[:, None, None] if per_scene else delay, self.age + 1)
+        self.age[:, eye] = 0
+        arrived |= eye  # a vehicle always knows its own state
+        self._ever |= arrived
+        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
+        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Everything between the world and what controllers see or command.
+
+    Attributes:
+        current: the water's velocity field.
+        noise: sensor noise on relative measurements.
+        mismatch: per-episode model mismatch (controllers keep nominal values).
+        actuator_lag: first-order lag of the thrusters [s] (0: none).
+        acoustic: delay and dropout of neighbour and broadcast messages (agents' observations).
+    """
+
+    current: CurrentField = CurrentField()
+    noise: SensorNoise = SensorNoise()
+    mismatch: ModelMismatch = ModelMismatch()
+    actuator_lag: float = 0.0
+    acoustic: AcousticLink = AcousticLink()
+
+    def __post_init__(self) -> None:
+        coerce_fields(self)
+        require_nonnegative(self, ("actuator_lag",))
+        require_at_most(self, "actuator_lag", 60.0, "s", "thrusters that answer after a minute")
+        if not isinstance(self.acoustic, AcousticLink):
+            raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
+
+
+def _open_water(scale: float, noise: SensorNoise, mismatch: float, lag: float, delay: float, dropout: float):
+    """Open-water disturbances: a current of ``scale`` × (0.15, 0.1, 0) m/s with gusts of
+    ``scale`` × (0.1, 0.05, 0) m/s (2 min period) and ``scale`` × 0.005 1/s of shear."""
+    return DisturbanceConfig(
+        current=CurrentField(
+            uniform=(0.15 * scale, 0.1 * scale, 0.0),
+            gust=(0.1 * scale, 0.05 * scale, 0.0),
+            gust_frequency=2 * np.pi / 120,
+            shear=0.005 * scale,
+            shear_depth=30.0,
+        ),
+        noise=noise,
+        mismatch=ModelMismatch(mass=mismatch, inertia=mismatch, damping=1.5 * mismatch),
+        actuator_lag=lag,
+        acoustic=AcousticLink(delay=delay, dropout=dropout),
+    )
+
+
+#: Graded presets. ``realistic`` is open water as an AUV meets it: a 0.18 m/s current with
+#: ±0.11 m/s gusts and shear, the pool's sensor noise, ±20 % mass and inertia and ±30 % damping,
+#: thrusters that answer in 0.1 s, acoustic messages 0.2 s late with 10 % lost. ``mild`` is half
+#: of it on every axis; ``harsh`` markedly worse on every axis: a 0.4 m/s current, σ = 0.3 m and
+#: 0.2 m/s, ±40 % (±60 % damping), a 0.25 s lag, messages 0.5 s late with 30 % lost.
+DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
+    "none": DisturbanceConfig(),
+    "pool": DisturbanceConfig(noise=POOL_VISUAL_NOISE),
+    "mild": _open_water(0.5, SensorNoise(0.075, 0.05), 0.1, 0.05, 0.1, 0.05),
+    "realistic": _open_water(1.0, POOL_VISUAL_NOISE, 0.2, 0.1, 0.2, 0.1),
+    "harsh": _open_water(2.2, SensorNoise(0.3, 0.2), 0.4, 0.25, 0.5, 0.3),
+}
+
+
+def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
+    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``) or the config itself."""
+    if isinstance(preset, DisturbanceConfig):
+        return preset
+    if preset not in DISTURBANCE_PRESETS:
+        raise ValueError(f"unknown disturbance preset {preset!r}; expected one of {sorted(DISTURBANCE_PRESETS)}")
+    return DISTURBANCE_PRESETS[preset]
