@@ -5,12 +5,10 @@ each way of splitting a kernel's rows, on a quiet machine and beside a learner.
 
 Each threading choice runs in its own process (the choice is made at import):
 
-* ``team``: the package's worker team (``compiled/team.py``), as shipped: no polling, each
-  kernel backs off to one thread while its splits lose (``team.Payoff``);
-* ``team, always split``: the same without the back-off (``ESCORT_ENV_TEAM_ADAPT=0``);
-* ``team, polling 1 ms``: with the back-off, but the workers poll up to 1 ms for their next
-  share and the caller up to 1 ms for their completion (``ESCORT_ENV_SPIN_US=1000``);
-* ``team before``: the team as it was before this table (polling 1 ms, always split);
+* ``team``: the package's worker team (``compiled/team.py``), as shipped: it polls for up to
+  1 ms on both sides, and stops polling for a second when its splits come in late;
+* ``team, never rests``: the team as it was before this table (``ESCORT_ENV_TEAM_ADAPT=0``);
+* ``team, never polls``: its threads sleep between shares (``ESCORT_ENV_SPIN_US=0``);
 * ``one thread``: ``ESCORT_ENV_THREADS=1``;
 * ``numba tbb / omp / workqueue``: numba's ``parallel=True`` over the same shares, on each
   threading layer that loads here (``ESCORT_ENV_THREADING=numba``, ``NUMBA_THREADING_LAYER``).
@@ -41,9 +39,8 @@ from pathlib import Path
 
 CHOICES = {
     "team": {},
-    "team, always split": {"ESCORT_ENV_TEAM_ADAPT": "0"},
-    "team, polling 1 ms": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000"},
-    "team before": {"ESCORT_ENV_SPIN_US": "1000", "ESCORT_ENV_WAIT_US": "1000", "ESCORT_ENV_TEAM_ADAPT": "0"},
+    "team, never rests": {"ESCORT_ENV_TEAM_ADAPT": "0"},
+    "team, never polls": {"ESCORT_ENV_SPIN_US": "0", "ESCORT_ENV_WAIT_US": "0"},
     "one thread": {"ESCORT_ENV_THREADS": "1"},
     "numba tbb": {"ESCORT_ENV_THREADING": "numba", "NUMBA_THREADING_LAYER": "tbb"},
     "numba omp": {"ESCORT_ENV_THREADING": "numba", "NUMBA_THREADING_LAYER": "omp"},

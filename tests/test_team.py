@@ -97,35 +97,44 @@ def test_woken_ahead_of_work_the_workers_still_serve_every_post():
         np.testing.assert_array_equal(out, k + np.arange(9.0))
 
 
-def test_a_kernel_stops_splitting_while_its_splits_lose_to_one_thread_and_tries_again():
+def test_the_team_stops_polling_while_its_splits_come_in_late_and_then_polls_again():
     """Workers that come late (descheduled by other work: here a share that sleeps) make a
-    split slower than the caller alone; after a losing stretch the kernel runs on the caller
-    alone for ``BACKOFF`` calls, then splits again."""
+    split slower than the caller alone; after a few such splits the team stops polling (its
+    workers sleep between shares, and the caller does not poll), and polls again after
+    ``rest_s``."""
     import time
 
-    from escort_env.core.compiled.team import BACKOFF, Payoff
+    if cycles_per_us() <= 0:
+        pytest.skip("no cycle counter: the team never polls")
+    team = Team(1, spin_us=200.0, wait_us=200.0, rest_s=0.05)
+    slow = [True]
 
-    team, payoff = Team(1, spin_us=0.0, wait_us=0.0), Payoff()
-
-    def late(lo, hi, out):
-        if lo > 0:
-            time.sleep(0.002)
+    def share(lo, hi, out):  # 1 ms a share; the worker's 4 ms while it is "descheduled"
+        time.sleep(0.004 if lo > 0 and slow[0] else 0.001)
         out[lo:hi] = 1.0
 
-    out = np.zeros(4)
-    splits = 0
-    while payoff.split_now():
+    def split():
         assert team.try_claim()
         try:
-            payoff.record(*team.run(late, [(0, 2), (2, 4)], (out,)), shares=2)
+            team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
         finally:
             team.release()
+
+    splits = 0
+    while not team.resting:
+        split()
         splits += 1
-        assert splits < 50, "the kernel never backed off"
-    assert splits >= 5  # a stretch, not one slow split
-    alone = 1 + sum(not payoff.split_now() for _ in range(BACKOFF - 1))
-    assert alone == BACKOFF == payoff.alone
-    assert payoff.split_now()  # and then it tries again
+        assert splits < 50, "the team never stopped polling"
+    assert team.rests == 1 and splits >= 3  # a stretch, not one slow split
+    slow[0] = False
+    split()  # resting, still splitting (sleeping between shares)
+    assert team.resting
+    time.sleep(0.06)
+    split()
+    assert not team.resting  # polling again
+    for _ in range(20):
+        split()
+    assert not team.resting and team.rests == 1  # prompt splits keep it polling
     team.close()
 
 

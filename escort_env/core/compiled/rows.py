@@ -4,8 +4,8 @@ A kernel here is ``fn(lo, hi, *args)`` over the rows [lo, hi) of its arrays (sce
 vehicles, independent of each other), so a split changes no result. Two ways to split
 (``ESCORT_ENV_THREADING``):
 
-* ``team`` (default): our worker team (``team.Team``), which starts a share within µs and
-  stops splitting while other work on the machine makes splitting slower than one thread;
+* ``team`` (default): our worker team (``team.Team``), which starts a share within µs on a
+  quiet machine and stops polling while other work on the machine makes its splits late;
 * ``numba``: numba's own ``parallel=True`` over the same shares, on the threading layer that
   ``NUMBA_THREADING_LAYER`` picks (tbb, omp, workqueue). Its layers were slower here
   (``benchmarks/contention.py``; the table is in docs/design.md), and GNU OpenMP aborts a
@@ -124,15 +124,12 @@ def describe() -> str:
         layer = numba.threading_layer() if _numba_used else numba.config.THREADING_LAYER
         return f"numba {layer}, {THREADS} threads"
     team = _team
-    alone = sum(p.alone for p in _payoffs if p)
-    extra = f", {alone} of {team.splits + alone} large kernels run alone" if team is not None else ""
-    return f"team of {THREADS} threads{extra}"
+    if team is None or not team.polls:
+        return f"team of {THREADS} threads, sleeping between shares"
+    return f"team of {THREADS} threads, polling; stopped polling {team.rests} times (a busy machine)"
 
 
 _numba_used = False
-
-#: every split kernel's ``team.Payoff`` (reports)
-_payoffs: list = []
 
 
 def _numba_driver(serial):
@@ -157,7 +154,6 @@ def rows_kernel(fn=None, *, light: bool = False):
         return lambda f: rows_kernel(f, light=light)
     serial = fn if hasattr(fn, "py_func") else jit(fn)  # a numba dispatcher already, or to compile
     driver = []
-    payoff = None
 
     def run(rows: int, *args) -> None:
         if rows < (LIGHT_PARALLEL_ROWS if light else PARALLEL_ROWS) or THREADS == 1:
@@ -171,24 +167,14 @@ def rows_kernel(fn=None, *, light: bool = False):
                 _numba_used = True
             driver[0](rows, THREADS, *args)
             return
-        nonlocal payoff
-        if payoff is None:
-            from .team import ADAPTIVE, Payoff
-
-            payoff = Payoff() if ADAPTIVE else False
-            _payoffs.append(payoff)
         team = _workers()
-        if (payoff and not payoff.split_now()) or not team.try_claim():
-            serial(0, rows, *args)  # splitting has been losing, or another thread's kernel has the team
+        if not team.try_claim():  # another thread's kernel has the team: run on this one alone
+            serial(0, rows, *args)
             return
         try:
-            own, whole = team.run(
-                serial, [(rows * c // THREADS, rows * (c + 1) // THREADS) for c in range(THREADS)], args
-            )
+            team.run(serial, [(rows * c // THREADS, rows * (c + 1) // THREADS) for c in range(THREADS)], args)
         finally:
             team.release()
-        if payoff:
-            payoff.record(own, whole, THREADS)
 
     run.serial = serial
     return run

@@ -34,22 +34,20 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency
     intrinsic = None
 
-__all__ = ["Team", "Payoff", "SPIN_US", "WAIT_US", "SETTLE_US", "BACKOFF", "ADAPTIVE"]
+__all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "LOSS_SHARE", "REST_S"]
 
 #: How long a worker polls for its next share before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
-SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "0"))
+SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
 
 #: How long the caller polls for the workers' completion before it sleeps [µs] (``ESCORT_ENV_WAIT_US``).
-WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "0")))
+WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "1000")))
 
-#: Kernels the caller runs alone after a stretch of splits that lost against one thread.
-BACKOFF = 200
+#: The share of recent splits that came in later than one thread would have (``LOSS_WEIGHT``:
+#: the latest split's weight) past which the team stops polling, for ``REST_S`` seconds.
+LOSS_SHARE, LOSS_WEIGHT, REST_S = 0.3, 0.1, 1.0
 
-#: The weight of the latest split in the running share of losing splits.
-LOSS_WEIGHT = 0.1
-
-#: Whether kernels judge their splits (``Payoff``; ``ESCORT_ENV_TEAM_ADAPT=0``: always split).
-ADAPTIVE = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
+#: Whether the team watches its splits and rests (``ESCORT_ENV_TEAM_ADAPT=0``: it polls always, as before).
+ADAPTS = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
 
 #: How long a worker that has seen a job waits before it asks for the GIL [µs]: the caller is
 #: still in Python for a few µs after posting, and a worker that asked then would sleep on the
@@ -170,19 +168,31 @@ class Team:
     calling thread, the others on the workers, and returns when all are done (re-raising a
     worker's exception). One caller at a time: ``try_claim`` says whether the team is free.
 
-    ``spin_us``: how long a worker polls for its next share after one before it sleeps (0:
-    it sleeps at once); ``wait_us``: how long the caller polls for the workers' completion
-    before it sleeps. Whether to split at all is each kernel's ``Payoff``."""
+    ``spin_us``: how long a worker polls for its next share after one before it sleeps;
+    ``wait_us``: how long the caller polls for the workers' completion before it sleeps.
+    Polling starts a share within µs on a quiet machine, and costs dearly on a busy one: a
+    polling worker is never woken, so the scheduler gives it no precedence over the other work
+    on its core, and the caller's polling keeps its own core from taking the worker over. The
+    team watches for that: when more than ``LOSS_SHARE`` of its recent splits took longer than
+    the caller's share times the shares (what one thread would have taken), it stops polling
+    for ``rest_s`` seconds (the workers then sleep between shares, and a woken worker preempts
+    whatever runs on its core), then polls again."""
 
     def __init__(
-        self, workers: int, spin_us: float | None = None, wait_us: float | None = None, adaptive: bool | None = None
+        self, workers: int, spin_us: float | None = None, wait_us: float | None = None, rest_s: float = REST_S
     ):
         spin_us = SPIN_US if spin_us is None else spin_us
         wait_us = WAIT_US if wait_us is None else wait_us
         rate = cycles_per_us() if _poll is not None and (spin_us > 0 or wait_us > 0) else 0.0
         self.size = workers
         self.polls = rate > 0  # else the threads only sleep and wake, as a thread pool's do
-        self._cycles, self._wait, self._settle = int(spin_us * rate), int(wait_us * rate), int(SETTLE_US * rate)
+        self._budget = (int(spin_us * rate), int(wait_us * rate))
+        self._cycles, self._wait = self._budget  # 0, 0 while resting
+        self._settle = int(SETTLE_US * rate)
+        self.rest_s = rest_s
+        self._losing = 0.0  # a running share of recent splits that came in late
+        self._rest_until = 0.0
+        self.rests = 0  # how often the team stopped polling (reports, tests)
         self._claim = threading.Lock()
         # one 64-byte line per worker, so that one's polling does not slow another's stores
         self._posted = np.zeros((workers, 8), dtype=np.int64)
@@ -212,7 +222,7 @@ class Team:
     def expect(self) -> None:
         """Wake the sleeping workers now, ahead of work that will come shortly: they are then
         polling (for up to ``spin_us``) when it is posted, instead of taking their 40-100 µs
-        to wake up then. Nothing to do when they sleep at once or the team is backing off."""
+        to wake up then. Nothing to do while the team does not poll."""
         if self.polls and self._cycles > 0:
             for wake in self._wake:
                 wake.set()
@@ -238,11 +248,29 @@ class Team:
                 self._wait_finished(w, number)
         whole = time.perf_counter() - start
         self.splits += 1
+        if self.polls and ADAPTS:
+            self._judge(whole > own * len(shares), start + whole)
         for w in range(helpers):
             error, self._errors[w] = self._errors[w], None
             if error is not None:
                 raise error
         return own, whole
+
+    @property
+    def resting(self) -> bool:
+        """Whether the team has stopped polling for now (the machine is busy)."""
+        return self.polls and self._cycles == 0 and self._wait == 0
+
+    def _judge(self, late: bool, now: float) -> None:
+        if not self.resting:
+            self._losing += LOSS_WEIGHT * (late - self._losing)
+            if self._losing > LOSS_SHARE:
+                self._cycles = self._wait = 0  # the workers sleep after their current share
+                self._rest_until = now + self.rest_s
+                self.rests += 1
+        elif now >= self._rest_until:
+            self._cycles, self._wait = self._budget
+            self._losing = LOSS_SHARE - 2 * LOSS_WEIGHT  # a few late splits send it back to rest
 
     def close(self) -> None:
         """Stop the workers (they finish a share they hold) and wait for them; the team runs
@@ -258,7 +286,8 @@ class Team:
 
     def _wait_finished(self, w: int, number: int) -> None:
         view = self._finished[w]
-        if self.polls and self._wait > 0 and _poll(view, number, True, self._wait):
+        wait = self._wait
+        if self.polls and wait > 0 and _poll(view, number, True, wait):
             return
         while _read(view) != number:
             # a worker publishes its number, then sets _done: after clearing, look again
@@ -285,31 +314,3 @@ class Team:
                 self._errors[w] = error
             _publish(finished, seen)
             self._done.set()
-
-
-class Payoff:
-    """Whether splitting one kernel pays, judged from its own recent splits: a split loses when
-    it took longer than the caller's share times the number of shares (what one thread would
-    have taken), which happens when other work on the machine deschedules a worker, or when a
-    kernel is too small for the workers' wake-ups. Past half of the recent splits lost, the
-    kernel runs on the caller alone for ``BACKOFF`` calls, then tries a split again."""
-
-    def __init__(self) -> None:
-        self.losing = 0.0  # a running share of recent splits that lost
-        self.alone_left = 0  # calls still to run alone
-        self.alone = 0  # calls run alone so far (reports)
-
-    def split_now(self) -> bool:
-        """Whether this call should split (False while backing off; counts the call)."""
-        if self.alone_left > 0:
-            self.alone_left -= 1
-            self.alone += 1
-            return False
-        return True
-
-    def record(self, own: float, whole: float, shares: int) -> None:
-        """A split's outcome: the caller's share took ``own`` [s], the split ``whole`` [s]."""
-        self.losing += LOSS_WEIGHT * ((whole > own * shares) - self.losing)
-        if self.losing > 0.5:
-            self.alone_left = BACKOFF
-            self.losing = 0.5 - LOSS_WEIGHT  # one more loss after the pause backs off again
