@@ -6,7 +6,8 @@ each way of splitting a kernel's rows, on a quiet machine and beside a learner.
 Each threading choice runs in its own process (the choice is made at import):
 
 * ``team``: the package's worker team (``compiled/team.py``), as shipped: it polls for up to
-  1 ms on both sides, and stops polling for a second when its splits come in late;
+  1 ms on both sides, and rests for a second (the rows run on the caller alone) when its
+  splits come in late;
 * ``team, never rests``: the team as it was before this table (``ESCORT_ENV_TEAM_ADAPT=0``);
 * ``team, never polls``: its threads sleep between shares (``ESCORT_ENV_SPIN_US=0``);
 * ``one thread``: ``ESCORT_ENV_THREADS=1``;

@@ -19,7 +19,7 @@ def _fill(lo, hi, out, value):
 
 @pytest.mark.parametrize("spin_us", [0.0, 200.0])
 def test_team_runs_every_share_once(spin_us):
-    team = Team(2, spin_us=spin_us, wait_us=spin_us)
+    team = Team(2, spin_us=spin_us, wait_us=spin_us, rest_s=0.0)  # tiny shares: never rest
     assert team.polls == (spin_us > 0 and cycles_per_us() > 0)
     for k in range(200):  # many posts in a row: each one seen once, none lost
         out = np.full(30, -1.0)
@@ -32,7 +32,7 @@ def test_team_runs_every_share_once(spin_us):
 
 
 def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
-    team = Team(1, spin_us=100.0)
+    team = Team(1, spin_us=100.0, rest_s=0.0)
 
     def kernel(lo, hi, out):
         if lo > 0:
@@ -47,7 +47,7 @@ def test_team_hands_a_workers_error_to_the_caller_and_goes_on():
 
 
 def test_a_second_caller_runs_its_rows_alone_while_the_team_is_taken():
-    team = Team(1, spin_us=100.0)
+    team = Team(1, spin_us=100.0, rest_s=0.0)
     assert team.try_claim()
     seen = []
     other = threading.Thread(target=lambda: seen.append(team.try_claim()))
@@ -88,7 +88,7 @@ def test_a_forked_child_gets_its_own_team():
 def test_woken_ahead_of_work_the_workers_still_serve_every_post():
     import time
 
-    team = Team(2, spin_us=50.0)
+    team = Team(2, spin_us=50.0, rest_s=0.0)
     out = np.zeros(9)
     for k in range(20):
         team.expect()  # woken with nothing posted: they poll, time out and sleep again
@@ -97,11 +97,11 @@ def test_woken_ahead_of_work_the_workers_still_serve_every_post():
         np.testing.assert_array_equal(out, k + np.arange(9.0))
 
 
-def test_the_team_stops_polling_while_its_splits_come_in_late_and_then_polls_again():
+def test_the_team_rests_while_its_splits_come_in_late_and_then_splits_again():
     """Workers that come late (descheduled by other work: here a share that sleeps) make a
-    split slower than the caller alone; after a few such splits the team stops polling (its
-    workers sleep between shares, and the caller does not poll), and polls again after
-    ``rest_s``."""
+    split slower than the caller alone; after a few such splits the team rests (``try_claim``
+    says False: the caller runs its rows alone, as one thread does) for ``rest_s``, then splits
+    again; prompt splits keep it splitting."""
     import time
 
     if cycles_per_us() <= 0:
@@ -113,33 +113,30 @@ def test_the_team_stops_polling_while_its_splits_come_in_late_and_then_polls_aga
         time.sleep(0.004 if lo > 0 and slow[0] else 0.001)
         out[lo:hi] = 1.0
 
-    def split():
-        assert team.try_claim()
+    def split() -> bool:
+        if not team.try_claim():
+            return False
         try:
             team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
         finally:
             team.release()
+        return True
 
     splits = 0
-    while not team.resting:
-        split()
+    while split():
         splits += 1
-        assert splits < 50, "the team never stopped polling"
-    assert team.rests == 1 and splits >= 3  # a stretch, not one slow split
+        assert splits < 50, "the team never rested"
+    assert team.resting and team.rests == 1 and splits >= 3  # a stretch, not one slow split
     slow[0] = False
-    split()  # resting, still splitting (sleeping between shares)
-    assert team.resting
+    assert not split()  # resting: the caller's alone
     time.sleep(0.06)
-    split()
-    assert not team.resting  # polling again
-    for _ in range(20):
-        split()
-    assert not team.resting and team.rests == 1  # prompt splits keep it polling
+    assert all(split() for _ in range(20))  # split again, and prompt splits keep it splitting
+    assert not team.resting and team.rests == 1
     team.close()
 
 
 def test_a_closed_team_stops_its_threads_and_takes_no_work():
-    team = Team(2, spin_us=50.0)
+    team = Team(2, spin_us=50.0, rest_s=0.0)
     out = np.zeros(9)
     team.run(_fill, [(0, 3), (3, 6), (6, 9)], (out, 1.0))
     team.close()

@@ -5,7 +5,8 @@ vehicles, independent of each other), so a split changes no result. Two ways to 
 (``ESCORT_ENV_THREADING``):
 
 * ``team`` (default): our worker team (``team.Team``), which starts a share within µs on a
-  quiet machine and stops polling while other work on the machine makes its splits late;
+  quiet machine, and rests (the rows run on the caller alone) while other work on the machine
+  makes its splits late;
 * ``numba``: numba's own ``parallel=True`` over the same shares, on the threading layer that
   ``NUMBA_THREADING_LAYER`` picks (tbb, omp, workqueue). Its layers were slower here
   (``benchmarks/contention.py``; the table is in docs/design.md), and GNU OpenMP aborts a
@@ -126,7 +127,7 @@ def describe() -> str:
     team = _team
     if team is None or not team.polls:
         return f"team of {THREADS} threads, sleeping between shares"
-    return f"team of {THREADS} threads, polling; stopped polling {team.rests} times (a busy machine)"
+    return f"team of {THREADS} threads, polling; rested {team.rests} times (a busy machine)"
 
 
 _numba_used = False
@@ -168,7 +169,7 @@ def rows_kernel(fn=None, *, light: bool = False):
             driver[0](rows, THREADS, *args)
             return
         team = _workers()
-        if not team.try_claim():  # another thread's kernel has the team: run on this one alone
+        if not team.try_claim():  # the team rests (a busy machine) or another thread has it: alone
             serial(0, rows, *args)
             return
         try:

@@ -174,9 +174,9 @@ class Team:
     polling worker is never woken, so the scheduler gives it no precedence over the other work
     on its core, and the caller's polling keeps its own core from taking the worker over. The
     team watches for that: when more than ``LOSS_SHARE`` of its recent splits took longer than
-    the caller's share times the shares (what one thread would have taken), it stops polling
-    for ``rest_s`` seconds (the workers then sleep between shares, and a woken worker preempts
-    whatever runs on its core), then polls again."""
+    the caller's share times the shares (what one thread would have taken), it rests for
+    ``rest_s`` seconds (``try_claim`` says False, so callers run their rows alone, as one
+    thread does), then splits again."""
 
     def __init__(
         self, workers: int, spin_us: float | None = None, wait_us: float | None = None, rest_s: float = REST_S
@@ -186,12 +186,11 @@ class Team:
         rate = cycles_per_us() if _poll is not None and (spin_us > 0 or wait_us > 0) else 0.0
         self.size = workers
         self.polls = rate > 0  # else the threads only sleep and wake, as a thread pool's do
-        self._budget = (int(spin_us * rate), int(wait_us * rate))
-        self._cycles, self._wait = self._budget  # 0, 0 while resting
+        self._cycles, self._wait = int(spin_us * rate), int(wait_us * rate)
         self._settle = int(SETTLE_US * rate)
         self.rest_s = rest_s
         self._losing = 0.0  # a running share of recent splits that came in late
-        self._rest_until = 0.0
+        self._rest_until = 0.0  # perf_counter time until which the team rests (0: not resting)
         self.rests = 0  # how often the team stopped polling (reports, tests)
         self._claim = threading.Lock()
         # one 64-byte line per worker, so that one's polling does not slow another's stores
@@ -212,9 +211,14 @@ class Team:
 
     def try_claim(self) -> bool:
         """Take the team (False, without waiting, when another caller has it or it is closed)."""
-        if self._closed or not self._claim.acquire(blocking=False):
+        if self._closed:
             return False
-        return True
+        if self._rest_until:
+            if time.perf_counter() < self._rest_until:
+                return False  # resting: the caller runs its rows alone
+            self._rest_until = 0.0
+            self._losing = LOSS_SHARE - 2 * LOSS_WEIGHT  # a few late splits send it back to rest
+        return self._claim.acquire(blocking=False)
 
     def release(self) -> None:
         self._claim.release()
@@ -222,8 +226,8 @@ class Team:
     def expect(self) -> None:
         """Wake the sleeping workers now, ahead of work that will come shortly: they are then
         polling (for up to ``spin_us``) when it is posted, instead of taking their 40-100 µs
-        to wake up then. Nothing to do while the team does not poll."""
-        if self.polls and self._cycles > 0:
+        to wake up then. Nothing to do while the team does not poll or rests."""
+        if self.polls and self._cycles > 0 and not self._rest_until:
             for wake in self._wake:
                 wake.set()
 
@@ -258,19 +262,14 @@ class Team:
 
     @property
     def resting(self) -> bool:
-        """Whether the team has stopped polling for now (the machine is busy)."""
-        return self.polls and self._cycles == 0 and self._wait == 0
+        """Whether the team rests now (the machine is busy; callers run their rows alone)."""
+        return bool(self._rest_until) and time.perf_counter() < self._rest_until
 
     def _judge(self, late: bool, now: float) -> None:
-        if not self.resting:
-            self._losing += LOSS_WEIGHT * (late - self._losing)
-            if self._losing > LOSS_SHARE:
-                self._cycles = self._wait = 0  # the workers sleep after their current share
-                self._rest_until = now + self.rest_s
-                self.rests += 1
-        elif now >= self._rest_until:
-            self._cycles, self._wait = self._budget
-            self._losing = LOSS_SHARE - 2 * LOSS_WEIGHT  # a few late splits send it back to rest
+        self._losing += LOSS_WEIGHT * (late - self._losing)
+        if self._losing > LOSS_SHARE:
+            self._rest_until = now + self.rest_s
+            self.rests += 1
 
     def close(self) -> None:
         """Stop the workers (they finish a share they hold) and wait for them; the team runs
@@ -286,8 +285,7 @@ class Team:
 
     def _wait_finished(self, w: int, number: int) -> None:
         view = self._finished[w]
-        wait = self._wait
-        if self.polls and wait > 0 and _poll(view, number, True, wait):
+        if self.polls and self._wait > 0 and _poll(view, number, True, self._wait):
             return
         while _read(view) != number:
             # a worker publishes its number, then sets _done: after clearing, look again
