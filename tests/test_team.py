@@ -109,8 +109,8 @@ def test_the_team_rests_while_its_splits_come_in_late_and_then_splits_again():
     team = Team(1, spin_us=200.0, wait_us=200.0, rest_s=0.05)
     slow = [True]
 
-    def share(lo, hi, out):  # 1 ms a share; the worker's 4 ms while it is "descheduled"
-        time.sleep(0.004 if lo > 0 and slow[0] else 0.001)
+    def share(lo, hi, out):  # 1 ms a share; the worker's 6 ms while it is "descheduled"
+        time.sleep(0.006 if lo > 0 and slow[0] else 0.001)
         out[lo:hi] = 1.0
 
     def split() -> bool:

@@ -42,9 +42,12 @@ SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
 #: How long the caller polls for the workers' completion before it sleeps [µs] (``ESCORT_ENV_WAIT_US``).
 WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "1000")))
 
-#: The share of recent splits that came in later than one thread would have (``LOSS_WEIGHT``:
-#: the latest split's weight) past which the team stops polling, for ``REST_S`` seconds.
-LOSS_SHARE, LOSS_WEIGHT, REST_S = 0.3, 0.1, 1.0
+#: A split is late when it took more than ``LATE`` times what one thread would have (the
+#: caller's share times the shares): a worker that wakes from sleep at a step's first kernel
+#: makes a small kernel lose a little on a quiet machine, a descheduled one makes it lose ms.
+#: Past ``LOSS_SHARE`` of late splits among the recent ones (``LOSS_WEIGHT``: the latest
+#: split's weight) the team rests for ``REST_S`` seconds.
+LATE, LOSS_SHARE, LOSS_WEIGHT, REST_S = 2.0, 0.3, 0.1, 1.0
 
 #: Whether the team watches its splits and rests (``ESCORT_ENV_TEAM_ADAPT=0``: it polls always, as before).
 ADAPTS = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
@@ -173,8 +176,8 @@ class Team:
     Polling starts a share within µs on a quiet machine, and costs dearly on a busy one: a
     polling worker is never woken, so the scheduler gives it no precedence over the other work
     on its core, and the caller's polling keeps its own core from taking the worker over. The
-    team watches for that: when more than ``LOSS_SHARE`` of its recent splits took longer than
-    the caller's share times the shares (what one thread would have taken), it rests for
+    team watches for that: when more than ``LOSS_SHARE`` of its recent splits took ``LATE``
+    times longer than the caller's share times the shares (what one thread would have taken), it rests for
     ``rest_s`` seconds (``try_claim`` says False, so callers run their rows alone, as one
     thread does), then splits again."""
 
@@ -253,7 +256,7 @@ class Team:
         whole = time.perf_counter() - start
         self.splits += 1
         if self.polls and ADAPTS:
-            self._judge(whole > own * len(shares), start + whole)
+            self._judge(whole > LATE * own * len(shares), start + whole)
         for w in range(helpers):
             error, self._errors[w] = self._errors[w], None
             if error is not None:
