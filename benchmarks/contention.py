@@ -87,9 +87,9 @@ def _measure(scenes: int, steps: int, condition: str) -> dict:
         spent += time.perf_counter() - t0
         if condition == "PPO-like":
             _torch_work(0.05)
-    from escort_env.core.compiled import rows
+    from escort_env.core.acceleration import acceleration
 
-    return {"ms_per_step": 1e3 * spent / steps, "threading": rows.describe()}
+    return {"ms_per_step": 1e3 * spent / steps, "threading": acceleration()["kernel_threading"]}
 
 
 def _child(choice: str, scenes: int, steps: int, condition: str) -> dict:

@@ -1,4 +1,4 @@
-"""Where the modules of the flat layout went (release 0.2 put them in layers: ``core/physics``,
+"""Where the modules of the flat layout went (this release put them in layers: ``core/physics``,
 ``core/control``, ``core/guidance``, ``core/sensing``, ``core/rules``, ``task``, ``fronts``,
 ``tools``). Importing an old name still works for one release: it gives the module at its new
 place, with a ``DeprecationWarning`` that names it."""

@@ -177,5 +177,4 @@ def rows_kernel(fn=None, *, light: bool = False):
         finally:
             team.release()
 
-    run.serial = serial
     return run

@@ -6,9 +6,9 @@ waking it is an interrupt through the hypervisor), and as long again for the cal
 woken when the worker had finished. A step splits five or more kernels, so at B = 1024 those
 wakes cost about 0.5 ms of a 5 ms step. Here a worker, after a job, keeps polling for the next
 one for a while (``ESCORT_ENV_SPIN_US``, default 1000 µs) in compiled code that holds no GIL,
-and only then sleeps on an event; the caller polls for the workers' completion the same way.
-Polling keeps that core busy for at most that long after each kernel: inside an environment
-step it would otherwise idle, between steps it takes up to that much from the learner.
+and only then sleeps on an event; the caller polls for the workers' completion the same way
+(``ESCORT_ENV_WAIT_US``). On a busy machine polling backfires (``Team``'s docstring): the team
+then rests, and the rows run on the caller alone.
 
 Each worker publishes its completion from code that holds no GIL, so the caller, which polls
 without it too, never has to wait for the GIL after a kernel (CPython's GIL does not spin:
@@ -230,13 +230,12 @@ class Team:
         """Wake the sleeping workers now, ahead of work that will come shortly: they are then
         polling (for up to ``spin_us``) when it is posted, instead of taking their 40-100 µs
         to wake up then. Nothing to do while the team does not poll or rests."""
-        if self.polls and self._cycles > 0 and not self._rest_until:
+        if self.polls and self._cycles > 0 and not self.resting:
             for wake in self._wake:
                 wake.set()
 
-    def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> tuple[float, float]:
-        """Run the shares (the caller holds the claim); at most ``size + 1`` of them. Returns the
-        seconds the caller's own share took and the seconds the whole split took."""
+    def run(self, kernel: Callable, shares: list[tuple[int, int]], args: tuple) -> None:
+        """Run the shares (the caller holds the claim); at most ``size + 1`` of them."""
         self._number += 1
         number = self._number
         self._done.clear()
@@ -261,7 +260,6 @@ class Team:
             error, self._errors[w] = self._errors[w], None
             if error is not None:
                 raise error
-        return own, whole
 
     @property
     def resting(self) -> bool:
