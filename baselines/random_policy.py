@@ -6,12 +6,15 @@ import numpy as np
 
 from escort_env.core.control.formation import Formation
 from escort_env.core.guidance.guidance import ExpertInput
+from escort_env.core.renamed import renamed_attributes, renamed_keywords
 
 __all__ = ["RandomPolicy"]
 
 
+@renamed_attributes({"control_target": "hov_is_agent"})
+@renamed_keywords({"control_target": "hov_is_agent"})
 class RandomPolicy:
-    """τ̄ ~ U(−limits, limits) for every escort (or all n with ``control_target``), seeded.
+    """τ̄ ~ U(−limits, limits) for every escort (or all n with ``hov_is_agent``), seeded.
 
     Takes the experts' constructor arguments so that the CLI can swap it in; ``gains`` is ignored.
     """
@@ -22,12 +25,12 @@ class RandomPolicy:
         num_scenes: int,
         control_dt: float,
         gains: object = None,
-        control_target: bool = False,
+        hov_is_agent: bool = False,
         actuator_limits: tuple[float, float, float] = (1.0, 1.0, 1.0),
         seed: int = 0,
     ) -> None:
-        self.control_target = control_target
-        self.count = formation.num_vehicles if control_target else formation.num_escorts
+        self.hov_is_agent = hov_is_agent
+        self.count = formation.num_vehicles if hov_is_agent else formation.num_escorts
         self.num_scenes = num_scenes
         self.limits = np.asarray(actuator_limits, dtype=float)
         self.rng = np.random.default_rng(seed)

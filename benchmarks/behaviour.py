@@ -125,7 +125,7 @@ def vec_case(scenario: str, overrides: tuple[str, ...]) -> list[dict]:
     returns = np.zeros((2, A))
     out: list[dict | None] = [None, None]
     while any(o is None for o in out):
-        tau = np.clip(expert.act(_world_of(venv).expert_input(expert.control_target)) / limits, -1.0, 1.0)
+        tau = np.clip(expert.act(_world_of(venv).expert_input(expert.hov_is_agent)) / limits, -1.0, 1.0)
         _, rewards, dones, infos = venv.step(tau.reshape(-1, 3))
         live = np.array([o is None for o in out])
         returns[live] += rewards.reshape(2, A)[live]
@@ -138,7 +138,7 @@ def vec_case(scenario: str, overrides: tuple[str, ...]) -> list[dict]:
 
 
 def residual_case(scenario: str, overrides: tuple[str, ...]) -> list[dict]:
-    from training.residual import ResidualConfig, ResidualVecEnv
+    from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv
 
     period = 5
     venv = ResidualVecEnv(

@@ -58,7 +58,7 @@ def env(**kwargs: Any):
 def vector_env(num_scenes: int = 16, scenario: str = "spiral", **config: Any):
     """The stable-baselines3 ``VecEnv`` over ``num_scenes`` scenes, one row per (scene, escort)
     (``vector.EscortVecEnv``; keywords as ``EscortParallelEnv``: ``max_cycles``,
-    ``target_is_agent``, ``overrides``, ...). Needs stable-baselines3 (the ``train`` extra)."""
+    ``hov_is_agent``, ``overrides``, ...). Needs stable-baselines3 (the ``train`` extra)."""
     from .fronts.vector import EscortVecEnv
 
     return EscortVecEnv(num_scenes=num_scenes, scenario=scenario, **config)

@@ -48,6 +48,14 @@ MOVED: dict[str, str] = {
     "escort_env.robustness": "escort_env.tools.robustness",
     "escort_env.render": "escort_env.fronts.render",
     "escort_env.episode": "escort_env.tools.episode",
+    # the expert's law beside its kernels, and the fronts that need it beside the other fronts
+    "baselines.rg_sapf": "escort_env.core.control.expert",
+    "baselines.factory": "escort_env.policy",
+    "training.residual": "escort_env.fronts.residual",
+    "training.gate": "escort_env.fronts.gate",
+    "training.safety": "escort_env.fronts.safety",
+    "training.single_agent": "escort_env.fronts.single_agent",
+    "training.mixture": "escort_env.fronts.mixture",
 }
 
 

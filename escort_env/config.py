@@ -48,6 +48,7 @@ __all__ = [
     "load_config",
     "save_config",
     "with_overrides",
+    "replace_field",
     "parse_override",
 ]
 
@@ -277,6 +278,16 @@ def make_config(config: EscortConfig | Mapping[str, Any] | None = None, **kwargs
                 merged[key] = to_dict(value) if dataclasses.is_dataclass(value) else value
         cfg = from_dict(EscortConfig, merged)
     return with_overrides(cfg, dotted) if dotted else cfg
+
+
+def replace_field(obj: Any, field: str, value: Any, key: str, section: str) -> Any:
+    """A copy of the frozen dataclass ``obj`` (a scenario's ``section``) with ``field`` set to
+    ``value`` (a list as a tuple): one override ``key`` of a section. An unknown field is an
+    error that names the section's fields."""
+    names = [f.name for f in dataclasses.fields(obj)]
+    if field not in names:
+        raise ValueError(f"unknown scenario key {key!r}; valid keys of {section}: {', '.join(names)}")
+    return dataclasses.replace(obj, **{field: tuple(value) if isinstance(value, list) else value})
 
 
 def parse_override(item: str) -> tuple[str, Any]:

@@ -27,17 +27,13 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import yaml
 
-from .config import EscortConfig, from_dict, make_config, parse_override, with_overrides
+from .config import EscortConfig, from_dict, make_config, parse_override, replace_field, with_overrides
 from .core.control.adaptive import GAIN_PRESETS, Gains
 from .core.guidance.guidance import ReconfigParams, Route
 from .core.guidance.planner import PlannerParams
 from .core.physics.obstacles import Obstacle
 from .core.sensing.disturbances import (
-    AcousticLink,
-    CurrentField,
     DisturbanceConfig,
-    ModelMismatch,
-    SensorNoise,
     make_disturbances,
 )
 from .core.sensing.estimation import NavigationParams
@@ -219,11 +215,7 @@ class Scenario:
                 current = getattr(scenario, head)
                 if current is None:
                     current = RandomField() if head == "random_field" else None
-                data = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
-                if rest not in data:
-                    raise ValueError(f"unknown scenario key {key!r}; valid keys of {head}: {', '.join(data)}")
-                data[rest] = tuple(value) if isinstance(value, list) else value
-                scenario = scenario.replace(**{head: type(current)(**data)})
+                scenario = scenario.replace(**{head: replace_field(current, rest, value, key, head)})
             elif head in {f.name for f in dataclasses.fields(EscortConfig)}:
                 config_items[key] = value
             else:
@@ -330,16 +322,11 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
     if not path:
         return make_disturbances(value)
     head, _, rest = path.partition(".")
-    kinds = {"current": CurrentField, "noise": SensorNoise, "mismatch": ModelMismatch, "acoustic": AcousticLink}
     if head == "actuator_lag" and not rest:
         return dataclasses.replace(d, actuator_lag=float(value))
-    if head in kinds and rest:
-        part = getattr(d, head)
-        names = [f.name for f in dataclasses.fields(part)]
-        if rest not in names:
-            raise ValueError(f"unknown scenario key 'disturbances.{path}'; valid keys of {head}: {', '.join(names)}")
+    if head in ("current", "noise", "mismatch", "acoustic") and rest:
         return dataclasses.replace(
-            d, **{head: dataclasses.replace(part, **{rest: tuple(value) if isinstance(value, list) else value})}
+            d, **{head: replace_field(getattr(d, head), rest, value, f"disturbances.{path}", head)}
         )
     raise ValueError(
         f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "

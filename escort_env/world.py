@@ -23,6 +23,7 @@ from .core.guidance.guidance import ExpertInput, Guidance, GuidanceOutput
 from .core.physics.dynamics import VehicleParams, parameter_vector
 from .core.physics.obstacles import Obstacle
 from .core.physics.sim import Sim, scene_seeds
+from .core.renamed import AUTOPILOT_RESIDUAL, HOV_IS_AGENT, renamed_keywords
 from .core.sensing.disturbances import AcousticChannel
 from .core.sensing.estimation import NavigationFilter
 from .core.sensing.messages import Received, ReceiverViews, compose_messages, receiver_views
@@ -64,7 +65,7 @@ class World:
         self.autopilot_tau = np.zeros((B, 3))
         self._tau = np.zeros((B, sim.num_vehicles, 3))  # advance()'s whole τ̄, written every period
         #: (B,) factor on the autopilot's waypoint gain k_t, set by a residual agent on the HOV
-        #: (``training.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
+        #: (``escort_env.fronts.residual``); None: the scenario's k_t. Back to 1 where a scene resets.
         self._waypoint_gain: Array | None = None  # the last period's factor on the HOV's k_t (advance)
         self.disturbances = d = scenario.disturbances
         #: each scene's disturbance magnitude this episode (B,) (``Scenario.disturbance_magnitude``)
@@ -140,11 +141,11 @@ class World:
         self._hov_velocity[rows] = np.nan
         self._hov_accel[rows] = np.nan
         if randomised:
-            self.sim.set_current_scale(self.magnitude)
+            self.sim.set_current_magnitude(self.magnitude)
         if self.channel is not None:
             self.channel.reset(None if mask is None else rows)
             if randomised:
-                self.channel.set_scale(self.magnitude, rows)
+                self.channel.set_magnitude(self.magnitude, rows)
         self._sense(restart=rows)
 
     # ------------------------------------------------------------------ sensing
@@ -213,12 +214,14 @@ class World:
             attitude_trig=self.sim.attitude_trig,
         )
 
-    def receivers(self, control_target: bool) -> int:
+    @renamed_keywords(HOV_IS_AGENT)
+    def receivers(self, hov_is_agent: bool) -> int:
         """How many vehicles run a controller: the escorts, or all n with the HOV."""
         n = self.sim.num_vehicles
-        return n if control_target else n - 1
+        return n if hov_is_agent else n - 1
 
-    def expert_input(self, control_target: bool = False) -> ExpertInput | ReceiverViews:
+    @renamed_keywords(HOV_IS_AGENT)
+    def expert_input(self, hov_is_agent: bool = False) -> ExpertInput | ReceiverViews:
         """What a formation controller sees this tick: ``measured_input``, or behind an acoustic
         link every controlled vehicle's own delayed view (``core.messages.ReceiverViews``; run the
         controller through ``policy.PerReceiverPolicy``)."""
@@ -228,7 +231,7 @@ class World:
         return receiver_views(
             fresh,
             self.received,
-            self.receivers(control_target),
+            self.receivers(hov_is_agent),
             self.hov,
             self.control_dt,
             self.extrapolate,
@@ -236,16 +239,17 @@ class World:
         )
 
     # ------------------------------------------------------------------ step
+    @renamed_keywords(HOV_IS_AGENT | AUTOPILOT_RESIDUAL)
     def advance(
         self,
         tau_controlled: Array,
-        control_target: bool = False,
-        on_autopilot: bool = False,
+        hov_is_agent: bool = False,
+        autopilot_residual: bool = False,
         waypoint_gain: Array | None = None,
     ) -> None:
         """One control period with τ̄ (B, m, 3) for the escorts (m = n − 1) or, with
-        ``control_target``, all n vehicles; otherwise the HOV follows its autopilot. With both
-        ``control_target`` and ``on_autopilot`` the HOV's entry is added to its autopilot's τ̄
+        ``hov_is_agent``, all n vehicles; otherwise the HOV follows its autopilot. With both
+        ``hov_is_agent`` and ``autopilot_residual`` the HOV's entry is added to its autopilot's τ̄
         (a residual on top of it; the sum clipped to the limits). ``waypoint_gain`` (B,): a
         factor on the autopilot's k_t for this period, which its broadcast then uses too (None:
         the gains' k_t). Then the guidance advances, the HOV's acceleration is measured and the
@@ -256,11 +260,11 @@ class World:
         # every entry is written below, and Sim.step reads the buffer without keeping it (its
         # saturation makes the copy it holds): one buffer, not 0.2 MB zeroed per period at B = 1024
         tau = self._tau
-        if control_target:
+        if hov_is_agent:
             tau[:] = tau_controlled
         else:
             tau[:, :hov] = tau_controlled
-        if on_autopilot or not control_target:
+        if autopilot_residual or not hov_is_agent:
             s, g = sim.state, self.guide
             # the HOV steers on its own navigation solution, as the escorts do on theirs
             self.autopilot_tau = self.autopilot.act(
@@ -276,7 +280,7 @@ class World:
                 self._waypoint_gain,
                 sim.attitude_trig[:, hov],
             )
-            if control_target:
+            if hov_is_agent:
                 tau[:, hov] += self.autopilot_tau  # Sim.step saturates the sum
             else:
                 tau[:, hov] = self.autopilot_tau

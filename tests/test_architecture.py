@@ -134,7 +134,7 @@ def test_the_layers_are_folders():
     ):
         assert (ROOT / "escort_env" / folder / "__init__.py").is_file(), folder
     flat = sorted(p.name for p in (ROOT / "escort_env" / "core").glob("*.py"))
-    assert flat == ["__init__.py", "acceleration.py", "validation.py"], flat
+    assert flat == ["__init__.py", "acceleration.py", "renamed.py", "validation.py"], flat
 
 
 def test_the_package_never_imports_baselines_or_training_except_the_cli():
@@ -170,4 +170,4 @@ def test_the_rules_see_the_imports_they_check():
     # guards the checker itself: a known one-way edge and a known lazy import are found
     assert "escort_env.world" in GRAPH["escort_env.task.escort_task"]
     assert "training.train" in GRAPH["escort_env.tools.cli"]
-    assert "baselines" in GRAPH["escort_env.tools.cli"]
+    assert "escort_env.policy" in GRAPH["escort_env.tools.cli"]  # a function-level relative import

@@ -229,7 +229,7 @@ def test_an_obstacle_too_large_to_mean_is_refused():
         ({"episode_seconds": float("inf")}, "episode_seconds"),
         ({"torch_threads": -1}, "torch_threads"),
         ({"learning_rate": float("nan")}, "learning_rate"),
-        ({"residual_scale": 1.5}, "residual_scale"),
+        ({"residual_bound": 1.5}, "residual_bound"),
         ({"mixture": ("spiral:nonsense",)}, "SCENARIO:PRESET"),
         ({"sde_sample_freq": -2}, "sde_sample_freq"),
     ],

@@ -22,7 +22,7 @@ TINY = dict(num_envs=4, max_cycles=8, frames_per_batch=64, epochs=1, minibatch_s
 
 def test_one_task_per_scenario_and_its_specs():
     assert {t.name.lower() for t in EscortBenchmarlTask} == set(SCENARIOS)
-    task = EscortBenchmarlTask.STATIC_OBSTACLES.get_task({"max_cycles": 8, "overrides": [], "target_is_agent": True})
+    task = EscortBenchmarlTask.STATIC_OBSTACLES.get_task({"max_cycles": 8, "overrides": [], "hov_is_agent": True})
     env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
     assert env.batch_size == (2,) and task.max_steps(env) == 8
     assert task.group_map(env) == {"agents": [f"escort_{i}" for i in range(8)] + ["hov"]}

@@ -21,7 +21,7 @@ def test_default_is_the_preset_as_it_is():
     world = World(scenario, 3)
     world.reset(seed=[0, 1, 2])
     np.testing.assert_array_equal(world.magnitude, 1.0)
-    assert world.sim.integrator.field_scale is None and world.channel.delays is None
+    assert world.sim.integrator.current_magnitude is None and world.channel.delays is None
 
 
 @pytest.mark.parametrize(
@@ -50,7 +50,7 @@ def test_magnitudes_are_drawn_per_episode_from_each_scenes_seed():
     mask = np.array([True, False, False, False, False, True])
     world.reset(mask=mask)  # a new episode in scenes 0 and 5 only, unseeded
     assert np.all(world.magnitude[~mask] == first[~mask]) and np.all(world.magnitude[mask] != first[mask])
-    np.testing.assert_array_equal(world.sim.integrator.field_scale, world.magnitude)
+    np.testing.assert_array_equal(world.sim.integrator.current_magnitude, world.magnitude)
 
 
 def test_sensor_noise_sigma_scales_per_scene():
@@ -89,7 +89,7 @@ def test_acoustic_delay_and_dropout_scale_per_scene():
     B, n = 4, 3
     scale = np.array([0.0, 0.5, 1.0, 2.0])
     channel.reset()
-    channel.set_scale(scale)
+    channel.set_magnitude(scale)
     np.testing.assert_array_equal(channel.delays, [0, 10, 20, 40])
     np.testing.assert_allclose(channel.dropouts, [0.0, 0.1, 0.2, 0.4])
     rngs = [np.random.default_rng(b) for b in range(B)]
@@ -130,7 +130,7 @@ def test_the_current_field_scales_per_scene_on_every_integrator_path():
         tau = rng.uniform(-1, 1, (20, B, n, 3)) * np.array(params.actuator_limits) * 0.3
         batch = Sim(B, initial, params)
         batch.set_current_field(field)
-        batch.set_current_scale(scale)
+        batch.set_current_magnitude(scale)
         batch.set_state(*state)
         for t in tau:
             batch.step(t)

@@ -8,7 +8,7 @@ pytest.importorskip("stable_baselines3")
 from gymnasium.utils.env_checker import check_env as gym_check_env  # noqa: E402
 from stable_baselines3.common.env_checker import check_env as sb3_check_env  # noqa: E402
 
-from training.single_agent import SingleEscortEnv  # noqa: E402
+from escort_env.fronts.single_agent import SingleEscortEnv  # noqa: E402
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")

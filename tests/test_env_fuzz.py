@@ -28,9 +28,7 @@ def _action(rng, kind):
 
 @pytest.mark.parametrize("scenario, hov_agent, overrides", CHUNKS, ids=[c[0] for c in CHUNKS])
 def test_valid_actions_never_give_nan_or_inf(scenario, hov_agent, overrides):
-    env = escort_v0.parallel_env(
-        scenario=scenario, target_is_agent=hov_agent, max_cycles=2000, overrides=list(overrides)
-    )
+    env = escort_v0.parallel_env(scenario=scenario, hov_is_agent=hov_agent, max_cycles=2000, overrides=list(overrides))
     rng = np.random.default_rng(len(scenario))
     obs, _ = env.reset(seed=0)
     space = env.observation_space(env.possible_agents[0])

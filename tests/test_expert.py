@@ -75,7 +75,7 @@ def test_pitch_guard_only_acts_beyond_its_angle():
 
 
 def spiral_rollout(
-    preset, control_dt, substeps, seeds, attitude="random", control_target=False, sim_params=None, **initial
+    preset, control_dt, substeps, seeds, attitude="random", hov_is_agent=False, sim_params=None, **initial
 ):
     route = Route(kind="spiral")
     start = route.reference(np.zeros(1))[0][0]
@@ -90,7 +90,7 @@ def spiral_rollout(
         len(seeds),
         control_dt,
         preset,
-        control_target=control_target,
+        hov_is_agent=hov_is_agent,
         actuator_limits=cfg.sim.actuator_limits,
     )
     world.reset(seed=list(seeds))
@@ -110,7 +110,7 @@ class Loop:
         step_policy(self.world, self.policy)
 
     def expert_input(self):
-        return self.world.expert_input(self.policy.control_target)
+        return self.world.expert_input(self.policy.hov_is_agent)
 
 
 def settle_time(errors, dt, tol=0.1):
@@ -125,7 +125,7 @@ def settle_time(errors, dt, tol=0.1):
 
 def test_paper_gains_at_1ms_converge_within_two_seconds_from_level_starts():
     """docs/equations.md §3.5: the paper's gains at a 1 ms control period, closed-form v̇_f, full law."""
-    rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1, 2], attitude="aligned", control_target=True)
+    rollout, f = spiral_rollout("paper", 0.001, 1, seeds=[0, 1, 2], attitude="aligned", hov_is_agent=True)
     h = rollout.run(4000).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
     assert np.all(settle_time(err, 0.001) < 1.5)
@@ -137,7 +137,7 @@ def test_default_gains_reproduce_the_papers_4_s_claim_from_random_attitudes():
     """Paper §5.2, Fig. 6a: every edge error below 0.1 m within 4 s. Pitch and yaw drawn in
     [0, 2π) as the paper does, the full law over all 9 vehicles, the default preset at its
     10 ms control period."""
-    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3, 4, 5], control_target=True)
+    rollout, f = spiral_rollout("default", 0.01, 10, seeds=[0, 1, 2, 3, 4, 5], hov_is_agent=True)
     h = rollout.run(1000).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
     settle = settle_time(err, 0.01)
@@ -169,7 +169,7 @@ def test_escorts_around_the_autopiloted_hov_converge():
 def test_control_periods_each_preset_tolerates(preset, control_dt, converges):
     """The table in ``GAIN_PRESETS``' docs: where each preset settles (level starts, 5 s)."""
     substeps = int(round(control_dt / 0.001))
-    rollout, f = spiral_rollout(preset, control_dt, substeps, seeds=[0, 1], attitude="aligned", control_target=True)
+    rollout, f = spiral_rollout(preset, control_dt, substeps, seeds=[0, 1], attitude="aligned", hov_is_agent=True)
     h = rollout.run(int(round(5.0 / control_dt))).arrays()
     err = edge_errors(h["hand_position"], h["distance"], f.edges)
     assert np.all(np.isfinite(err))
@@ -201,7 +201,7 @@ def test_lyapunov_function_does_not_increase_along_a_spiral():
         1,
         seeds=[0, 1],
         attitude="aligned",
-        control_target=True,
+        hov_is_agent=True,
         sim_params={"actuator_limits": (1e4, 1e4, 1e4)},
         position_noise=0.05,
         initial_surge=0.0,

@@ -37,7 +37,8 @@ def test_the_core_install_pulls_no_harness():
 def test_importing_the_package_loads_no_harness():
     code = (
         "import sys, escort_env, escort_env.fronts.parallel, escort_env.fronts.vector, escort_env.tools.cli, "
-        "training.train, training.residual; print(sorted(m for m in sys.modules if m.split('.')[0] in %r))" % (HARNESS,)
+        "training.train, escort_env.fronts.residual; print(sorted(m for m in sys.modules if m.split('.')[0] in %r))"
+        % (HARNESS,)
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout

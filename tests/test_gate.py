@@ -1,4 +1,4 @@
-"""The residual's gate (``training.gate``): its ramp in closed form, the measured edge error
+"""The residual's gate (``escort_env.fronts.gate``): its ramp in closed form, the measured edge error
 against the simulator's own, a closed gate leaving the expert's loop exactly as it is, an open
 one leaving the residual as it is, and the configuration's checks."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from escort_env.core.rules.predicates import edge_errors
+from escort_env.fronts.gate import gate_factor, measured_edge_error
+from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv
 from training.config import TrainConfig
-from training.gate import gate_factor, measured_edge_error
-from training.residual import ResidualConfig, ResidualVecEnv
 
 
 def test_gate_is_off_below_the_threshold_full_from_twice_it_and_a_ramp_between():
@@ -38,14 +38,14 @@ def test_measured_edge_error_is_the_largest_error_of_the_agents_own_edges():
     assert own.min() > 0
 
 
-@pytest.mark.parametrize("hov_residual", [False, True])
-def test_a_closed_gate_leaves_the_experts_loop_and_an_open_one_the_residual(hov_residual):
+@pytest.mark.parametrize("hov_is_agent", [False, True])
+def test_a_closed_gate_leaves_the_experts_loop_and_an_open_one_the_residual(hov_is_agent):
     """With a threshold no error reaches the loop is the expert's, bit for bit, whatever the
     actions; with a threshold every error passes (twice it below the least error) it is the
     ungated residual's."""
     rng = np.random.default_rng(7)
-    options = {"num_scenes": 2, "scenario": "spiral", "residual_form": "gain", "residual_scale": 0.5}
-    options["hov_residual"] = hov_residual
+    options = {"num_scenes": 2, "scenario": "spiral", "residual_form": "gain", "residual_bound": 0.5}
+    options["hov_is_agent"] = hov_is_agent
 
     def run(gate: float, actions: list[np.ndarray]) -> list[np.ndarray]:
         env = ResidualVecEnv(ResidualConfig(residual_gate=gate, **options))

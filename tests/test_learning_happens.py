@@ -38,7 +38,7 @@ def _config(seed: int) -> TrainConfig:
         num_scenes=16,
         episode_seconds=10.0,
         decision_period=5,
-        residual_scale=0.6,
+        residual_bound=0.6,
         residual_form="gain",
         net_arch=(),
         use_sde=True,
@@ -57,20 +57,7 @@ def _config(seed: int) -> TrainConfig:
 
 
 def _venv(cfg: TrainConfig, num_scenes: int, evaluation: bool):
-    return make_venv(
-        cfg.mode,
-        cfg.scenario,
-        cfg.overrides,
-        num_scenes,
-        cfg.episode_seconds,
-        cfg.decision_period,
-        cfg.residual_scale,
-        evaluation=evaluation,
-        reward=cfg.reward,
-        max_edge_error=cfg.max_edge_error,
-        terminate_on_contact=cfg.terminate_on_contact,
-        residual_form=cfg.residual_form,
-    )
+    return make_venv(cfg, num_scenes, evaluation=evaluation)
 
 
 def _formation_rmse(cfg: TrainConfig, act) -> float:

@@ -13,7 +13,7 @@ from escort_env.scenarios import SCENARIOS
 
 def make(scenario, target, **kwargs):
     return escort_v0.parallel_env(
-        scenario=scenario, target_is_agent=target, max_cycles=kwargs.pop("max_cycles", 60), **kwargs
+        scenario=scenario, hov_is_agent=target, max_cycles=kwargs.pop("max_cycles", 60), **kwargs
     )
 
 
@@ -23,7 +23,7 @@ def make(scenario, target, **kwargs):
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_parallel_and_aec_api(scenario, target):
     parallel_api_test(make(scenario, target), num_cycles=60)
-    aec = escort_v0.env(scenario=scenario, target_is_agent=target, max_cycles=40)
+    aec = escort_v0.env(scenario=scenario, hov_is_agent=target, max_cycles=40)
     api_test(aec, num_cycles=40)
 
 
@@ -31,7 +31,7 @@ def test_parallel_and_aec_api(scenario, target):
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_state(scenario, target):
     state_test(
-        escort_v0.env(scenario=scenario, target_is_agent=target, max_cycles=20),
+        escort_v0.env(scenario=scenario, hov_is_agent=target, max_cycles=20),
         make(scenario, target, max_cycles=20),
         num_cycles=10,
     )

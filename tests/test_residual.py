@@ -8,9 +8,9 @@ pytest.importorskip("stable_baselines3")
 import functools
 
 from baselines import RGSAPFExpert, make_expert
+from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv
 from escort_env.scenarios import make_scenario
 from escort_env.tools.episode import run_scenario
-from training.residual import ResidualConfig, ResidualVecEnv
 
 
 def test_zero_residual_reproduces_the_expert_on_the_core():
@@ -36,7 +36,7 @@ def test_zero_residual_reproduces_the_expert_on_the_core():
 
 
 def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
-    venv = ResidualVecEnv(num_scenes=1, scenario="spiral", decision_period=4, residual_scale=0.1)
+    venv = ResidualVecEnv(num_scenes=1, scenario="spiral", decision_period=4, residual_bound=0.1)
     venv.seed(0)
     obs = venv.reset()
     size = venv.task.layout.size
@@ -59,8 +59,8 @@ def test_residual_is_scaled_held_and_observations_carry_the_expert_action():
         venv.step(np.zeros((7, 3)))
     with pytest.raises(ValueError, match="decision_period"):
         ResidualConfig(decision_period=0)
-    with pytest.raises(ValueError, match="residual_scale"):
-        ResidualConfig(residual_scale=2.0)
+    with pytest.raises(ValueError, match="residual_bound"):
+        ResidualConfig(residual_bound=2.0)
 
 
 def test_ppo_collects_rollouts_and_updates_its_policy_on_the_residual_env():
@@ -88,7 +88,7 @@ def test_ppo_collects_rollouts_and_updates_its_policy_on_the_residual_env():
 def test_residual_penalty_prices_each_agents_own_action_per_tick_in_training_only():
     """−w·‖a‖² per control tick on each agent's own action, nothing else changed; evaluation
     environments (``make_venv(evaluation=True)``) leave it out; a negative weight is refused."""
-    from training.envs import make_venv
+    from training.envs import EnvOptions, make_venv
 
     period, w = 4, 0.05
     rewards = []
@@ -105,7 +105,7 @@ def test_residual_penalty_prices_each_agents_own_action_per_tick_in_training_onl
     price = period * w * np.sum(action**2, axis=-1)
     np.testing.assert_allclose(rewards[0] - rewards[1], price, rtol=1e-5, atol=1e-5)
     assert price[1] > 0 and price[0] == 0
-    evaluation = make_venv("residual", "spiral", [], 1, 1.0, evaluation=True, residual_penalty=w)
+    evaluation = make_venv(EnvOptions(episode_seconds=1.0, residual_penalty=w), 1, evaluation=True)
     assert evaluation.config.residual_penalty == 0.0
     with pytest.raises(ValueError, match="residual_penalty"):
         ResidualConfig(residual_penalty=-1.0)

@@ -8,14 +8,16 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv
+from training.envs import frozen_escorts
 from training.models import actor_parameters, exploration_report, new_model
-from training.residual import ResidualConfig, ResidualVecEnv
 from training.train import TrainConfig, train
 
 
 def _venv(**kw):
     cfg = dict(num_scenes=2, scenario="spiral", overrides=("disturbances=realistic",), max_cycles=200)
-    venv = ResidualVecEnv(ResidualConfig(**(cfg | kw)))
+    config = ResidualConfig(**(cfg | kw))
+    venv = ResidualVecEnv(config, escorts=frozen_escorts(config.escort_policy))
     venv.seed(11)
     return venv
 
@@ -30,12 +32,12 @@ def _roll(venv, act, decisions=12):
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
 def test_zero_initialised_residual_is_exactly_the_expert(algo):
-    venv = _venv(hov_residual=True)
+    venv = _venv(hov_is_agent=True)
     model = new_model(TrainConfig(algo=algo, buffer_size=1000), venv)
     obs = np.random.default_rng(0).normal(size=(64,) + venv.observation_space.shape).astype(np.float32) * 5
     assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)
     with_policy = _roll(venv, lambda o: model.predict(o, deterministic=True)[0])
-    expert = _roll(_venv(hov_residual=True), lambda o: np.zeros((len(o), 3)))
+    expert = _roll(_venv(hov_is_agent=True), lambda o: np.zeros((len(o), 3)))
     np.testing.assert_array_equal(with_policy, expert)
     # without zero_init the same model's mean is not zero: the test above is not vacuous
     other = new_model(TrainConfig(algo=algo, buffer_size=1000, zero_init=False), venv)
@@ -44,7 +46,7 @@ def test_zero_initialised_residual_is_exactly_the_expert(algo):
 
 def test_hov_residual_with_zero_residual_is_the_plain_residual_env_and_acts_on_the_hov():
     plain = _roll(_venv(), lambda o: np.zeros((len(o), 3)))
-    hov = _venv(hov_residual=True)
+    hov = _venv(hov_is_agent=True)
     assert hov.agents_per_scene == plain.shape[1]  # every vehicle is a row, the HOV last
     np.testing.assert_array_equal(_roll(hov, lambda o: np.zeros((len(o), 3))), plain)
     obs = hov.reset()
@@ -56,13 +58,13 @@ def test_hov_residual_with_zero_residual_is_the_plain_residual_env_and_acts_on_t
         a[hov.agents_per_scene - 1 :: hov.agents_per_scene, 0] = 1.0  # full surge residual on the HOV
         return a
 
-    moved = _roll(_venv(hov_residual=True), push_hov)
+    moved = _roll(_venv(hov_is_agent=True), push_hov)
     assert np.abs(moved[:, -1] - plain[:, -1]).max() > 1e-3
 
 
 def test_gain_form_with_zero_action_is_the_expert_and_the_hov_acts_through_its_waypoint_gain():
     plain = _roll(_venv(), lambda o: np.zeros((len(o), 3)))
-    gain = _venv(hov_residual=True, residual_form="gain")
+    gain = _venv(hov_is_agent=True, residual_form="gain")
     np.testing.assert_array_equal(_roll(gain, lambda o: np.zeros((len(o), 3))), plain)
     expert_tau = np.array([[[0.5, -0.2, 0.1]] * gain.agents_per_scene])
     action = np.full((1, gain.agents_per_scene, 3), 0.25)  # already scaled: gain 1.25
@@ -74,22 +76,22 @@ def test_gain_form_with_zero_action_is_the_expert_and_the_hov_acts_through_its_w
 
     def raise_hov_gain(o):
         a = np.zeros((len(o), 3))
-        a[A - 1 :: A, 0] = 1.0  # k_t × (1 + residual_scale)
+        a[A - 1 :: A, 0] = 1.0  # k_t × (1 + residual_bound)
         return a
 
-    moved = _venv(hov_residual=True, residual_form="gain")
+    moved = _venv(hov_is_agent=True, residual_form="gain")
     rolled = _roll(moved, raise_hov_gain)
-    np.testing.assert_allclose(moved.task.world.waypoint_gain, 1.0 + moved.config.residual_scale)
+    np.testing.assert_allclose(moved.task.world.waypoint_gain, 1.0 + moved.config.residual_bound)
     assert np.abs(rolled[:, -1] - plain[:, -1]).max() > 1e-3  # the HOV's path changed
     moved.reset()
     np.testing.assert_array_equal(moved.task.world.waypoint_gain, 1.0)  # a new episode: the scenario's k_t
-    # the HOV's lever with a bound of its own: k_t × (1 + hov_gain_scale), the escorts' bound kept
-    own = _venv(hov_residual=True, residual_form="gain", hov_gain_scale=1.0)
+    # the HOV's lever with a bound of its own: k_t × (1 + hov_gain_bound), the escorts' bound kept
+    own = _venv(hov_is_agent=True, residual_form="gain", hov_gain_bound=1.0)
     _roll(own, raise_hov_gain, decisions=2)
     np.testing.assert_allclose(own.task.world.waypoint_gain, 2.0)
-    assert own.config.residual_scale == moved.config.residual_scale
-    with pytest.raises(ValueError, match="hov_gain_scale"):
-        ResidualConfig(hov_gain_scale=1.5)
+    assert own.config.residual_bound == moved.config.residual_bound
+    with pytest.raises(ValueError, match="hov_gain_bound"):
+        ResidualConfig(hov_gain_bound=1.5)
 
 
 def test_observation_window_shifts_and_restarts_with_the_episode():
@@ -139,14 +141,14 @@ def test_critic_burn_in_freezes_the_actor_and_only_the_actor(tmp_path):
 
 
 def test_exploration_is_reported_as_fractions_of_the_limits():
-    text = exploration_report(TrainConfig(residual_scale=0.2, log_std_init=np.log(0.5)))
+    text = exploration_report(TrainConfig(residual_bound=0.2, log_std_init=np.log(0.5)))
     assert "0.200 of the actuator limits" in text and "0.100 of the limits" in text
-    gain = exploration_report(TrainConfig(residual_form="gain", residual_scale=0.6, log_std_init=np.log(0.5)))
+    gain = exploration_report(TrainConfig(residual_form="gain", residual_bound=0.6, log_std_init=np.log(0.5)))
     assert "scaled by 1 ± 0.600" in gain and "0.300 of the expert's gain" in gain
 
 
 def test_hov_tracking_term_is_the_hov_agent_s_alone():
-    venv = _venv(hov_residual=True)
+    venv = _venv(hov_is_agent=True)
     venv.reset()
     terms = {}
     original = venv.task.step
@@ -167,7 +169,7 @@ def test_hov_tracking_term_is_the_hov_agent_s_alone():
 
 
 def test_mixture_trains_across_presets_with_distinct_seeds():
-    from training.mixture import MixtureVecEnv, parse_mixture
+    from escort_env.fronts.mixture import MixtureVecEnv, parse_mixture
 
     parts = [_venv(overrides=(f"disturbances={p}",)) for p in ("mild", "harsh")]
     mix = MixtureVecEnv(parts)
@@ -241,14 +243,14 @@ def test_message_ages_are_each_agents_view_of_the_link_in_seconds():
 
 
 def test_message_ages_travel_from_the_training_config_to_its_environments():
-    from training.envs import make_venv, residual_options
+    from training.envs import EnvOptions, make_venv
 
-    cfg = TrainConfig(message_ages=True, residual_form="gain")
-    options = residual_options(cfg)
-    assert options["message_ages"] is True
-    venv = make_venv("residual", "spiral", ("disturbances=realistic",), 1, 1.0, **options)
-    assert venv.config.message_ages
-    assert residual_options({"mode": "residual"})["message_ages"] is False  # a run from before the field
+    cfg = TrainConfig(message_ages=True, residual_form="gain", episode_seconds=1.0)
+    venv = make_venv(cfg, 1)
+    assert venv.config.message_ages and venv.config.residual_form == "gain"
+    assert make_venv(cfg, 1, evaluation=True).config.message_ages
+    saved = EnvOptions.from_config({"mode": "residual"}, strict=False)  # a run from before the field
+    assert saved.message_ages is False
 
 
 @pytest.mark.parametrize("hov_policy", ["own", "constant"])
@@ -256,12 +258,12 @@ def test_hov_policy_gives_the_hov_and_the_escorts_weights_of_their_own(hov_polic
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from training.residual import agent_type_column
+    from escort_env.fronts.residual import agent_type_column
 
     cfg = TrainConfig(
-        hov_residual=True, hov_policy=hov_policy, residual_form="gain", net_arch=(), use_sde=False, batch_size=64
+        hov_is_agent=True, hov_policy=hov_policy, residual_form="gain", net_arch=(), use_sde=False, batch_size=64
     )
-    venv = _venv(hov_residual=True, residual_form="gain", history=2, message_ages=True)
+    venv = _venv(hov_is_agent=True, residual_form="gain", history=2, message_ages=True)
     column = agent_type_column(venv)
     obs = venv.reset()
     A = venv.agents_per_scene
@@ -292,7 +294,7 @@ def test_hov_policy_gives_the_hov_and_the_escorts_weights_of_their_own(hov_polic
     with pytest.raises(ValueError, match="needs the HOV as a residual agent"):
         TrainConfig(hov_policy=hov_policy)
     with pytest.raises(ValueError, match="hov_policy"):
-        TrainConfig(hov_residual=True, hov_policy="separate")
+        TrainConfig(hov_is_agent=True, hov_policy="separate")
 
 
 def test_train_flags_with_a_none_default_parse_as_their_annotated_type():
@@ -303,10 +305,10 @@ def test_train_flags_with_a_none_default_parse_as_their_annotated_type():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(
-        ["--hov-gain-scale", "1.0", "--torch-threads", "2", "--hov-residual", "--escort-policy", "runs/x/best"]
+        ["--hov-gain-bound", "1.0", "--torch-threads", "2", "--hov-residual", "--escort-policy", "runs/x/best"]
     )
     cfg = config_from_args(args)
-    assert cfg.hov_gain_scale == 1.0 and isinstance(cfg.hov_gain_scale, float)
+    assert cfg.hov_gain_bound == 1.0 and isinstance(cfg.hov_gain_bound, float)
     assert cfg.torch_threads == 2 and isinstance(cfg.torch_threads, int)
     assert cfg.escort_policy == "runs/x/best"
 
@@ -319,13 +321,13 @@ def test_frozen_escorts_act_as_their_own_policy_whatever_the_learner_sends():
     frozen = FrozenPolicy(shipped)
     opts = dict(
         residual_form="gain",
-        residual_scale=frozen.config["residual_scale"],
+        residual_bound=frozen.config["residual_bound"],
         message_ages=True,
         overrides=("disturbances=harsh",),
         max_cycles=60,
     )
     alone = _venv(**opts)  # the shipped policy driving the escorts in its own environment
-    beside = _venv(hov_residual=True, escort_policy=shipped, **opts)
+    beside = _venv(hov_is_agent=True, escort_policy=shipped, **opts)
     rng = np.random.default_rng(0)
     a, b = alone.reset(), beside.reset()
     A = beside.agents_per_scene
@@ -335,7 +337,7 @@ def test_frozen_escorts_act_as_their_own_policy_whatever_the_learner_sends():
         a, *_ = alone.step(frozen.act(a))
         b, *_ = beside.step(noise)
     np.testing.assert_array_equal(beside.task.world.sim.hand_position, alone.task.world.sim.hand_position)
-    with pytest.raises(ValueError, match="needs hov_residual"):
+    with pytest.raises(ValueError, match="needs hov_is_agent"):
         _venv(escort_policy=shipped, **opts)
     with pytest.raises(ValueError, match="message_ages"):
-        _venv(hov_residual=True, escort_policy=shipped, **(opts | {"message_ages": False}))
+        _venv(hov_is_agent=True, escort_policy=shipped, **(opts | {"message_ages": False}))

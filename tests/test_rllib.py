@@ -19,7 +19,7 @@ ray = need("ray")
 from ray.rllib.env.env_context import EnvContext  # noqa: E402
 
 from escort_env.fronts.parallel import EscortParallelEnv  # noqa: E402
-from training.residual import ResidualConfig, ResidualVecEnv  # noqa: E402
+from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv  # noqa: E402
 from training.rllib import (  # noqa: E402
     RLlibConfig,
     _reachable,
@@ -49,7 +49,7 @@ def _zeros(env: EscortRLlibEnv) -> dict:
 # ---------------------------------------------------------------------------- the pitfalls
 @pytest.mark.parametrize("mode", ["scratch", "residual"])
 def test_spaces_come_from_possible_agents_and_the_hov_can_be_an_agent(mode):
-    env = EscortRLlibEnv({"mode": mode, "max_cycles": 10, "target_is_agent": True})
+    env = EscortRLlibEnv({"mode": mode, "max_cycles": 10, "hov_is_agent": True})
     assert env.agents == []  # before reset: RLlib's PettingZoo wrapper would build its spaces from this
     assert env.possible_agents[-1] == "hov" and len(env.possible_agents) == 9
     assert set(env.observation_spaces) == set(env.action_spaces) == set(env.possible_agents)
@@ -185,10 +185,10 @@ def test_agents_that_leave_early_get_nothing_more_and_all_is_set_at_the_end():
 # ---------------------------------------------------------------------------- the residual adapter
 @pytest.mark.parametrize("hov", [False, True])
 def test_residual_adapter_with_a_zero_policy_is_the_residual_env_with_a_zero_residual(hov):
-    config = {"mode": "residual", "max_cycles": 40, "target_is_agent": hov, "reward": {}, "max_edge_error": 20.0}
-    env = EscortRLlibEnv(config)  # the residual env's defaults
+    config = {"mode": "residual", "max_cycles": 40, "hov_is_agent": hov, "reward": {}, "max_edge_error": 20.0}
+    env = EscortRLlibEnv({**config, "overrides": []})  # the residual env's defaults
     obs, _ = env.reset(seed=3)
-    venv = ResidualVecEnv(ResidualConfig(num_scenes=1, max_cycles=40, hov_residual=hov))
+    venv = ResidualVecEnv(ResidualConfig(num_scenes=1, max_cycles=40, hov_is_agent=hov))
     venv.seed(env.episode_seed)
     rows = venv.reset()
     names = env.possible_agents
@@ -202,7 +202,7 @@ def test_residual_adapter_with_a_zero_policy_is_the_residual_env_with_a_zero_res
 
 
 def test_scratch_adapter_equals_the_pettingzoo_env_it_stands_for():
-    env = EscortRLlibEnv({"mode": "scratch", "max_cycles": 10, "reward": {}, "max_edge_error": 20.0})
+    env = EscortRLlibEnv({"mode": "scratch", "max_cycles": 10, "reward": {}, "max_edge_error": 20.0, "overrides": []})
     wrapped = EscortRLlibEnv(inner=EscortParallelEnv("spiral", max_cycles=10))
     a, _ = env.reset(seed=4)
     b, _ = wrapped.reset(seed=4)
@@ -300,7 +300,7 @@ def test_env_runner_copies_play_distinct_reproducible_episodes(local_ray):
 
 
 def test_one_residual_iteration_with_the_hov_as_an_agent_on_the_driver(local_ray, tmp_path):
-    cfg = RLlibConfig(mode="residual", target_is_agent=True, iterations=1, num_env_runners=0, out=str(tmp_path))
+    cfg = RLlibConfig(mode="residual", hov_is_agent=True, iterations=1, num_env_runners=0, out=str(tmp_path))
     cfg = RLlibConfig(**{**cfg.to_json(), **TINY, "train_batch_size": 16, "minibatch_size": 16, "envs_per_runner": 2})
     last = train_rllib(cfg, verbose=False)
     assert last["iteration"] == 1 and last["agent_steps"] == 9 * last["env_steps"]  # 8 escorts + the HOV

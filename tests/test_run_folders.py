@@ -73,7 +73,7 @@ def test_resume_skips_a_damaged_newest_checkpoint_for_the_newest_intact_one(tmp_
 def test_normalisation_statistics_round_trip_without_pickle(tmp_path):
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from training.residual import ResidualVecEnv
+    from escort_env.fronts.residual import ResidualVecEnv
     from training.runs import load_normalization, save_normalization
 
     venv = ResidualVecEnv(num_scenes=1, scenario="spiral", max_cycles=20)
@@ -146,7 +146,7 @@ WRITER = """
 import sys
 from pathlib import Path
 from stable_baselines3 import PPO
-from training.residual import ResidualVecEnv
+from escort_env.fronts.residual import ResidualVecEnv
 from training.runs import save_policy
 venv = ResidualVecEnv(num_scenes=1, scenario="spiral", max_cycles=50)
 model = PPO("MlpPolicy", venv, n_steps=8, batch_size=8, device="cpu")

@@ -10,9 +10,9 @@ from escort_env.core.physics.dynamics import VehicleParams, hand_jacobian, inver
 from escort_env.core.physics.obstacles import Obstacle
 from escort_env.core.physics.sim import InitialConditions, Sim
 from escort_env.core.physics.state import SimParams
-from training.envs import make_venv
+from escort_env.fronts.safety import SafetyLayer
+from training.envs import EnvOptions, make_venv
 from training.evaluate import run_episodes
-from training.safety import SafetyLayer
 
 INERTIA = (10.0, 1.0, 1.0)
 
@@ -103,16 +103,10 @@ def _hostile(venv):
 def test_in_closed_loop_the_layer_keeps_a_hostile_residual_off_the_obstacles():
     clearance = {}
     for margin in (0.0, 2.0):
-        venv = make_venv(
-            "residual",
-            "static_obstacles",
-            ["disturbances=realistic"],
-            4,
-            60.0,
-            evaluation=True,
-            residual_scale=0.7,
-            safety_margin=margin,
+        options = EnvOptions(
+            scenario="static_obstacles", episode_seconds=60.0, residual_bound=0.7, safety_margin=margin
         )
+        venv = make_venv(options, 4, evaluation=True)
         venv.seed(7200)
         out = run_episodes(venv, _hostile(venv))
         clearance[margin] = [m["min_obstacle_clearance_m"] for m in out["metrics"]]

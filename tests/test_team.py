@@ -135,6 +135,48 @@ def test_the_team_rests_while_its_splits_come_in_late_and_then_splits_again():
     team.close()
 
 
+def test_a_machine_that_stays_busy_makes_the_rests_longer_and_a_quiet_one_short_again():
+    """Each return from a rest costs a few late splits; sent back to rest within ``PROBATION``
+    splits of waking, the team rests twice as long as the last time (up to ``REST_MAX_S``); a
+    rest after a prompt stretch is ``rest_s`` again."""
+    import time
+
+    from escort_env.core.compiled.team import PROBATION
+
+    if cycles_per_us() <= 0:
+        pytest.skip("no cycle counter: the team never polls")
+    team = Team(1, spin_us=200.0, wait_us=200.0, rest_s=0.02)
+    slow = [True]
+
+    def share(lo, hi, out):
+        time.sleep(0.004 if lo > 0 and slow[0] else 0.0005)
+
+    def split() -> bool:
+        if not team.try_claim():
+            return False
+        try:
+            team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
+        finally:
+            team.release()
+        return True
+
+    lengths = []
+    for _ in range(4):  # late every time it wakes: rests of 0.02, 0.04, 0.08, 0.16 s
+        while split():
+            pass
+        lengths.append(team.rest_length)
+        time.sleep(team.rest_length + 0.005)
+    assert lengths == pytest.approx([0.02, 0.04, 0.08, 0.16]) and team.rests == 4
+    slow[0] = False
+    for _ in range(PROBATION):  # a prompt stretch
+        assert split()
+    slow[0] = True
+    while split():
+        pass
+    assert team.rest_length == pytest.approx(0.02) and team.rests == 5
+    team.close()
+
+
 def test_a_closed_team_stops_its_threads_and_takes_no_work():
     team = Team(2, spin_us=50.0, rest_s=0.0)
     out = np.zeros(9)

@@ -21,7 +21,7 @@ from escort_env.extras import MissingExtraError  # noqa: E402
 from escort_env.fronts.torchrl import EscortTorchRLEnv  # noqa: E402
 
 
-@pytest.mark.parametrize("options", [{}, {"target_is_agent": True, "scenario": "static_obstacles"}])
+@pytest.mark.parametrize("options", [{}, {"hov_is_agent": True, "scenario": "static_obstacles"}])
 def test_check_env_specs_passes(options):
     env = EscortTorchRLEnv(num_scenes=3, max_cycles=4, seed=0, **options)
     check_env_specs(env, break_when_any_done="both")  # 3 steps with, and across, a reset

@@ -268,19 +268,11 @@ def test_the_shipped_policies_load_offline():
     for name, folder in ev.SHIPPED.items():
         assert (folder / "model.zip").is_file(), f"shipped {name} policy missing: {folder}"
         config = policy_config(folder)
-        from training.envs import make_venv, residual_options
+        from training.envs import EnvOptions, make_venv
 
-        venv = make_venv(
-            config["mode"],
-            "spiral",
-            (),
-            1,
-            0.1,
-            config["decision_period"],
-            config["residual_scale"],
-            evaluation=True,
-            **residual_options(config),  # the environment it was trained on (gain form, message ages, ...)
-        )
+        # the environment it was trained on (gain form, message ages, ...)
+        options = EnvOptions.from_config(config, strict=False).replace(overrides=(), episode_seconds=0.1)
+        venv = make_venv(options, 1, evaluation=True)
         model, norm = load_policy(folder, venv)
         assert norm is not None
         venv.seed(0)
@@ -289,13 +281,14 @@ def test_the_shipped_policies_load_offline():
 
 
 def test_normalization_statistics_read_alike_from_both_formats():
-    from training.envs import make_venv, residual_options
+    from training.envs import EnvOptions, make_venv
     from training.runs import load_normalization, read_normalization
 
     for name in ("scratch_ppo", "escorts_ppo"):  # a pre-.npz pickle, and .npz
         folder = ev.POLICY_ROOT / name
         config = policy_config(folder)
-        venv = make_venv(config["mode"], "spiral", (), 1, 0.1, evaluation=True, **residual_options(config))
+        options = EnvOptions.from_config(config, strict=False).replace(overrides=(), episode_seconds=0.1)
+        venv = make_venv(options, 1, evaluation=True)
         norm, data = load_normalization(folder, venv), read_normalization(folder)
         np.testing.assert_array_equal(data["obs_mean"], norm.obs_rms.mean)
         np.testing.assert_array_equal(data["obs_var"], norm.obs_rms.var)

@@ -22,7 +22,7 @@ def _mp4s(folder):
 
 
 def test_record_video_wraps_the_single_agent_view(tmp_path):
-    from training.single_agent import SingleEscortEnv
+    from escort_env.fronts.single_agent import SingleEscortEnv
 
     env = RecordVideo(
         SingleEscortEnv(render_mode="rgb_array", scenario="spiral", max_cycles=12),

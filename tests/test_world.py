@@ -40,8 +40,8 @@ def test_make_expert_wraps_per_receiver_behind_an_acoustic_link_only():
     assert not isinstance(make_expert(nominal, 2), PerReceiverPolicy)
     wrapped = make_expert(linked, 2)
     assert isinstance(wrapped, PerReceiverPolicy) and wrapped.receivers == 8 and wrapped.policy.num_scenes == 16
-    full = make_expert(linked, 2, control_target=True)
-    assert full.receivers == 9 and full.control_target
+    full = make_expert(linked, 2, hov_is_agent=True)
+    assert full.receivers == 9 and full.hov_is_agent
 
 
 def test_edge_and_tracking_errors_against_loops():

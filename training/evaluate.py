@@ -30,7 +30,7 @@ import numpy as np
 from escort_env.core.rules.metrics import confidence_interval, paired_difference
 from escort_env.core.rules.predicates import edge_errors
 
-from .envs import make_venv, residual_options
+from .envs import EnvOptions, make_venv
 from .runs import check_policy_folder, load_policy, policy_config, read_evaluations
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
@@ -120,19 +120,10 @@ def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
 def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
     seeds = list(seeds)
     if model is None:  # the expert: a zero residual
-        venv, act = make_venv("residual", cfg.scenario, cfg.overrides, len(seeds), seconds, evaluation=True), None
+        expert = EnvOptions(mode="residual", scenario=cfg.scenario, overrides=cfg.overrides, episode_seconds=seconds)
+        venv, act = make_venv(expert, len(seeds), evaluation=True), None
     else:
-        venv = make_venv(
-            cfg.mode,
-            cfg.scenario,
-            cfg.overrides,
-            len(seeds),
-            seconds,
-            cfg.decision_period,
-            cfg.residual_scale,
-            evaluation=True,
-            **residual_options(cfg),
-        )
+        venv = make_venv(cfg.env_options().replace(episode_seconds=seconds), len(seeds), evaluation=True)
         act = _policy_act(model, model.get_vec_normalize_env())
     venv.seed(seeds[0])
     return _summary(run_episodes(venv, act))
@@ -180,20 +171,12 @@ def evaluate(
         bar.set_postfix_str(f"{scenario} / {preset} / {name}")
         overrides = [f"disturbances={preset}"]
         if name == "expert":
-            venv = make_venv("residual", scenario, overrides, episodes, seconds, evaluation=True)
-            act = None
+            expert = EnvOptions(mode="residual", scenario=scenario, overrides=overrides, episode_seconds=seconds)
+            venv, act = make_venv(expert, episodes, evaluation=True), None
         else:
-            venv = make_venv(
-                cfg["mode"],
-                scenario,
-                overrides,
-                episodes,
-                seconds,
-                cfg["decision_period"],
-                cfg["residual_scale"],
-                evaluation=True,
-                **residual_options(cfg),
-            )
+            options = EnvOptions.from_config(cfg, strict=False)
+            options = options.replace(scenario=scenario, overrides=overrides, episode_seconds=seconds)
+            venv = make_venv(options, episodes, evaluation=True)
             model, norm = load_policy(folder, venv)
             if norm is not None:
                 venv = norm

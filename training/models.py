@@ -40,7 +40,7 @@ class AgentTypeSplit(BaseFeaturesExtractor):
 def new_model(cfg: TrainConfig, venv):
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
     if cfg.hov_policy != "shared":
-        from .residual import agent_type_column
+        from escort_env.fronts.residual import agent_type_column
 
         column = agent_type_column(venv)
         if column is None:
@@ -131,11 +131,11 @@ def exploration_report(cfg: TrainConfig) -> str:
     gain = cfg.residual_form == "gain"
     unit = "of the expert's gain" if gain else "of the limits"
     if cfg.algo == "ppo":
-        std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_scale:.3f} {unit}"
+        std = f"initial exploration std {np.exp(cfg.log_std_init) * cfg.residual_bound:.3f} {unit}"
     elif cfg.algo == "td3":
-        std = f"exploration noise std {cfg.action_noise * cfg.residual_scale:.3f} {unit}"
+        std = f"exploration noise std {cfg.action_noise * cfg.residual_bound:.3f} {unit}"
     else:
         std = "exploration: SAC's learned entropy (squashed to the bound)"
     if gain:
-        return f"gain residual: the expert's τ̄ scaled by 1 ± {cfg.residual_scale:.3f} per channel; {std}"
-    return f"residual bound {cfg.residual_scale:.3f} of the actuator limits; {std}"
+        return f"gain residual: the expert's τ̄ scaled by 1 ± {cfg.residual_bound:.3f} per channel; {std}"
+    return f"residual bound {cfg.residual_bound:.3f} of the actuator limits; {std}"

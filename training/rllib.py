@@ -17,23 +17,22 @@ copies); the learner runs in the driver. A run writes into ``RLlibConfig.out``::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import socket
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from escort_env.core.rules.reward import RewardWeights
-from escort_env.core.validation import coerce_fields
+from escort_env.core.renamed import renamed_keywords
 from escort_env.extras import require
-from escort_env.task.spec import EscortSpec
 
 from .config import JsonConfig
-from .rllib_env import MODES, BatchedEnvRunner, EscortRLlibEnv
+from .envs import MODES, EnvOptions
+from .flags import add_config_arguments, given_fields
+from .rllib_env import BatchedEnvRunner, EscortRLlibEnv
 from .rllib_runs import (
     PROGRESS_FIELDS,
     append_progress,
@@ -64,23 +63,13 @@ RESUMABLE = (
 )
 
 
+@renamed_keywords(EnvOptions.RENAMED)
 @dataclass(frozen=True)
-class RLlibConfig(JsonConfig):
-    """What an RLlib training run is.
+class RLlibConfig(EnvOptions, JsonConfig):
+    """What an RLlib training run is: its environment (``training.envs.EnvOptions``: its fields are
+    this config's too, the same as an SB3 run's) and how it learns.
 
     Attributes:
-        mode: ``residual`` (the RG-SAPF expert inside the env, the policy adds a held, scaled
-            residual) or ``scratch`` (the policy's τ̄ alone, one decision per control tick).
-        scenario: a named scenario.
-        overrides: ``key=value`` scenario overrides, as ``escort-env run --set``.
-        episode_seconds: simulated seconds per training episode.
-        max_cycles: control ticks per episode (instead of ``episode_seconds``; None: from it).
-        target_is_agent: the HOV is an agent too (in residual mode, a residual on its autopilot).
-        decision_period: control ticks per residual decision (residual mode).
-        residual_scale: the residual's largest size, a fraction of the actuator limits.
-        reward: training reward weights (``RewardWeights`` fields).
-        max_edge_error: a training episode ends when an edge error exceeds it [m].
-        terminate_on_contact: a training episode ends at a contact.
         iterations: training iterations in all (``--resume`` goes on up to this many).
         seed: seeds RLlib (torch, the env copies' episodes: ``rllib_env``).
         num_env_runners: Ray actors that sample (0: the driver samples).
@@ -99,17 +88,6 @@ class RLlibConfig(JsonConfig):
         out: the run's folder.
     """
 
-    mode: str = "residual"
-    scenario: str = "spiral"
-    overrides: tuple[str, ...] = ("disturbances=realistic",)
-    episode_seconds: float = 30.0
-    max_cycles: int | None = None
-    target_is_agent: bool = False
-    decision_period: int = 5
-    residual_scale: float = 0.2
-    reward: dict = field(default_factory=lambda: {"escort": 2.0})
-    max_edge_error: float = 5.0
-    terminate_on_contact: bool = True
     iterations: int = 100
     seed: int = 0
     num_env_runners: int = 2
@@ -130,14 +108,11 @@ class RLlibConfig(JsonConfig):
     out: str = "runs/rllib"
 
     def __post_init__(self) -> None:
-        coerce_fields(self)
-        if self.mode not in MODES:
-            raise ValueError(f"RLlibConfig.mode must be one of {MODES}, got {self.mode!r}")
+        super().__post_init__()  # the environment's fields (EnvOptions)
         for name, least in (
             ("iterations", 1),
             ("num_env_runners", 0),
             ("envs_per_runner", 1),
-            ("decision_period", 1),
             ("train_batch_size", 1),
             ("minibatch_size", 1),
             ("num_epochs", 1),
@@ -152,48 +127,28 @@ class RLlibConfig(JsonConfig):
                 f"RLlibConfig.minibatch_size ({self.minibatch_size}) must be <= train_batch_size "
                 f"({self.train_batch_size})"
             )
-        known = {f.name for f in dataclasses.fields(RewardWeights)}
-        if not isinstance(self.reward, dict) or set(self.reward) - known:
-            raise ValueError(
-                f"RLlibConfig.reward must map RewardWeights fields {sorted(known)} to weights, got {self.reward!r}"
-            )
-        for name in ("max_cycles", "num_cpus"):
+        for name in ("num_cpus",):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
                 raise ValueError(f"RLlibConfig.{name} must be None or an integer >= 1, got {v!r}")
-        for name in ("episode_seconds", "lr", "clip_param", "max_edge_error"):
+        for name in ("lr", "clip_param"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or name == "max_edge_error")):
+            if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
                 raise ValueError(f"RLlibConfig.{name} must be a number > 0, got {v!r}")
-        if not (0 < self.gamma <= 1 and 0 <= self.lambda_ <= 1 and 0 <= self.residual_scale <= 1):
-            raise ValueError("RLlibConfig.gamma must lie in (0, 1], lambda_ and residual_scale in [0, 1]")
+        if not (0 < self.gamma <= 1 and 0 <= self.lambda_ <= 1):
+            raise ValueError("RLlibConfig.gamma must lie in (0, 1], lambda_ in [0, 1]")
         arch = tuple(self.net_arch)
         if not arch or not all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 4096 for w in arch):
             raise ValueError(f"RLlibConfig.net_arch must be hidden layer widths in [1, 4096], got {self.net_arch!r}")
         if self.address is not None and not str(self.address).strip():
             raise ValueError("RLlibConfig.address must be None (a local Ray), 'auto' or host:port")
-        for name in ("overrides", "net_arch"):
+        for name in ("net_arch",):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         self.env_config()  # a bad scenario, override or reward weight fails here, not on a remote actor
 
     def env_config(self) -> dict[str, Any]:
-        """``EscortRLlibEnv``'s ``env_config`` (``rllib_env.ENV_DEFAULTS``' keys)."""
-        cycles = self.max_cycles
-        if cycles is None:
-            probe = EscortSpec.make(self.scenario, list(self.overrides))
-            cycles = max(1, round(self.episode_seconds / probe.control_dt))
-        config = {
-            "mode": self.mode,
-            "scenario": self.scenario,
-            "overrides": list(self.overrides),
-            "max_cycles": int(cycles),
-            "target_is_agent": self.target_is_agent,
-            "decision_period": self.decision_period,
-            "residual_scale": self.residual_scale,
-            "reward": dict(self.reward),
-            "max_edge_error": self.max_edge_error,
-            "terminate_on_contact": self.terminate_on_contact,
-        }
+        """``EscortRLlibEnv``'s ``env_config``: the ``EnvOptions`` of this run as JSON."""
+        config = self.env_options().env_config()
         EscortRLlibEnv(config)  # validates every value where the driver can say so
         return config
 
@@ -400,54 +355,19 @@ def _sample_for(runner, seconds: float) -> tuple[int, int, float]:
 
 
 # ---------------------------------------------------------------------------- CLI
-def _field_help() -> dict[str, str]:
-    from .train import _field_help as parse
-
-    return parse(RLlibConfig)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """``escort-env train --engine rllib`` options: one per ``RLlibConfig`` field, same names."""
+    """``escort-env train --engine rllib`` options: one per ``RLlibConfig`` field, same names (``training.flags``)."""
     parser = argparse.ArgumentParser(
         prog="escort-env train --engine rllib", description="Multi-agent PPO on Ray RLlib, locally or on a cluster."
     )
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
-    docs, defaults = _field_help(), RLlibConfig()
-    for f in dataclasses.fields(RLlibConfig):
-        flag, default = "--" + f.name.rstrip("_").replace("_", "-"), getattr(defaults, f.name)
-        extra: dict[str, Any]
-        if f.name == "overrides":
-            flag, extra = "--set", {"nargs": "*", "metavar": "KEY=VALUE"}
-        elif f.name == "reward":
-            extra = {"nargs": "*", "metavar": "NAME=WEIGHT", "type": _weight}
-        elif isinstance(default, bool):
-            extra = {"action": argparse.BooleanOptionalAction}
-        elif f.name == "net_arch":
-            extra = {"type": int, "nargs": "+", "metavar": "WIDTH"}
-        elif f.name == "address":
-            extra = {"type": str}
-        elif f.name == "mode":
-            extra = {"choices": MODES}
-        else:
-            extra = {"type": type(default) if default is not None else int}
-        text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        parser.add_argument(flag, dest=f.name, default=None, help=text, **extra)
+    add_config_arguments(parser, RLlibConfig, choices={"mode": MODES})
     return parser
-
-
-def _weight(text: str) -> tuple[str, float]:
-    from .train import _weight as parse
-
-    return parse(text)
 
 
 def config_from_args(args: argparse.Namespace) -> RLlibConfig:
     """The run's config: the saved one on --resume (only ``RESUMABLE`` fields may change), then the flags."""
-    given = {
-        f.name: getattr(args, f.name) for f in dataclasses.fields(RLlibConfig) if getattr(args, f.name) is not None
-    }
-    if "reward" in given:
-        given["reward"] = dict(given["reward"])
+    given = given_fields(args, RLlibConfig)
     if not args.resume:
         return RLlibConfig.from_json(given)
     saved = Path(given.get("out", RLlibConfig.out)) / "config.json"

@@ -6,11 +6,12 @@ the residual logic):
 * ``scratch``: ``escort_env.fronts.vector.EscortVecEnv`` with one scene, its rows the agents: the
   policy's τ̄ alone, one decision per control tick (the observations and rewards of
   ``EscortParallelEnv``).
-* ``residual``: ``training.residual.ResidualVecEnv`` with one scene: the RG-SAPF expert runs
+* ``residual``: ``escort_env.fronts.residual.ResidualVecEnv`` with one scene: the RG-SAPF expert runs
   inside the environment at every tick and the policy's action is its held, scaled residual.
 
-With ``target_is_agent`` the HOV is an agent too (``hov``; in residual mode a residual on its
-autopilot, ``ResidualConfig.hov_residual``). Every agent maps to one shared RLModule.
+With ``hov_is_agent`` the HOV is an agent too (``hov``; in residual mode a residual on its
+autopilot). Every agent maps to one shared RLModule. ``env_config`` is ``training.envs.EnvOptions``
+as JSON: the environment of an SB3 run with the same options, stepped alike.
 
 What RLlib's own PettingZoo wrapper gets wrong, and what this adapter does instead:
 
@@ -45,10 +46,10 @@ import gymnasium
 import numpy as np
 
 from escort_env.extras import require
-from escort_env.fronts.vector import BatchVecEnv, EscortVecEnv
-from escort_env.task.spec import EscortSpec
+from escort_env.fronts.vector import BatchVecEnv
 
-from .residual import ResidualConfig, ResidualVecEnv
+from . import envs
+from .envs import MODES, EnvOptions
 
 require("ray.rllib", "rllib", "escort-env train --engine rllib")
 from ray.rllib.env.multi_agent_env import MultiAgentEnv  # noqa: E402 - after the clear error of require
@@ -58,7 +59,7 @@ from ray.rllib.env.vector.vector_multi_agent_env import VectorMultiAgentEnv  # n
 Array = np.ndarray
 
 __all__ = [
-    "ENV_DEFAULTS",
+    "EXTRA_KEYS",
     "MODES",
     "BatchedEnvRunner",
     "BatchedEscortEnv",
@@ -68,75 +69,27 @@ __all__ = [
     "make_venv",
 ]
 
-MODES = ("scratch", "residual")
-
-#: ``env_config`` keys and their defaults (each documented at ``make_inner``)
-ENV_DEFAULTS: dict[str, Any] = {
-    "mode": "residual",
-    "scenario": "spiral",
-    "overrides": (),
-    "max_cycles": None,
-    "target_is_agent": False,
-    "decision_period": 5,
-    "residual_scale": 0.2,
-    "history": 1,
-    "safety_margin": 0.0,
-    "gains": "default",
-    "reward": {"escort": 2.0},
-    "max_edge_error": 5.0,
-    "terminate_on_contact": True,
-    "record_metrics": False,
-}
+#: ``env_config`` keys beyond ``training.envs.EnvOptions``' fields, and their defaults
+EXTRA_KEYS: dict[str, Any] = {"record_metrics": False}
 
 
 def make_inner(config: Mapping[str, Any]) -> RowAgents:
-    """The parallel-API view of one scene that ``config`` (``ENV_DEFAULTS``' keys, ``make_venv``) describes."""
+    """The parallel-API view of one scene that ``config`` (``make_venv``) describes."""
     return RowAgents(make_venv(config, 1))
 
 
 def make_venv(config: Mapping[str, Any], num_scenes: int) -> BatchVecEnv:
-    """The VecEnv of ``num_scenes`` scenes that ``config`` (``ENV_DEFAULTS``' keys) describes.
-
-    Keys: ``mode`` (``MODES``), ``scenario`` (a name), ``overrides`` (``key=value`` strings, as
-    ``escort-env run --set``), ``max_cycles`` (control ticks per episode; default: the scenario's
-    duration), ``target_is_agent`` (the HOV is an agent), ``decision_period`` (control ticks per
-    residual decision), ``residual_scale`` (the residual's largest size, a fraction of the
-    actuator limits), ``history``, ``safety_margin`` [m], ``gains`` (the expert's preset),
-    ``reward`` (``RewardWeights`` fields), ``max_edge_error`` [m], ``terminate_on_contact``,
-    ``record_metrics`` (episode metrics in the last step's infos)."""
-    unknown = sorted(set(config) - set(ENV_DEFAULTS))
-    if unknown:
-        raise ValueError(f"unknown env_config keys {unknown}; expected some of {sorted(ENV_DEFAULTS)}")
-    c = {**ENV_DEFAULTS, **config}
-    if c["mode"] not in MODES:
-        raise ValueError(f"env_config mode must be one of {MODES}, got {c['mode']!r}")
-    residual = c["mode"] == "residual"
-    spec = EscortSpec.make(
-        c["scenario"],
-        list(c["overrides"]),
-        c["max_cycles"],
-        reward_weights=dict(c["reward"] or {}),
-        max_edge_error=float(c["max_edge_error"]),
-        terminate_on_contact=bool(c["terminate_on_contact"]),
-        # the residual env sets it itself from hov_residual (and refuses a spec that has it)
-        target_is_agent=bool(c["target_is_agent"]) and not residual,
-    )
-    if residual:
-        rc = ResidualConfig(
-            num_scenes=num_scenes,
-            scenario=c["scenario"],
-            overrides=tuple(c["overrides"]),
-            decision_period=int(c["decision_period"]),
-            residual_scale=float(c["residual_scale"]),
-            hov_residual=bool(c["target_is_agent"]),
-            history=int(c["history"]),
-            safety_margin=float(c["safety_margin"]),
-            gains=str(c["gains"]),
-            max_cycles=spec.max_cycles,
-            record_metrics=bool(c["record_metrics"]),
-        )
-        return ResidualVecEnv(rc, spec=spec)
-    return EscortVecEnv(num_scenes, record_metrics=bool(c["record_metrics"]), spec=spec)
+    """The VecEnv of ``num_scenes`` scenes that ``config`` describes: ``training.envs.EnvOptions``'
+    fields (what ``RLlibConfig.env_config`` writes; the same environment an SB3 run of those options
+    trains on: ``training.envs.make_venv``) and ``record_metrics`` (episode metrics in the last
+    step's infos). A key that is neither is an error that names them."""
+    config = dict(config)
+    extra = {k: config.pop(k, default) for k, default in EXTRA_KEYS.items()}
+    try:
+        options = EnvOptions.from_config(config)
+    except ValueError as err:
+        raise ValueError(f"env_config: {err} (or {sorted(EXTRA_KEYS)})") from None
+    return envs.make_venv(options, num_scenes, record_metrics=bool(extra["record_metrics"]))
 
 
 class RowAgents:
@@ -198,7 +151,7 @@ class EscortRLlibEnv(MultiAgentEnv):
     """The escort task for RLlib (module docstring).
 
     Args:
-        config: ``env_config`` (an RLlib ``EnvContext`` or a dict; keys ``ENV_DEFAULTS``).
+        config: ``env_config`` (an RLlib ``EnvContext`` or a dict; ``make_venv``'s keys).
         inner: instead of ``config``, any environment with PettingZoo's parallel API
             (``EscortParallelEnv``, a ``RowAgents``) to adapt.
     """

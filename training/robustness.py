@@ -22,7 +22,7 @@ from typing import Sequence
 
 from escort_env.tools.robustness import AXES, plot, summarize_episodes, write_json
 
-from .envs import make_venv, residual_options
+from .envs import EnvOptions, make_venv
 from .evaluate import _policy_act, run_episodes
 from .runs import check_policy_folder, frozen_normalization, load_policy, policy_config
 
@@ -45,8 +45,9 @@ def residual_curves(
 
     folder = check_policy_folder(folder)
     cfg = policy_config(folder)
-    if cfg["mode"] != "residual":
-        raise ValueError(f"{folder} holds a {cfg['mode']!r} policy; residual_curves needs a residual one")
+    trained = EnvOptions.from_config(cfg, strict=False)
+    if trained.mode != "residual":
+        raise ValueError(f"{folder} holds a {trained.mode!r} policy; residual_curves needs a residual one")
     seeds = [int(s) for s in seeds]
     if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
         raise ValueError(f"the seeds must be consecutive (one batch seeded by the first), got {seeds}")
@@ -57,17 +58,8 @@ def residual_curves(
     curves: dict[str, list[dict]] = {axis: [] for axis in axes}
     model, _ = load_policy(folder)  # once; each point's environment gets the folder's statistics
     for axis, x in tqdm(jobs, desc="residual robustness", disable=not progress):
-        venv = make_venv(
-            "residual",
-            scenario,
-            [*overrides, *AXES[axis][1](x)],
-            len(seeds),
-            seconds,
-            cfg["decision_period"],
-            cfg["residual_scale"],
-            evaluation=True,
-            **residual_options(cfg),
-        )
+        options = trained.replace(scenario=scenario, overrides=(*overrides, *AXES[axis][1](x)), episode_seconds=seconds)
+        venv = make_venv(options, len(seeds), evaluation=True)
         norm = frozen_normalization(folder, venv)
         venv = norm if norm is not None else venv
         venv.seed(seeds[0])

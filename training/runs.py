@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from escort_env.core.renamed import ENV_OPTIONS, renamed_kwargs
+
 __all__ = [
     "ALGOS",
     "EVAL_FIELDS",
@@ -334,14 +336,15 @@ def load_normalization(folder: Path, venv):
 
 def policy_config(folder: Path) -> dict:
     """The ``config.json`` of the run a policy folder comes from: in the folder (a shipped
-    policy) or in its parent (a run's ``best/``, ``final/``)."""
+    policy) or in its parent (a run's ``best/``, ``final/``); a field saved under its old name
+    (``escort_env.core.renamed``) is read under its new one."""
     folder = Path(folder)
     path = folder / "config.json"
     if not path.is_file():
         path = folder.parent / "config.json"  # runs/<name>/final/ beside runs/<name>/config.json
     if not path.is_file():
         raise ValueError(f"no config.json for the policy in {folder} (looked there and in its parent)")
-    return json.loads(path.read_text())
+    return renamed_kwargs(str(path), json.loads(path.read_text()), ENV_OPTIONS)
 
 
 # ---------------------------------------------------------------------------- evaluations.csv

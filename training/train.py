@@ -22,19 +22,18 @@ newest one with its step count, its VecNormalize statistics and (SAC, TD3) its r
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import shutil
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .config import TrainConfig
-from .envs import make_venv, residual_options
+from .envs import make_venv
 from .evaluate import evaluate_model, expert_baseline
+from .flags import add_config_arguments, given_fields
 from .models import actor_parameters, exploration_report, new_model, zero_mean_residual
 from .runs import (
     EVAL_FIELDS,
@@ -70,25 +69,13 @@ def _train_venv(cfg: TrainConfig):
 
     def part(scenario: str, overrides: Sequence[str], num_scenes: int):
         return make_venv(
-            cfg.mode,
-            scenario,
-            overrides,
-            num_scenes,
-            cfg.episode_seconds,
-            cfg.decision_period,
-            cfg.residual_scale,
-            evaluation=False,
-            record_metrics=False,
-            reward=cfg.reward,
-            max_edge_error=cfg.max_edge_error,
-            terminate_on_contact=cfg.terminate_on_contact,
-            **residual_options(cfg),
+            cfg.env_options().replace(scenario=scenario, overrides=overrides), num_scenes, record_metrics=False
         )
 
     # domain randomisation over the magnitudes: the training scenes only (the evaluation stays on the preset)
     drawn = () if not cfg.disturbance_magnitude else (f"disturbance_magnitude={list(cfg.disturbance_magnitude)}",)
     if cfg.mixture:
-        from .mixture import MixtureVecEnv, parse_mixture
+        from escort_env.fronts.mixture import MixtureVecEnv, parse_mixture
 
         parts = parse_mixture(cfg.mixture)
         each = cfg.num_scenes // len(parts)
@@ -299,27 +286,8 @@ def _learn(cfg: TrainConfig, model, callback) -> dict:
 
 
 # ---------------------------------------------------------------------------- CLI
-def _field_help(cls: type = TrainConfig) -> dict[str, str]:
-    """Each field's line of a config dataclass's docstring (one place documents them)."""
-    out: dict[str, str] = {}
-    current = None
-    for line in (cls.__doc__ or "").split("Attributes:")[-1].splitlines():
-        head, sep, text = line.strip().partition(": ")
-        names = [n.strip() for n in head.split(",")]
-        if sep and all(n.isidentifier() for n in names):
-            current = names
-            for n in names:
-                out[n] = text
-        elif current and line.strip():
-            for n in current:
-                out[n] += " " + line.strip()
-    return out
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``escort-env train`` options: one per ``TrainConfig`` field, same names."""
-    defaults = TrainConfig()
-    docs = _field_help()
+    """``escort-env train`` options: one per ``TrainConfig`` field, same names (``training.flags``)."""
     parser.add_argument(
         "--engine",
         choices=ENGINES,
@@ -329,42 +297,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     parser.add_argument("--config", default=None, help="a JSON TrainConfig (fields below override it)")
-    for f in dataclasses.fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        default = getattr(defaults, f.name)
-        shown = default
-        extra: dict[str, Any]
-        if f.name == "overrides":
-            flag, shown = "--set", " ".join(default)
-            extra = {"nargs": "*", "metavar": "KEY=VALUE"}
-        elif isinstance(default, dict):
-            extra = {"nargs": "*", "metavar": "NAME=WEIGHT", "type": _weight}
-        elif isinstance(default, bool):
-            extra = {"action": argparse.BooleanOptionalAction}
-        elif f.name == "mixture":
-            extra = {"nargs": "+", "metavar": "SCENARIO:PRESET"}
-        elif f.name == "net_arch":
-            extra = {"type": int, "nargs": "*", "metavar": "WIDTH"}  # none: a linear policy
-        elif f.name == "disturbance_magnitude":
-            extra = {"type": float, "nargs": 2, "metavar": ("LOW", "HIGH")}
-        elif isinstance(default, tuple):
-            extra = {"type": int, "nargs": "+"}
-        else:
-            # a None default (torch_threads, hov_gain_scale, escort_policy): the type its annotation names
-            named = next((t for t in (float, str, int) if t.__name__ in str(f.type)), int)
-            extra = {"type": type(default) if default is not None else named}
-        text = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
-        parser.add_argument(flag, dest=f.name, default=None, help=text, **extra)
-
-
-def _weight(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT (e.g. escort=2.0), got {text!r}")
-    try:
-        return name, float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT (e.g. escort=2.0), got {text!r}") from None
+    add_config_arguments(parser, TrainConfig)
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
@@ -377,11 +310,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         base = json.loads(saved.read_text())
     elif args.config:
         base = json.loads(Path(args.config).read_text())
-    given = {
-        f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None
-    }
-    if "reward" in given:
-        given["reward"] = dict(given["reward"])
+    given = given_fields(args, TrainConfig)
     if args.resume:
         changed = {
             k

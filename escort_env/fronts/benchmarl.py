@@ -7,10 +7,10 @@ BenchMARL's ``n_envs_per_worker`` becomes the number of scenes B of one ``Escort
 Continuous actions only; the centralised ``"state"`` feeds MAPPO's and MASAC's critics.
 
 Task config (a dict, ``DEFAULT_TASK_CONFIG`` by default): ``max_cycles`` (steps per episode),
-``overrides`` (``key=value`` strings, e.g. ``["disturbances=realistic"]``), ``target_is_agent``,
+``overrides`` (``key=value`` strings, e.g. ``["disturbances=realistic"]``), ``hov_is_agent``,
 and any other keyword of ``spec.EscortSpec`` (``terminate_on_contact``, ``reward_weights``, ...)::
 
-    task = EscortBenchmarlTask.SPIRAL.get_task({"max_cycles": 200, "overrides": [], "target_is_agent": False})
+    task = EscortBenchmarlTask.SPIRAL.get_task({"max_cycles": 200, "overrides": [], "hov_is_agent": False})
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
                critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=ExperimentConfig.get_from_yaml()).run()
 
@@ -31,6 +31,7 @@ import functools
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from ..core.renamed import renamed_keywords
 from ..extras import require
 from ..scenarios import SCENARIOS
 
@@ -52,7 +53,7 @@ __all__ = [
 ]
 
 #: the task config when none is given: episodes short enough for BenchMARL's per-batch logging
-DEFAULT_TASK_CONFIG: dict[str, Any] = {"max_cycles": 500, "overrides": [], "target_is_agent": False}
+DEFAULT_TASK_CONFIG: dict[str, Any] = {"max_cycles": 500, "overrides": [], "hov_is_agent": False}
 
 #: ``run_benchmarl``'s algorithm names → BenchMARL's config classes (continuous-action ones)
 ALGORITHMS = ("mappo", "ippo", "masac", "isac", "maddpg", "iddpg")
@@ -150,6 +151,7 @@ def _algorithm_config(name: str):
     return classes[name].get_from_yaml()
 
 
+@renamed_keywords({"target_is_agent": "hov_is_agent"})
 def run_benchmarl(
     algorithm: str = "mappo",
     scenario: str = "spiral",
@@ -161,7 +163,7 @@ def run_benchmarl(
     frames_per_batch: int | None = None,
     max_cycles: int = 200,
     overrides: Sequence[str] = (),
-    target_is_agent: bool = False,
+    hov_is_agent: bool = False,
     epochs: int = 4,
     minibatch_size: int = 1024,
     lr: float = 3e-4,
@@ -185,7 +187,7 @@ def run_benchmarl(
         raise ValueError(f"scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
     algorithm_config = _algorithm_config(algorithm)
     task = EscortBenchmarlTask[scenario.upper()].get_task(
-        {"max_cycles": max_cycles, "overrides": list(overrides), "target_is_agent": target_is_agent}
+        {"max_cycles": max_cycles, "overrides": list(overrides), "hov_is_agent": hov_is_agent}
     )
     per_batch = frames_per_batch or 2 * num_envs * max_cycles
     config = experiment_mod.ExperimentConfig.get_from_yaml()
@@ -318,7 +320,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, list[float]]]
     parser.add_argument("--num-envs", type=int, default=32, help="scenes collecting in parallel")
     parser.add_argument("--max-cycles", type=int, default=200, help="steps per episode")
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="key=value scenario override")
-    parser.add_argument("--target-is-agent", action="store_true")
+    parser.add_argument(
+        "--hov-is-agent", "--target-is-agent", dest="hov_is_agent", action="store_true", help="the HOV is an agent too"
+    )
     parser.add_argument("--out", default="runs/benchmarl", help="folder of the experiments' CSV logs")
     parser.add_argument("--plot", default=None, help="save the learning curves to this image")
     parser.add_argument("--replot", action="store_true", help="plot the newest runs under --out, train nothing")
@@ -340,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, list[float]]]
                 num_envs=args.num_envs,
                 max_cycles=args.max_cycles,
                 overrides=args.overrides,
-                target_is_agent=args.target_is_agent,
+                hov_is_agent=args.hov_is_agent,
             )
         )
         curves[algorithm.upper()] = c = learning_curve(folder)
@@ -348,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, list[float]]]
         print(f"{algorithm}: {folder}  episode reward {first:.2f} -> {last:.2f} over {c['frames'][-1:]} frames")
     if args.plot:
         title = f"BenchMARL on escort {args.scenario} (max_cycles={args.max_cycles}, seed {args.seed})"
-        task = {"overrides": args.overrides, "target_is_agent": args.target_is_agent}
+        task = {"overrides": args.overrides, "hov_is_agent": args.hov_is_agent}
         zero = zero_action_return(args.scenario, args.max_cycles, args.num_envs, args.seed, **task)
         print(f"zero actions: episode reward {zero:.2f}")
         print("saved", plot_learning_curves(curves, args.plot, title, {"zero actions": zero}))

@@ -1,6 +1,6 @@
 """``EscortParallelEnv``: the PettingZoo parallel environment, the task (``task.EscortTask``) with B = 1.
 
-Agents are ``escort_0 … escort_{k-1}`` (vehicles 0 … n − 2); with ``target_is_agent=True``
+Agents are ``escort_0 … escort_{k-1}`` (vehicles 0 … n − 2); with ``hov_is_agent=True``
 the HOV is agent ``hov`` too, otherwise it follows its own autopilot. One ``step`` is one
 control period of the scenario (10 ms by default) with every physics substep inside it.
 
@@ -26,7 +26,7 @@ docs/equations.md §7; not ``"episode"``, which stable-baselines3 reserves for i
 Arguments: ``scenario`` (a name or a ``Scenario``), ``max_cycles``, ``render_mode``
 (``"human"``, ``"rgb_array"`` or None), ``overrides`` (``key=value`` strings or a mapping, as
 ``escort-env run --set``) and the task's options, keywords of ``spec.EscortSpec`` (each
-documented there): ``target_is_agent``, ``reward_weights`` (a ``RewardWeights`` or a mapping),
+documented there): ``hov_is_agent``, ``reward_weights`` (a ``RewardWeights`` or a mapping),
 ``num_obstacles`` (obstacle slots observed), ``sensor_range`` [m], ``max_edge_error`` [m],
 ``terminate_on_contact``; or, in place of all but ``render_mode``, a ready ``spec``.
 """
@@ -40,6 +40,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from ..core.renamed import renamed_attributes
 from ..scenarios import Scenario
 from ..task.escort_task import TERMINATION_REASONS, EscortTask
 from ..task.spec import EscortSpec
@@ -47,6 +48,7 @@ from ..task.spec import EscortSpec
 __all__ = ["EscortParallelEnv"]
 
 
+@renamed_attributes({"target_is_agent": "hov_is_agent"})
 class EscortParallelEnv(ParallelEnv):
     """Cooperative escort, PettingZoo parallel API (see the module docstring)."""
 
@@ -75,7 +77,7 @@ class EscortParallelEnv(ParallelEnv):
         self.config = spec.config
         self.formation = spec.formation
         self.max_cycles = spec.max_cycles
-        self.target_is_agent = spec.target_is_agent
+        self.hov_is_agent = spec.hov_is_agent
         self.reward_weights = spec.reward_weights
         self.layout = self.task.layout
         self.state_space = self.task.state_space

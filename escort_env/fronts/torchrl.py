@@ -56,7 +56,7 @@ class EscortTorchRLEnv(_torchrl_envs.EnvBase):
 
     Args: ``num_scenes`` (B, the batch size), ``scenario`` (a name or a ``Scenario``),
     ``max_cycles`` (default: the scenario's duration), ``overrides`` and the task's options
-    (``spec.EscortSpec``'s keywords: ``target_is_agent``, ``reward_weights``, ...) as
+    (``spec.EscortSpec``'s keywords: ``hov_is_agent``, ``reward_weights``, ...) as
     ``EscortVecEnv``, or a ready ``spec``; ``seed`` (of the first reset), ``device`` (of every
     tensor; the simulation runs on the CPU), ``record_metrics`` (keep each finished episode's
     metrics in ``finished_episodes``; off saves the per-step recording).

@@ -1,7 +1,7 @@
 """``EscortVecEnv``: a stable-baselines3 ``VecEnv`` over B scenes, one row per (scene, escort).
 
 For parameter-shared learning: every agent of every scene is a row, ``num_envs = B · A`` (A
-agents per scene: the escorts, plus the HOV when ``target_is_agent``), row ``b · A + a`` being
+agents per scene: the escorts, plus the HOV when ``hov_is_agent``), row ``b · A + a`` being
 agent a of scene b. Observations, actions and rewards are those of ``EscortParallelEnv`` (both
 are fronts over ``task.EscortTask``); scene b is the scene a single environment reset with
 seed s + b plays, and a test holds the two equal step for step.
@@ -150,7 +150,7 @@ class EscortVecEnv(BatchVecEnv):
 
     Args: ``num_scenes`` (B), ``scenario`` (a name or a ``Scenario``), ``max_cycles`` (default:
     the scenario's duration), ``overrides`` and the task's options (``spec.EscortSpec``'s
-    keywords: ``target_is_agent``, ``reward_weights``, ``num_obstacles``, ``sensor_range``,
+    keywords: ``hov_is_agent``, ``reward_weights``, ``num_obstacles``, ``sensor_range``,
     ``max_edge_error``, ``terminate_on_contact`` — off: a contact is counted and the episode
     goes on, for fixed-length evaluation episodes), as ``EscortParallelEnv``, or a ready
     ``spec``; and ``record_metrics`` (episode metrics in the infos; off saves the per-step

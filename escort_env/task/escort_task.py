@@ -18,6 +18,7 @@ from typing import Sequence
 import gymnasium
 import numpy as np
 
+from ..core.renamed import AUTOPILOT_RESIDUAL, renamed_keywords
 from ..core.rules.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
 from ..core.rules.predicates import hov_escorted, step_outcome
 from ..core.rules.reward import agent_rewards
@@ -151,20 +152,25 @@ class EscortTask:
 
     def expert_input(self):
         """What an analytic controller of the agents' vehicles sees now (``World.expert_input``)."""
-        return self.world.expert_input(self.spec.target_is_agent)
+        return self.world.expert_input(self.spec.hov_is_agent)
 
     # ------------------------------------------------------------------ step
+    @renamed_keywords(AUTOPILOT_RESIDUAL)
     def step(
-        self, normalised: Array, on_autopilot: bool = False, observe: bool = True, waypoint_gain: Array | None = None
+        self,
+        normalised: Array,
+        autopilot_residual: bool = False,
+        observe: bool = True,
+        waypoint_gain: Array | None = None,
     ) -> StepResult:
         """One control period with the agents' actions (B, A, 3) in [−1, 1] (already validated).
-        ``on_autopilot`` (with ``target_is_agent``): the HOV's action is added to its autopilot's
+        ``autopilot_residual`` (with ``hov_is_agent``): the HOV's action is added to its autopilot's
         τ̄ instead of replacing it (a residual agent; its control reward term sees the residual).
         ``observe=False``: the result's ``observation`` is None (a caller that holds its action
         over several periods asks ``observe()`` only where it needs one). ``waypoint_gain``
         (B,): a factor on the HOV autopilot's k_t for this period (``World.advance``)."""
         w, spec = self.world, self.spec
-        w.advance(normalised * self.limits, spec.target_is_agent, on_autopilot and spec.target_is_agent, waypoint_gain)
+        w.advance(normalised * self.limits, spec.hov_is_agent, autopilot_residual and spec.hov_is_agent, waypoint_gain)
         self.steps += 1
         s, g = w.sim.state, w.guide
         p = w.sim.hand_position

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..config import EscortConfig
 from ..core.control.formation import Formation
+from ..core.renamed import renamed_attributes, renamed_keywords, renamed_kwargs
 from ..core.rules.reward import RewardWeights
 from ..core.validation import coerce_fields
 from ..scenarios import Scenario, make_scenario
@@ -28,6 +29,12 @@ __all__ = ["EscortSpec"]
 MAX_OBSTACLE_SLOTS = 256
 
 
+#: old keyword names (``core.renamed``)
+RENAMED = {"target_is_agent": "hov_is_agent"}
+
+
+@renamed_attributes(RENAMED)
+@renamed_keywords(RENAMED)
 @dataclass(frozen=True)
 class EscortSpec:
     """One escort task.
@@ -35,7 +42,7 @@ class EscortSpec:
     Attributes:
         scenario: the world (its overrides already applied).
         max_cycles: control periods per episode (truncation).
-        target_is_agent: the HOV is an agent too (named ``hov``) instead of following its autopilot.
+        hov_is_agent: the HOV is an agent too (named ``hov``) instead of following its autopilot.
         reward_weights: ``core.reward.RewardWeights``.
         num_obstacles: obstacle slots in an observation (the nearest ones).
         sensor_range: obstacles farther than this are not observed [m].
@@ -46,7 +53,7 @@ class EscortSpec:
 
     scenario: Scenario
     max_cycles: int
-    target_is_agent: bool = False
+    hov_is_agent: bool = False
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     num_obstacles: int = 4
     sensor_range: float = 30.0
@@ -74,7 +81,7 @@ class EscortSpec:
             if not (isinstance(value, (int, float, np.floating)) and value > 0):
                 raise ValueError(f"{name} must be a number > 0 [m], got {value!r}")
             object.__setattr__(self, name, float(value))
-        for name in ("target_is_agent", "terminate_on_contact"):
+        for name in ("hov_is_agent", "terminate_on_contact"):
             object.__setattr__(self, name, bool(getattr(self, name)))
 
     @classmethod
@@ -92,6 +99,7 @@ class EscortSpec:
         if not isinstance(sc, Scenario):
             raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
         sc = sc.with_overrides(overrides) if overrides else sc
+        options = renamed_kwargs("EscortSpec.make", options, RENAMED)
         unknown = sorted(set(options) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             valid = [f.name for f in dataclasses.fields(cls) if f.name not in ("scenario", "max_cycles")]
@@ -124,7 +132,7 @@ class EscortSpec:
         return spec
 
     def replace(self, **changes: Any) -> "EscortSpec":
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **renamed_kwargs("EscortSpec.replace", changes, RENAMED))
 
     # ------------------------------------------------------------------ derived from the fields
     @functools.cached_property
@@ -149,12 +157,12 @@ class EscortSpec:
     def vehicles(self) -> np.ndarray:
         """The vehicle index of every agent (A,): the escorts, then the HOV when it is an agent."""
         n = self.formation.num_vehicles
-        return np.arange(n) if self.target_is_agent else np.arange(n - 1)
+        return np.arange(n) if self.hov_is_agent else np.arange(n - 1)
 
     @property
     def agents(self) -> tuple[str, ...]:
         n = self.formation.num_vehicles
-        return tuple(f"escort_{i}" for i in range(n - 1)) + (("hov",) if self.target_is_agent else ())
+        return tuple(f"escort_{i}" for i in range(n - 1)) + (("hov",) if self.hov_is_agent else ())
 
     @property
     def num_agents(self) -> int:

@@ -7,14 +7,12 @@ For each batch size B it times one control step (10 ms, all physics inside it) o
   vehicles pitch to their envelope, where the exact integrator goes substep by substep);
 * ``expert``: the closed loop the expert baseline runs — ``Sim.step`` plus guidance (SAPF
   planner, formation scaling), the HOV's autopilot and the RG-SAPF law for every escort
-  (``episode.step_policy``), in the ``spiral`` scenario; the expert is built by the caller's
-  ``make_expert`` (the CLI loads ``baselines.make_expert`` by name);
+  (``episode.step_policy``), in the ``spiral`` scenario (``escort_env.policy.make_expert``);
 * ``vec_env``: the whole ``EscortVecEnv.step`` (physics, guidance, the HOV's autopilot,
   observations, rewards, autoreset) on ``static_obstacles`` with zero actions — what a
   learner waits for, and what the peers' ratios compare;
-* ``residual_env``: the whole step of the residual environment (the expert inside, one control
-  tick per decision), built by the caller's ``make_residual_env`` (the CLI loads
-  ``training.residual`` by name);
+* ``residual_env``: the whole step of the residual environment (``escort_env.fronts.residual``:
+  the expert inside, one control tick per decision) on ``static_obstacles``;
 
 and, at B = 1, one ``EscortParallelEnv.step``. In the same run, when installed (the ``bench``
 extra), the peers a user would otherwise pick: PettingZoo MPE2 ``simple_spread`` (one
@@ -113,16 +111,17 @@ def bench_physics(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict
     }
 
 
-def bench_expert(num_scenes: int, make_expert: Callable, min_time: float = 1.0, seed: int = 0) -> dict:
+def bench_expert(num_scenes: int, min_time: float = 1.0, seed: int = 0, make_expert: Callable | None = None) -> dict:
     """The expert's closed loop on the ``spiral``; ``make_expert(spec, num_scenes)`` builds the
-    expert (``baselines.make_expert``: the CLI passes it, the package never imports baselines)."""
+    policy (default: ``escort_env.policy.make_expert``, the RG-SAPF expert)."""
+    from ..policy import make_expert as default_expert
     from ..task.spec import EscortSpec
     from ..world import World
     from .episode import step_policy
 
     spec = EscortSpec.make("spiral")
     world = World(spec.scenario, num_scenes)
-    policy = make_expert(spec, num_scenes)
+    policy = (make_expert or default_expert)(spec, num_scenes)
     world.reset(seed=seed)
     policy.reset()
     sim = world.sim
@@ -155,10 +154,17 @@ def bench_vec_env(num_scenes: int, min_time: float = 1.0, seed: int = 0, scenari
     return {"seconds_per_step": seconds, "steps_timed": steps, "agents": venv.agents_per_scene, "scenario": scenario}
 
 
-def bench_residual_env(num_scenes: int, make_residual_env: Callable, min_time: float = 1.0, seed: int = 0) -> dict:
-    """The residual environment's whole step, one control tick per decision;
-    ``make_residual_env(num_scenes)`` builds it (an SB3 ``VecEnv`` of B × agents rows)."""
-    venv = make_residual_env(num_scenes)
+def residual_env(num_scenes: int):
+    """The residual environment at one control tick per decision, on ``static_obstacles``."""
+    from ..fronts.residual import ResidualConfig, ResidualVecEnv
+
+    config = ResidualConfig(num_scenes=num_scenes, scenario="static_obstacles", decision_period=1, record_metrics=False)
+    return ResidualVecEnv(config)
+
+
+def bench_residual_env(num_scenes: int, min_time: float = 1.0, seed: int = 0) -> dict:
+    """The residual environment's whole step (``residual_env``: B × agents rows)."""
+    venv = residual_env(num_scenes)
     venv.seed(seed)
     venv.reset()
     actions = np.zeros((venv.num_envs,) + venv.action_space.shape, dtype=np.float32)
@@ -202,7 +208,7 @@ def profile_step(
         "observations": ("task/escort_task.py", "observe"),
         "HOV-in-hull test": ("core/rules/predicates.py", "hov_escorted"),
         "rewards": ("core/rules/reward.py", "agent_rewards"),
-        "expert (RG-SAPF act)": ("baselines/rg_sapf.py", "act"),
+        "expert (RG-SAPF act)": ("escort_env/core/control/expert.py", "act"),
         "whole step": ("", "step_wait"),
     }
     out = {}
@@ -273,11 +279,11 @@ def bench_vmas(scenario: str, num_scenes: int, min_time: float = 1.0, seed: int 
 
 def peak_memory_mb(num_scenes: int) -> float | None:
     """Peak RSS [MiB] of a fresh process that builds B scenes and steps the expert's closed loop
-    (the expert loaded by name through the CLI, as ``escort-env bench`` does)."""
+    (as ``bench_expert``)."""
     code = (
         "import resource, sys\n"
-        "from escort_env import bench, cli\n"
-        f"r = bench.bench_expert({num_scenes}, cli.expert, min_time=0.0)\n"
+        "from escort_env.tools import bench\n"
+        f"r = bench.bench_expert({num_scenes}, min_time=0.0)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )
     try:
@@ -295,18 +301,16 @@ def _rate(result: dict, num_scenes: int) -> dict:
 
 
 def run_bench(
-    make_expert: Callable,
     batch_sizes: Sequence[int] = DEFAULT_SCENES,
     min_time: float = 1.0,
     peers: bool = True,
     memory: bool = True,
     progress: bool = False,
-    make_residual_env: Callable | None = None,
+    residual: bool = True,
     profile_scenes: int | None = 1024,
 ) -> dict:
     """Benchmark every batch size; returns a JSON-ready report (see the module docstring).
-    ``make_expert(spec, num_scenes)`` builds the expert of the closed loop,
-    ``make_residual_env(num_scenes)`` the residual environment (None: not measured)."""
+    ``residual``: the residual environment's step too."""
     sizes = list(batch_sizes)
     bar = None
     if progress:
@@ -320,7 +324,7 @@ def run_bench(
     for B in sizes:
         row: dict = {"num_scenes": B}
         phys = bench_physics(B, min_time)
-        expert = bench_expert(B, make_expert, min_time)
+        expert = bench_expert(B, min_time)
         n = phys["vehicles"]
         row["physics"] = {
             **phys,
@@ -337,8 +341,8 @@ def run_bench(
             "act_over_physics": expert["act_seconds_per_step"] / ps,
         }
         row["vec_env"] = _rate(bench_vec_env(B, min_time), B)
-        if make_residual_env is not None:
-            row["residual_env"] = _rate(bench_residual_env(B, make_residual_env, min_time), B)
+        if residual:
+            row["residual_env"] = _rate(bench_residual_env(B, min_time), B)
         if peers:
             for name in ("navigation", "simple_spread"):
                 row[f"vmas_{name}"] = _rate(bench_vmas(name, B, min_time), B)
@@ -363,8 +367,8 @@ def run_bench(
     if profile_scenes:
         B = min(profile_scenes, max(sizes))
         profile = {"num_scenes": B, "seconds_per_step": profile_step(B)}
-        if make_residual_env is not None:
-            residual_profile = {"num_scenes": B, "seconds_per_step": profile_step(B, make_env=make_residual_env)}
+        if residual:
+            residual_profile = {"num_scenes": B, "seconds_per_step": profile_step(B, make_env=residual_env)}
     try:
         import torch
 
@@ -460,22 +464,13 @@ def main(
     peers: bool = True,
     memory: bool = True,
     *,
-    make_expert: Callable,
-    make_residual_env: Callable | None = None,
+    residual: bool = True,
     rllib_throughput: Callable | None | bool = None,
 ) -> dict:
     """Run, print and (``json_path``) save the report. ``rllib_throughput``: RLlib's sampling
     rate (``training.rllib``, passed by the CLI), False where its extra is missing, None: no
     engines' table (``bench_engines``)."""
-    report = run_bench(
-        make_expert,
-        batch_sizes,
-        min_time,
-        peers=peers,
-        memory=memory,
-        progress=True,
-        make_residual_env=make_residual_env,
-    )
+    report = run_bench(batch_sizes, min_time, peers=peers, memory=memory, progress=True, residual=residual)
     print(format_report(report))
     if rllib_throughput is not None:
         from .bench_engines import bench_engines, format_engines

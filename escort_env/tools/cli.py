@@ -55,7 +55,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .episode import run_scenario
 
     scenario = make_scenario("spiral").replace(duration=args.duration)
-    make, _ = policy_factory("rg-sapf", control_target=True)
+    make, _ = policy_factory("rg-sapf", hov_is_agent=True)
     metrics, arrays = run_scenario(scenario, make, [args.seed], progress=True)
     _print_metrics(
         f"escort-env demo: spiral, RG-SAPF full law (default gains, 10 ms), seed {args.seed}", [args.seed], metrics
@@ -91,8 +91,8 @@ class PolicyEntry:
 
 
 POLICIES = {
-    "rg-sapf": PolicyEntry("baselines.rg_sapf", "RGSAPFExpert"),
-    "rg-apf": PolicyEntry("baselines.rg_sapf", "RGSAPFExpert", ("planner.method=apf",)),
+    "rg-sapf": PolicyEntry("escort_env.core.control.expert", "RGSAPFExpert"),
+    "rg-apf": PolicyEntry("escort_env.core.control.expert", "RGSAPFExpert", ("planner.method=apf",)),
     "random": PolicyEntry("baselines.random_policy", "RandomPolicy"),
 }
 
@@ -105,12 +105,13 @@ def load_policy_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.attr)
 
 
-def policy_factory(name: str, gains: str = "default", control_target: bool = False) -> tuple[Callable, tuple[str, ...]]:
+def policy_factory(name: str, gains: str = "default", hov_is_agent: bool = False) -> tuple[Callable, tuple[str, ...]]:
     """(``(spec, num_scenes) -> policy``, the scenario overrides the name implies) for a registered
-    policy. The CLI is the one place of ``escort_env`` that loads ``baselines``, by name."""
+    policy. The CLI is the one place of ``escort_env`` that loads ``baselines`` (the random floor), by name."""
+    from ..policy import make_expert
+
     cls = load_policy_class(name)
-    make_expert = importlib.import_module("baselines").make_expert
-    factory = functools.partial(make_expert, gains=gains, control_target=control_target, policy_class=cls)
+    factory = functools.partial(make_expert, gains=gains, hov_is_agent=hov_is_agent, policy_class=cls)
     return factory, POLICIES[name].overrides
 
 
@@ -138,7 +139,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .episode import run_scenario
 
-    make, implied = policy_factory(args.policy, args.gains, control_target=args.full_law)
+    make, implied = policy_factory(args.policy, args.gains, hov_is_agent=args.full_law)
     scenario = _scenario_from_args(args, implied)
     seeds = [args.seed + k for k in range(args.episodes)]
     metrics, arrays = run_scenario(scenario, make, seeds, progress=not args.quiet)
@@ -218,30 +219,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def expert(spec, num_scenes: int):
-    """The RG-SAPF expert for a task (``baselines.make_expert``), as the benchmarks need it."""
-    return policy_factory("rg-sapf")[0](spec, num_scenes)
-
-
-def residual_env(num_scenes: int):
-    """The residual environment (``training.residual``) at one control tick per decision, on
-    ``static_obstacles``, as the benchmarks need it (needs the train extra)."""
-    residual = importlib.import_module("training.residual")
-    return residual.ResidualVecEnv(
-        residual.ResidualConfig(
-            num_scenes=num_scenes, scenario="static_obstacles", decision_period=1, record_metrics=False
-        )
-    )
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
-    try:
-        importlib.import_module("training.residual")
-        make_residual = residual_env
-    except ImportError:  # stable-baselines3 missing: the residual environment is not measured
-        make_residual = None
     engines = None
     if not args.no_engines:
         try:
@@ -254,8 +234,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         args.json,
         peers=not args.no_peers,
         memory=not args.no_memory,
-        make_expert=expert,
-        make_residual_env=make_residual,
         rllib_throughput=engines,
     )
     return 0

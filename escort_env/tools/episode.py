@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.rules.metrics import MetricParams
 from ..core.rules.predicates import goal_reached
-from ..policy import FormationPolicy
+from ..policy import FormationPolicy, drives_hov
 from ..scenarios import Scenario
 from ..task.history import History
 from ..task.spec import EscortSpec
@@ -31,7 +31,8 @@ PolicyFactory = Callable[[EscortSpec, int], FormationPolicy]
 def step_policy(world: World, policy: FormationPolicy) -> None:
     """One control period of ``world`` under ``policy`` (and the HOV's autopilot unless the
     policy drives the HOV too)."""
-    tau = policy.act(world.expert_input(policy.control_target))
+    drives = drives_hov(policy)
+    tau = policy.act(world.expert_input(drives))
     if not np.all(np.isfinite(tau)):
         b, i = (int(x) for x in np.argwhere(~np.isfinite(tau))[0][:2])
         state = "finite" if np.all(np.isfinite(world.sim.state.body_velocity[b])) else "not finite"
@@ -40,7 +41,7 @@ def step_policy(world: World, policy: FormationPolicy) -> None:
             f"(the scene's state is {state}{', held still: diverged' if world.sim.diverged[b] else ''}); "
             "the controller's own state has left its range, not the simulator's input"
         )
-    world.advance(tau, policy.control_target)
+    world.advance(tau, drives)
 
 
 def run_policy(world: World, policy: FormationPolicy, steps: int, history: History | None = None) -> History:

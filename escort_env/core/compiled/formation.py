@@ -1,6 +1,6 @@
 """Kernels of the expert's eq. 46b: the reference velocity v_f with its rate, from one Cholesky
 factorisation of G per scene (LU where rounding makes a pivot non-positive), scene by scene or
-LANES scenes at a time (reference: ``baselines.rg_sapf.formation_reference``)."""
+LANES scenes at a time (reference: ``escort_env.core.control.expert.formation_reference``)."""
 
 from __future__ import annotations
 
@@ -406,7 +406,7 @@ def formation_reference(
     k_v: float,
     damping: float,
 ) -> tuple[Array, Array, Array, Array]:
-    """``baselines.rg_sapf.formation_reference`` with H_cᵀ (m, l) and S = H_c H_cᵀ (l, l) given:
+    """``escort_env.core.control.expert.formation_reference`` with H_cᵀ (m, l) and S = H_c H_cᵀ (l, l) given:
     one factorisation of G per scene serves both λ and λ̇."""
     B, m = p.shape[0], hc_t.shape[0]
     v_f, v_f_dot, rt_beta = (np.empty((B, m, 3)) for _ in range(3))

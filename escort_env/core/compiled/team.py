@@ -34,7 +34,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency
     intrinsic = None
 
-__all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "LOSS_SHARE", "REST_S"]
+__all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "LOSS_SHARE", "PROBATION", "REST_MAX_S", "REST_S"]
 
 #: How long a worker polls for its next share before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
 SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
@@ -46,8 +46,13 @@ WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_
 #: caller's share times the shares): a worker that wakes from sleep at a step's first kernel
 #: makes a small kernel lose a little on a quiet machine, a descheduled one makes it lose ms.
 #: Past ``LOSS_SHARE`` of late splits among the recent ones (``LOSS_WEIGHT``: the latest
-#: split's weight) the team rests for ``REST_S`` seconds.
+#: split's weight) the team rests for ``REST_S`` seconds. Sent back to rest within ``PROBATION``
+#: splits of waking (the machine is still busy), it rests twice as long as the last time, up to
+#: ``REST_MAX_S``: each return costs a few late splits, so on a machine that stays busy (a
+#: learner beside the environment for a whole run) the returns must grow rare; a rest that
+#: follows a prompt stretch is ``REST_S`` again.
 LATE, LOSS_SHARE, LOSS_WEIGHT, REST_S = 2.0, 0.3, 0.1, 1.0
+PROBATION, REST_MAX_S = 64, 32.0
 
 #: Whether the team watches its splits and rests (``ESCORT_ENV_TEAM_ADAPT=0``: it polls always, as before).
 ADAPTS = os.environ.get("ESCORT_ENV_TEAM_ADAPT", "1") != "0"
@@ -179,7 +184,8 @@ class Team:
     team watches for that: when more than ``LOSS_SHARE`` of its recent splits took ``LATE``
     times longer than the caller's share times the shares (what one thread would have taken), it rests for
     ``rest_s`` seconds (``try_claim`` says False, so callers run their rows alone, as one
-    thread does), then splits again."""
+    thread does), then splits again; sent back to rest soon after (``PROBATION``), it rests
+    twice as long as the last time, up to ``REST_MAX_S``."""
 
     def __init__(
         self, workers: int, spin_us: float | None = None, wait_us: float | None = None, rest_s: float = REST_S
@@ -192,6 +198,8 @@ class Team:
         self._cycles, self._wait = int(spin_us * rate), int(wait_us * rate)
         self._settle = int(SETTLE_US * rate)
         self.rest_s = rest_s
+        self.rest_length = rest_s  # the next rest's length [s] (doubles while the machine stays busy)
+        self._awake = PROBATION  # splits since the last rest ended (PROBATION: none of late)
         self._losing = 0.0  # a running share of recent splits that came in late
         self._rest_until = 0.0  # perf_counter time until which the team rests (0: not resting)
         self.rests = 0  # how often the team stopped polling (reports, tests)
@@ -220,6 +228,7 @@ class Team:
             if time.perf_counter() < self._rest_until:
                 return False  # resting: the caller runs its rows alone
             self._rest_until = 0.0
+            self._awake = 0
             self._losing = LOSS_SHARE - 2 * LOSS_WEIGHT  # a few late splits send it back to rest
         return self._claim.acquire(blocking=False)
 
@@ -268,8 +277,11 @@ class Team:
 
     def _judge(self, late: bool, now: float) -> None:
         self._losing += LOSS_WEIGHT * (late - self._losing)
+        self._awake = min(self._awake + 1, PROBATION)
         if self._losing > LOSS_SHARE:
-            self._rest_until = now + self.rest_s
+            back_soon = self._awake < PROBATION and self.rests > 0
+            self.rest_length = min(2.0 * self.rest_length, REST_MAX_S) if back_soon else self.rest_s
+            self._rest_until = now + self.rest_length
             self.rests += 1
 
     def close(self) -> None:

@@ -1,5 +1,5 @@
 """The formation law's reference velocity (eq. 46b) and its rate, batched over scenes: what the
-RG-SAPF expert (``baselines.rg_sapf``) steers each controlled vehicle's hand point towards.
+RG-SAPF expert (``escort_env.core.control.expert``) steers each controlled vehicle's hand point towards.
 
     β   = ‖p̃‖² − d²,   d_v = d ḋ,   g = −k_v β + d_v
     λ   = (R_c R_cᵀ + λ_d² I)⁻¹ g                       regularised R_c⁺ (docs/equations.md §6.3)

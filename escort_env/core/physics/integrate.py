@@ -134,8 +134,8 @@ class Integrator:
         self.damping = np.zeros((B, n, 3, 3))
         self.set_current(np.zeros((B, 3)))
         self.current_field: CurrentField | None = None
-        #: a per-scene factor (B,) on the field's velocity (``Sim.set_current_scale``), or None
-        self.field_scale: Array | None = None
+        #: a per-scene factor (B,) on the field's velocity (``Sim.set_current_magnitude``), or None
+        self.current_magnitude: Array | None = None
         self.actuator_lag = 0.0
         self._params_version = 0
         self._exact_cache: dict = {}
@@ -163,10 +163,10 @@ class Integrator:
 
     def field_velocity(self, position: Array, time: Array, scale: Array | None = None) -> Array:
         """The current field's velocity at ``position`` (b, n, 3), times ``scale`` (broadcast
-        to (b, n, 1); None: the scenes' own ``field_scale``, for positions of all B scenes)."""
+        to (b, n, 1); None: the scenes' own ``current_magnitude``, for positions of all B scenes)."""
         v = self.current_field.velocity(position, time)
-        if scale is None and self.field_scale is not None:
-            scale = self.field_scale[:, None, None]
+        if scale is None and self.current_magnitude is not None:
+            scale = self.current_magnitude[:, None, None]
         return v if scale is None else v * scale
 
     def applied_at(self, tau: Array, applied0: Array, offset: float) -> Array:
@@ -367,14 +367,14 @@ class Integrator:
         time: Array,
         coarse_field: bool = False,
         uniform: Array | None = None,
-        field_scale: Array | None = None,
+        current_magnitude: Array | None = None,
     ) -> tuple[Array, Array, Array, Array, tuple[Array, Array] | None]:
         """(center, pitch, yaw, η, field) after one interval of the closed form (eq. 3 under a
         held τ̄). A current field is integrated by the same Gauss rule, sampled along the cubic
         Hermite interpolant of the path between the start and the predicted end (error O(T⁴));
         ``field`` is then the field's sampled speed bound (b, n) and mean velocity (b, n, 3).
         ``coarse_field``: the trapezoidal rule from the start to the predicted end instead (for
-        1 ms substeps, where its O(h³) error per substep is below 1e-9 m). ``field_scale``: the
+        1 ms substeps, where its O(h³) error per substep is below 1e-9 m). ``current_magnitude``: the
         factor on the field per row of ``center`` (``field_velocity``)."""
         G = len(weights)
         rates, angle = exact_rates(c, a_c, a_0, eta0)
@@ -388,7 +388,7 @@ class Integrator:
         field = None
 
         def velocity(position: Array, t: Array) -> Array:
-            return self.field_velocity(position, t, field_scale)
+            return self.field_velocity(position, t, current_magnitude)
 
         if self.current_field is not None and coarse_field:
             v0 = velocity(start, time)
@@ -469,8 +469,8 @@ class Integrator:
         # the field's factor per picked vehicle, (k, 1, 1)
         scale = (
             None
-            if self.field_scale is None
-            else pick(np.broadcast_to(self.field_scale[:, None], s.pitch.shape))[..., None]
+            if self.current_magnitude is None
+            else pick(np.broadcast_to(self.current_magnitude[:, None], s.pitch.shape))[..., None]
         )
         limited = np.zeros(pitch.shape, dtype=bool)
         a_c = tau / inertia
@@ -490,7 +490,7 @@ class Integrator:
                 t0 + k * h,
                 coarse_field=True,
                 uniform=uniform,
-                field_scale=scale,
+                current_magnitude=scale,
             )
             pitch, rate, over = pitch_envelope(pitch, eta[..., 1], self.params.pitch_limit)
             if np.any(over):

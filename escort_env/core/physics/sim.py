@@ -184,15 +184,15 @@ class Sim:
         self.integrator.current_field = None if field is None or field == CurrentField() else field
         self._derived = {}
 
-    def set_current_scale(self, scale: Array | None) -> None:
+    def set_current_magnitude(self, scale: Array | None) -> None:
         """A per-scene factor (B,) on the current field's velocity (None: the field as it is);
         the uniform part set by ``set_current`` is not scaled."""
         if scale is not None:
             scale = np.asarray(scale, dtype=float)
             if scale.shape != (self.num_scenes,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
-                raise ValueError(f"current scale must be {self.num_scenes} finite factors >= 0, got {scale!r}")
+                raise ValueError(f"current magnitude must be {self.num_scenes} finite factors >= 0, got {scale!r}")
             scale = scale.copy()
-        self.integrator.field_scale = scale
+        self.integrator.current_magnitude = scale
         self._derived = {}
 
     def set_actuator_lag(self, lag: float) -> None:

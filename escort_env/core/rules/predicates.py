@@ -21,6 +21,7 @@ __all__ = [
     "HULL_MIN_ESCORTS",
     "edge_deviation",
     "edge_errors",
+    "gap_deviation",
     "tracking_error",
     "goal_reached",
     "hull_applies",
@@ -41,7 +42,12 @@ def edge_deviation(hand_position: Array, distance: Array, edges: Array) -> Array
     """Signed ‖p_i − p_j‖ − d_ij of every edge, (..., l) [m], for (..., n, 3) positions and
     (..., l) desired distances; positive where the pair is too far apart."""
     e = np.asarray(edges)
-    gap = hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :]
+    return gap_deviation(hand_position[..., e[:, 0], :] - hand_position[..., e[:, 1], :], distance)
+
+
+def gap_deviation(gap: Array, distance: Array) -> Array:
+    """Signed ‖g‖ − d of pairs whose (..., 3) offsets ``gap`` are known, (...) [m]: the edge
+    error of one pair, wherever its offset comes from (true positions, or an observation)."""
     return np.linalg.norm(gap, axis=-1) - distance
 
 

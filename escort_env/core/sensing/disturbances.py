@@ -256,7 +256,7 @@ class AcousticChannel:
         self.link = link
         self.control_dt = control_dt
         self.delay = link.periods(control_dt)  # [control periods]
-        #: per-scene delays [control periods] and dropouts (B,) once ``set_scale`` was called;
+        #: per-scene delays [control periods] and dropouts (B,) once ``set_magnitude`` was called;
         #: None: every scene has the link's own
         self.delays: Array | None = None
         self.dropouts: Array | None = None
@@ -277,10 +277,10 @@ class AcousticChannel:
         self.age[rows] = 0
         self._count[rows] = 0
 
-    #: the largest dropout ``set_scale`` gives (a link that still carries something)
+    #: the largest dropout ``set_magnitude`` gives (a link that still carries something)
     MAX_DROPOUT = 0.95
 
-    def set_scale(self, scale: Array, mask: Array | None = None) -> None:
+    def set_magnitude(self, scale: Array, mask: Array | None = None) -> None:
         """Scale the link per scene: scene b's messages ``scale[b]`` × the delay late (rounded to
         whole periods) and lost with ``scale[b]`` × the dropout (at most ``MAX_DROPOUT``), for
         the scenes of the boolean ``mask`` (B,) (all by default); call it after ``reset``."""
@@ -299,7 +299,7 @@ class AcousticChannel:
 
     def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
         B, n, m = message.shape
-        # one delay and dropout for every scene, or each scene's own (set_scale): the same steps
+        # one delay and dropout for every scene, or each scene's own (set_magnitude): the same steps
         per_scene = self.delays is not None
         delay = self.delays if per_scene else self.delay
         dropout = self.dropouts if per_scene else np.full(B, self.link.dropout)

@@ -15,8 +15,8 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from baselines import make_expert
-from escort_env.fronts.parallel import EscortParallelEnv
+from ..policy import make_expert
+from .parallel import EscortParallelEnv
 
 __all__ = ["SingleEscortEnv"]
 

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from escort_env.core.physics.dynamics import hand_jacobian
-from escort_env.core.validation import require_nonnegative, require_positive
+from ..core.physics.dynamics import hand_jacobian
+from ..core.validation import require_nonnegative, require_positive
 
 Array = np.ndarray
 

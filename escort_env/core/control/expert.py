@@ -28,19 +28,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.control.adaptive import GAIN_PRESETS, Gains
-from escort_env.core.control.formation import Formation
-from escort_env.core.control.formation_law import controlled_incidence, formation_reference
-from escort_env.core.control.target import desired_velocity
-from escort_env.core.control.tracker import AdaptiveTracker
-from escort_env.core.guidance.guidance import ExpertInput
-from escort_env.core.physics.dynamics import VehicleParams, parameter_vector
+from ..guidance.guidance import ExpertInput
+from ..physics.dynamics import VehicleParams, parameter_vector
+from ..renamed import renamed_attributes, renamed_keywords
+from .adaptive import GAIN_PRESETS, Gains
+from .formation import Formation
+from .formation_law import controlled_incidence, formation_reference
+from .target import desired_velocity
+from .tracker import AdaptiveTracker
 
 Array = np.ndarray
 
 __all__ = ["ExpertInput", "RGSAPFExpert", "formation_reference"]
 
 
+@renamed_attributes({"control_target": "hov_is_agent"})
+@renamed_keywords({"control_target": "hov_is_agent"})
 class RGSAPFExpert(AdaptiveTracker):
     """Batched RG-SAPF formation controller (eq. 46).
 
@@ -50,7 +53,7 @@ class RGSAPFExpert(AdaptiveTracker):
         control_dt: control period [s] (ϕ̂ is integrated over it).
         gains: a ``Gains`` or a preset name (``"default"``: stable at 10 ms; ``"paper"``: the
             paper's gains, stable at 1-2 ms only).
-        control_target: also drive the HOV (the paper's full law over all n); otherwise the
+        hov_is_agent: also drive the HOV (the paper's full law over all n); otherwise the
             escorts only, around an HOV that follows its own autopilot.
         actuator_limits: τ̄ is clipped to these (surge N, pitch N·m, yaw N·m).
         vehicle: the nominal vehicle, whose ϕ₀ starts and bounds ϕ̂ (``Gains.adapt_*``); default:
@@ -67,7 +70,7 @@ class RGSAPFExpert(AdaptiveTracker):
         num_scenes: int,
         control_dt: float,
         gains: Gains | str = "default",
-        control_target: bool = False,
+        hov_is_agent: bool = False,
         actuator_limits: tuple[float, float, float] | None = None,
         vehicle: VehicleParams | None = None,
         actuator_lag: float = 0.0,
@@ -79,9 +82,9 @@ class RGSAPFExpert(AdaptiveTracker):
             gains = GAIN_PRESETS[gains]
         self.formation = formation
         self.num_scenes = num_scenes
-        self.control_target = control_target
+        self.hov_is_agent = hov_is_agent
         n = formation.num_vehicles
-        self.controlled = np.arange(n) if control_target else np.arange(n - 1)
+        self.controlled = np.arange(n) if hov_is_agent else np.arange(n - 1)
         # the controlled vehicles are the first m: a slice selects their rows without a copy
         self._rows = slice(0, len(self.controlled))
         self._incidence = controlled_incidence(np.asarray(formation.edges), self.controlled, n)
@@ -98,7 +101,7 @@ class RGSAPFExpert(AdaptiveTracker):
         v_d, v_d_dot = desired_velocity(
             obs.waypoint, obs.waypoint_velocity, obs.waypoint_accel, p[:, hov], p_dot[:, hov], g.k_t
         )
-        if self.control_target:
+        if self.hov_is_agent:
             w, w_dot = v_d, v_d_dot
         else:
             # escorts translate with the HOV as it actually moves (its IMU's acceleration when

@@ -6,7 +6,7 @@ rows one after the other, so one shared policy sees every condition in every rol
 randomisation over the graded presets, per scene). Seeding ``seed`` gives part k the scenes
 ``seed + k · 100003 + b``: reproducible, and no two parts share a scene seed.
 
-    >>> from training.mixture import MixtureVecEnv, parse_mixture
+    >>> from escort_env.fronts.mixture import MixtureVecEnv, parse_mixture
     >>> parse_mixture(["spiral:realistic", "static_obstacles:harsh"])
     (('spiral', 'realistic'), ('static_obstacles', 'harsh'))
 """
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from escort_env.core.sensing.disturbances import DISTURBANCE_PRESETS
-from escort_env.scenarios import SCENARIOS
+from ..core.sensing.disturbances import DISTURBANCE_PRESETS
+from ..scenarios import SCENARIOS
 
 Array = np.ndarray
 

@@ -4,11 +4,11 @@ docs/equations.md §6.2: torque actions held for 20 ms or more cannot stabilise 
 that decides every ``decision_period`` control ticks acts *inside* the expert's loop: at every
 tick the expert (``baselines.make_expert``) recomputes τ̄ from what the environment exposes
 (``EscortTask.expert_input``, behind an acoustic link every vehicle's own view), and the learned
-residual — scaled by ``residual_scale`` (a fraction of the actuator limits) and held across the
+residual — scaled by ``residual_bound`` (a fraction of the actuator limits) and held across the
 ticks of one decision — is added; the sum is clipped to the limits.
 
 Rows are (scene, escort) as in ``EscortVecEnv``, one policy shared by every escort. With
-``hov_residual`` the HOV is an agent too (the last row of each scene): its expert is its own
+``hov_is_agent`` the HOV is an agent too (the last row of each scene): its expert is its own
 autopilot, its residual is added to the autopilot's τ̄, and every observation ends with an
 agent-type flag (1 for the HOV, 0 for an escort) so that one shared policy can tell them apart;
 the HOV's tracking term of the reward is then the HOV agent's alone (the escorts cannot steer it).
@@ -20,7 +20,7 @@ expert's τ̄ of the agent at the decision's start, as a fraction of the limits 
 terminal observation, the τ̄ of the episode's last tick; for the HOV, its autopilot's τ̄ of the
 last tick).
 
-    >>> from training.residual import ResidualConfig, ResidualVecEnv
+    >>> from escort_env.fronts.residual import ResidualConfig, ResidualVecEnv
     >>> venv = ResidualVecEnv(ResidualConfig(num_scenes=16, scenario="spiral", decision_period=5))
     >>> seeds = venv.seed(0)
     >>> venv.reset().shape                      # the observation ends with the expert's τ̄ (3)
@@ -36,48 +36,52 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from baselines import make_expert
-from escort_env.fronts.vector import BatchVecEnv, empty_infos
-from escort_env.task.escort_task import OBSERVATION_BOUND, EscortTask
-from escort_env.task.spec import EscortSpec
-
+from ..core.renamed import RESIDUAL_BOUNDS, renamed_attributes, renamed_keywords
+from ..policy import make_expert
+from ..task.escort_task import OBSERVATION_BOUND, EscortTask
+from ..task.spec import EscortSpec
 from .gate import gate_factor, measured_edge_error
 from .safety import SafetyLayer
+from .vector import BatchVecEnv, empty_infos
 
 Array = np.ndarray
 
-__all__ = ["RESIDUAL_FORMS", "ResidualConfig", "ResidualVecEnv", "agent_type_column"]
+__all__ = ["RESIDUAL_FORMS", "ResidualConfig", "ResidualOptions", "ResidualVecEnv", "agent_type_column"]
+
+#: the old names of ``ResidualOptions`` fields (``escort_env.core.renamed``)
+RENAMED = {"hov_residual": "hov_is_agent", **RESIDUAL_BOUNDS}
 
 #: how the policy's action combines with the expert's τ̄ (``ResidualConfig.residual_form``)
 RESIDUAL_FORMS = ("additive", "gain")
 
 
+@renamed_attributes(RENAMED)
+@renamed_keywords(RENAMED)
 @dataclass(frozen=True)
-class ResidualConfig:
-    """What the residual environment is made of.
+class ResidualOptions:
+    """How the residual acts on the expert and what it observes (the fields ``ResidualConfig`` and
+    ``training.envs.EnvOptions`` share; each default is written here only).
 
     Attributes:
-        num_scenes: B scenes stepped together.
-        scenario: a named scenario.
-        overrides: ``key=value`` strings, as ``escort-env run --set`` (e.g. ``disturbances=realistic``).
         decision_period: control ticks per policy decision (the residual is held across them).
-        residual_scale: the residual's largest size, a fraction of the actuator limits (0..1];
+        residual_bound: the residual's largest size, a fraction of the actuator limits (0..1];
             with ``residual_form="gain"`` the largest change of the expert's gain instead.
         residual_form: ``additive`` (the residual is added to the expert's τ̄) or ``gain`` (the
-            action a scales the expert's τ̄ per channel by 1 + ``residual_scale`` · a: a learned
+            action a scales the expert's τ̄ per channel by 1 + ``residual_bound`` · a: a learned
             gain schedule, which a residual can hold by a constant where the expert's gains are
-            wrong for the plant, e.g. too high for an acoustic delay; with ``hov_residual`` the
-            HOV's first channel scales its autopilot's waypoint gain k_t by 1 + ``residual_scale``
+            wrong for the plant, e.g. too high for an acoustic delay; with ``hov_is_agent`` the
+            HOV's first channel scales its autopilot's waypoint gain k_t by 1 + ``hov_gain_bound``
             · a₀ instead, its tracking lever, and its other two are unused).
-        escort_policy: a saved residual policy folder (trained without ``hov_residual``) that
-            drives the escorts, frozen: with ``hov_residual`` the escorts' rows then act by it
+        hov_gain_bound: in the gain form with ``hov_is_agent``, the largest change of the HOV's
+            waypoint gain: k_t × (1 + ``hov_gain_bound`` · a₀) (None: ``residual_bound``), so
+            that the HOV's lever and the escorts' can have bounds of their own.
+        escort_policy: a saved residual policy folder (trained without ``hov_is_agent``) that
+            drives the escorts, frozen: with ``hov_is_agent`` the escorts' rows then act by it
             whatever actions they are given, so that the HOV alone learns beside a fixed escort
             (``training.frozen.FrozenPolicy``; its environment options must be these).
-        hov_gain_scale: in the gain form with ``hov_residual``, the largest change of the HOV's
-            waypoint gain: k_t × (1 + ``hov_gain_scale`` · a₀) (None: ``residual_scale``), so
-            that the HOV's lever and the escorts' can have bounds of their own.
         include_expert_action: append the expert's τ̄ (fraction of the limits) to observations.
-        hov_residual: the HOV is a residual agent on top of its autopilot (module docstring).
+        hov_is_agent: the HOV is an agent too, the last row of each scene (in the residual
+            environment a residual on top of its autopilot: ``fronts.residual``).
         message_ages: append to each observation how old the agent's held message from every
             other vehicle is [s] (n − 1 values, the vehicles in index order; zeros without an
             acoustic link): how late the acoustic link is running, which sets how much gain the
@@ -90,14 +94,67 @@ class ResidualConfig:
             expert, so that where the residual does not pay for itself in the other terms (calm
             water, where the formation term sees millimetres) it learns to stay at zero.
             Evaluation environments leave it out (``envs.make_venv``).
-        residual_gate: the gate's threshold e₀ [m] (``training.gate``; 0: off): each agent's
+        residual_gate: the gate's threshold e₀ [m] (``fronts.gate``; 0: off): each agent's
             residual is scaled by clip((e − e₀) / e₀, 0, 1), e the largest error of its own
             edges in the observation it acts on, so that where the expert holds the formation
             (calm water) the loop is the expert's.
-        safety_margin: the safety layer's margin [m] (``training.safety.SafetyLayer``: a residual
+        safety_margin: the safety layer's margin [m] (``fronts.safety.SafetyLayer``: a residual
             that pushes a vehicle towards an obstacle or another vehicle fades out over the last
             ``safety_margin`` metres of clearance, counted ahead by the closing speed); 0: off.
         gains: the expert's gain preset.
+    """
+
+    decision_period: int = 5
+    residual_bound: float = 0.2
+    residual_form: str = "additive"
+    hov_gain_bound: float | None = None
+    escort_policy: str | None = None
+    include_expert_action: bool = True
+    hov_is_agent: bool = False
+    message_ages: bool = False
+    history: int = 1
+    safety_margin: float = 0.0
+    residual_penalty: float = 0.0
+    residual_gate: float = 0.0
+    gains: str = "default"
+
+    def __post_init__(self) -> None:
+        where = type(self).__name__
+        for name, least, unit in (("decision_period", 1, "control ticks"), ("history", 1, "observations")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+                raise ValueError(f"{where}.{name} must be an integer >= {least} {unit}, got {v!r}")
+        for name, unit in (("safety_margin", "metres"), ("residual_gate", "metres"), ("residual_penalty", "weight")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{where}.{name} must be a finite {unit} >= 0 (0: off), got {v!r}")
+        if isinstance(self.residual_bound, bool) or not (0.0 <= self.residual_bound <= 1.0):
+            raise ValueError(
+                f"{where}.residual_bound must lie in [0, 1] (a fraction of the actuator limits), "
+                f"got {self.residual_bound!r}"
+            )
+        if self.residual_form not in RESIDUAL_FORMS:
+            raise ValueError(f"{where}.residual_form must be one of {RESIDUAL_FORMS}, got {self.residual_form!r}")
+        if self.hov_gain_bound is not None and not (0.0 <= self.hov_gain_bound < 1.0 + 1e-12):
+            raise ValueError(
+                f"{where}.hov_gain_bound must be None or lie in [0, 1] (k_t may at most double, "
+                f"and never turn negative), got {self.hov_gain_bound!r}"
+            )
+
+    def residual_options(self) -> dict[str, Any]:
+        """This object's ``ResidualOptions`` fields, by name."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(ResidualOptions)}
+
+
+@renamed_keywords(RENAMED)
+@dataclass(frozen=True)
+class ResidualConfig(ResidualOptions):
+    """What the residual environment is made of: ``ResidualOptions`` and the scenes.
+
+    Attributes:
+        num_scenes: B scenes stepped together.
+        scenario: a named scenario (unless the environment is given a ready ``spec``).
+        overrides: ``key=value`` strings, as ``escort-env run --set`` (e.g. ``disturbances=realistic``).
         max_cycles: control ticks per episode (default: the scenario's duration).
         record_metrics: episode metrics in the infos of the last step of each episode.
         extra: further task options of ``EscortSpec`` (``reward_weights``, ``max_edge_error``,
@@ -107,70 +164,34 @@ class ResidualConfig:
     num_scenes: int = 16
     scenario: str = "spiral"
     overrides: tuple[str, ...] = ()
-    decision_period: int = 5
-    residual_scale: float = 0.2
-    residual_form: str = "additive"
-    hov_gain_scale: float | None = None
-    escort_policy: str | None = None
-    include_expert_action: bool = True
-    hov_residual: bool = False
-    message_ages: bool = False
-    history: int = 1
-    safety_margin: float = 0.0
-    residual_penalty: float = 0.0
-    residual_gate: float = 0.0
-    gains: str = "default"
     max_cycles: int | None = None
     record_metrics: bool = True
     extra: dict = field(default_factory=dict)
 
+    #: the fields that describe the scenes' task, which a ready spec describes instead
+    TASK_FIELDS = ("scenario", "overrides", "max_cycles", "extra")
+
     def __post_init__(self) -> None:
-        if (
-            isinstance(self.decision_period, bool)
-            or not isinstance(self.decision_period, int)
-            or self.decision_period < 1
-        ):
-            raise ValueError(
-                f"ResidualConfig.decision_period must be an integer >= 1 control ticks, got {self.decision_period!r}"
-            )
-        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
-            raise ValueError(f"ResidualConfig.history must be an integer >= 1 observations, got {self.history!r}")
-        if not (np.isfinite(self.safety_margin) and self.safety_margin >= 0.0):
-            raise ValueError(
-                "ResidualConfig.safety_margin must be a finite number of metres >= 0 (0: off), "
-                f"got {self.safety_margin!r}"
-            )
-        if not (np.isfinite(self.residual_gate) and self.residual_gate >= 0.0):
-            raise ValueError(
-                "ResidualConfig.residual_gate must be a finite number of metres >= 0 (0: off), "
-                f"got {self.residual_gate!r}"
-            )
-        if not (np.isfinite(self.residual_penalty) and self.residual_penalty >= 0.0):
-            raise ValueError(
-                "ResidualConfig.residual_penalty must be a finite weight >= 0 per tick (0: off), "
-                f"got {self.residual_penalty!r}"
-            )
-        if not (0.0 <= self.residual_scale <= 1.0):
-            raise ValueError(
-                f"ResidualConfig.residual_scale must lie in [0, 1] (a fraction of the actuator limits), "
-                f"got {self.residual_scale!r}"
-            )
-        if self.residual_form not in RESIDUAL_FORMS:
-            raise ValueError(
-                f"ResidualConfig.residual_form must be one of {RESIDUAL_FORMS}, got {self.residual_form!r}"
-            )
-        if self.hov_gain_scale is not None and not (0.0 <= self.hov_gain_scale < 1.0 + 1e-12):
-            raise ValueError(
-                "ResidualConfig.hov_gain_scale must be None or lie in [0, 1] (k_t may at most double, "
-                f"and never turn negative), got {self.hov_gain_scale!r}"
-            )
+        super().__post_init__()
         object.__setattr__(self, "overrides", tuple(self.overrides))
+
+
+_TASK_DEFAULTS = ResidualConfig()
 
 
 class ResidualVecEnv(BatchVecEnv):
     """The expert plus a held, scaled residual; one row per (scene, escort) (module docstring)."""
 
-    def __init__(self, config: ResidualConfig | None = None, spec: EscortSpec | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        config: ResidualConfig | None = None,
+        spec: EscortSpec | None = None,
+        escorts: Any = None,
+        **kwargs: Any,
+    ) -> None:
+        """``escorts``: with ``config.escort_policy``, that policy loaded (``act(rows) -> actions``
+        and its run's ``config`` dict: ``training.frozen.FrozenPolicy``; ``training.envs.make_venv``
+        loads it from the folder the config names)."""
         cfg = config or ResidualConfig()
         if kwargs:
             cfg = dataclasses.replace(cfg, **kwargs)
@@ -179,26 +200,30 @@ class ResidualVecEnv(BatchVecEnv):
             spec = EscortSpec.make(cfg.scenario, cfg.overrides, cfg.max_cycles, **cfg.extra)
         elif not isinstance(spec, EscortSpec):
             raise ValueError(f"spec must be an EscortSpec, got {type(spec).__name__}")
-        if cfg.hov_residual:
-            spec = spec.replace(target_is_agent=True)
-        elif spec.target_is_agent:
-            raise ValueError("a residual spec with target_is_agent needs ResidualConfig.hov_residual=True")
+        else:
+            given = [k for k in ResidualConfig.TASK_FIELDS if getattr(cfg, k) != getattr(_TASK_DEFAULTS, k)]
+            if given:  # the spec describes the task: a second description would be ignored
+                raise ValueError(f"give the task either as a spec or as ResidualConfig fields, not both: {given}")
+        if cfg.hov_is_agent:
+            spec = spec.replace(hov_is_agent=True)
+        elif spec.hov_is_agent:
+            raise ValueError("a residual spec with hov_is_agent needs ResidualConfig.hov_is_agent=True")
         self.task = EscortTask(spec, cfg.num_scenes, cfg.record_metrics)
         B, A = self.task.num_scenes, self.task.num_agents
         self.num_escorts = spec.formation.num_vehicles - 1
         # the escorts' law only: the HOV (an agent or not) keeps its autopilot
-        self.expert = make_expert(spec, B, cfg.gains, control_target=False)
+        self.expert = make_expert(spec, B, cfg.gains, hov_is_agent=False)
         n = spec.formation.num_vehicles
-        size = self.task.layout.size + (3 if cfg.include_expert_action else 0) + (1 if cfg.hov_residual else 0)
+        size = self.task.layout.size + (3 if cfg.include_expert_action else 0) + (1 if cfg.hov_is_agent else 0)
         # the (agent, sender) pairs of each agent's n − 1 others, in vehicle order
         others = np.array([[j for j in range(n) if j != int(i)] for i in self.task.vehicles], dtype=np.int64)
         self._age_index = (self.task.vehicles[:, None], others)
         size += (n - 1) if cfg.message_ages else 0
         #: the agent-type flag's column in an observation row (its newest window entry); None
-        #: without ``hov_residual``
+        #: without ``hov_is_agent``
         self.agent_type_column = None
         self._flag_columns: list[int] = []
-        if cfg.hov_residual:
+        if cfg.hov_is_agent:
             flag = self.task.layout.size + (3 if cfg.include_expert_action else 0)
             self._flag_columns = [k * size + flag for k in range(cfg.history)]  # size: one observation's
             self.agent_type_column = self._flag_columns[-1]
@@ -206,7 +231,7 @@ class ResidualVecEnv(BatchVecEnv):
         size *= cfg.history
         self._pending = np.zeros((B, A, 3))
         self._agent_type = np.zeros((B, A, 1), dtype=np.float32)
-        if cfg.hov_residual:
+        if cfg.hov_is_agent:
             self._agent_type[:, -1] = 1.0
         self.safety = None
         if cfg.safety_margin > 0:
@@ -214,27 +239,29 @@ class ResidualVecEnv(BatchVecEnv):
         self._init_rows(gymnasium.spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, (size,), np.float32))
         self.escorts = None
         self._last_rows: Array | None = None
-        #: (B, A) each agent's gate for the coming decision (``training.gate``; None: off)
+        #: (B, A) each agent's gate for the coming decision (``fronts.gate``; None: off)
         self._gate: Array | None = None
-        if cfg.escort_policy is not None:
-            self.escorts = self._frozen_escorts(cfg.escort_policy)
+        if (cfg.escort_policy is None) != (escorts is None):
+            raise ValueError(
+                "ResidualConfig.escort_policy names the folder of the frozen escort policy, escorts= is that "
+                "policy loaded: give both or neither (training.envs.make_venv loads it from the folder)"
+            )
+        if escorts is not None:
+            self.escorts = self._check_escorts(escorts, cfg.escort_policy)
 
     # ------------------------------------------------------------------ helpers
-    def _frozen_escorts(self, folder: str):
+    def _check_escorts(self, frozen: Any, folder: str) -> Any:
         """The frozen escort policy of ``escort_policy``, checked against this environment."""
-        from .frozen import FrozenPolicy
-
         cfg = self.config
-        if not cfg.hov_residual:
+        if not cfg.hov_is_agent:
             raise ValueError(
-                "ResidualConfig.escort_policy drives the escorts beside a learning HOV: it needs hov_residual"
+                "ResidualConfig.escort_policy drives the escorts beside a learning HOV: it needs hov_is_agent"
             )
-        frozen = FrozenPolicy(folder)
         theirs = frozen.config
-        if theirs.get("mode", "residual") != "residual" or theirs.get("hov_residual", False):
+        if theirs.get("mode", "residual") != "residual" or theirs.get("hov_is_agent", False):
             raise ValueError(f"{folder}: escort_policy must be a residual policy trained without the HOV as an agent")
         defaults = ResidualConfig()  # for a run's config written before a field existed
-        for key in ("residual_form", "residual_scale", "decision_period", "history", "message_ages"):
+        for key in ("residual_form", "residual_bound", "decision_period", "history", "message_ages"):
             mine, other = getattr(cfg, key), theirs.get(key, getattr(defaults, key))
             if mine != other:
                 raise ValueError(f"{folder} was trained with {key}={other!r}; this environment has {key}={mine!r}")
@@ -249,11 +276,11 @@ class ResidualVecEnv(BatchVecEnv):
         return self.escorts.act(theirs).reshape(B, self.num_escorts, 3)
 
     def _expert_tau(self) -> Array:
-        """The expert's τ̄ now as a fraction of the limits, (B, A, 3); with ``hov_residual`` the
+        """The expert's τ̄ now as a fraction of the limits, (B, A, 3); with ``hov_is_agent`` the
         HOV's entry is its autopilot's τ̄ of the last tick (the world adds the autopilot itself)."""
         world = self.task.world
         escorts = self.expert.act(world.expert_input(False)) / self.task.limits
-        if not self.config.hov_residual:
+        if not self.config.hov_is_agent:
             return escorts
         return np.concatenate((escorts, (world.autopilot_tau / self.task.limits)[:, None]), axis=1)
 
@@ -269,7 +296,7 @@ class ResidualVecEnv(BatchVecEnv):
         if self.config.include_expert_action:
             out[..., col : col + 3] = expert_tau
             col += 3
-        if self.config.hov_residual:
+        if self.config.hov_is_agent:
             out[..., col : col + 1] = self._agent_type
             col += 1
         if self.config.message_ages:
@@ -337,13 +364,13 @@ class ResidualVecEnv(BatchVecEnv):
         form the residual is the change of the expert's τ̄, ``expert_tau · residual``."""
         if self.config.residual_form == "gain":
             residual = expert_tau * residual
-            if self.config.hov_residual:
+            if self.config.hov_is_agent:
                 residual[:, self.num_escorts :] = 0.0  # the HOV acts through its waypoint gain
         if self.safety is not None:
             limits = self.task.limits
             residual = self.safety.apply(self.task.world.sim, residual * limits, self.task.vehicles) / limits
         command = np.clip(expert_tau + residual, -1.0, 1.0)
-        if self.config.hov_residual:
+        if self.config.hov_is_agent:
             command[:, self.num_escorts :] = residual[:, self.num_escorts :]
         return command
 
@@ -362,14 +389,14 @@ class ResidualVecEnv(BatchVecEnv):
         if self.escorts is not None:  # the frozen escorts act on what they were shown
             actions = actions.copy()
             actions[:, : self.num_escorts] = self._escort_actions()
-        residual = actions * self.config.residual_scale
+        residual = actions * self.config.residual_bound
         gate = self._gate
         if gate is not None:
             residual = residual * gate[..., None]
         waypoint_gain = None
-        if self.config.residual_form == "gain" and self.config.hov_residual:
+        if self.config.residual_form == "gain" and self.config.hov_is_agent:
             # the HOV's autopilot k_t for this decision's periods (the world's, not the policy's to set)
-            scale = self.config.residual_scale if self.config.hov_gain_scale is None else self.config.hov_gain_scale
+            scale = self.config.residual_bound if self.config.hov_gain_bound is None else self.config.hov_gain_bound
             lever = actions[:, -1, 0] if gate is None else gate[:, -1] * actions[:, -1, 0]
             waypoint_gain = 1.0 + scale * lever
         B, A = self.num_scenes, self.agents_per_scene
@@ -389,12 +416,12 @@ class ResidualVecEnv(BatchVecEnv):
             # the policy sees the last tick's observation alone (and an ending scene's): the ticks
             # between are not observed (4 of 5 observations at the default decision period)
             result = self.task.step(
-                command, on_autopilot=self.config.hov_residual, observe=False, waypoint_gain=waypoint_gain
+                command, autopilot_residual=self.config.hov_is_agent, observe=False, waypoint_gain=waypoint_gain
             )
             last_observed = None
             live = ~ended
             reward = result.reward
-            if self.config.hov_residual:
+            if self.config.hov_is_agent:
                 # the escorts cannot steer the HOV: its tracking term is the HOV agent's alone
                 reward = reward.copy()
                 reward[:, : self.num_escorts] -= result.reward_terms["tracking"][:, : self.num_escorts]

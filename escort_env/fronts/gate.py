@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from escort_env.core.rules.observation import NEIGHBOUR_WIDTH, ObservationLayout
+from ..core.rules.observation import NEIGHBOUR_WIDTH, ObservationLayout
+from ..core.rules.predicates import gap_deviation
 
 Array = np.ndarray
 
@@ -31,7 +32,7 @@ def measured_edge_error(observation: Array, layout: ObservationLayout) -> Array:
     block = observation[..., layout.slices["neighbours"]]
     entries = block.reshape(block.shape[:-1] + (layout.max_degree, NEIGHBOUR_WIDTH)).astype(np.float64)
     relative, desired = entries[..., 0:3], entries[..., 6]
-    error = np.abs(np.sqrt(np.sum(relative * relative, axis=-1)) - desired)
+    error = np.abs(gap_deviation(relative, desired))  # the task's edge error, on what the agent measures
     # an unknown or padded neighbour's entries are zeros (its desired distance too)
     return np.where(desired > 0.0, error, 0.0).max(axis=-1)
 
