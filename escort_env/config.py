@@ -34,6 +34,7 @@ from .core.control.formation import Formation, make_formation
 from .core.physics.dynamics import VehicleParams
 from .core.physics.state import InitialConditions, SimParams
 from .core.validation import coerce_fields, require_at_most
+from .data_files import read_data_file
 
 __all__ = [
     "VehicleParams",
@@ -295,7 +296,11 @@ def parse_override(item: str) -> tuple[str, Any]:
     if "=" not in item:
         raise ValueError(f"override {item!r} must look like key=value (e.g. sim.control_dt=0.002)")
     key, raw = item.split("=", 1)
-    value = yaml.safe_load(raw)
+    try:
+        value = yaml.safe_load(raw)
+    except (yaml.YAMLError, RecursionError) as err:
+        problem = getattr(err, "problem", None) or type(err).__name__
+        raise ValueError(f"override {item!r}: its value is not a YAML value ({problem})") from None
     if isinstance(value, str):
         try:  # YAML 1.1 reads "1e-3" (no dot in the mantissa) as a string
             value = float(value)
@@ -334,15 +339,11 @@ def with_overrides(cfg: EscortConfig, overrides: Mapping[str, Any] | Sequence[st
 def load_config(path: str | Path) -> EscortConfig:
     """Read an ``EscortConfig`` from a ``.yaml``/``.yml`` or ``.json`` file."""
     path = Path(path)
-    if not path.exists():
-        raise ValueError(f"config file {str(path)!r} does not exist")
-    text = path.read_text()
-    if path.suffix.lower() in (".yaml", ".yml"):
-        data = yaml.safe_load(text) or {}
-    elif path.suffix.lower() == ".json":
-        data = json.loads(text)
-    else:
+    if path.suffix.lower() not in (".yaml", ".yml", ".json"):
         raise ValueError(f"config file {str(path)!r}: expected a .yaml, .yml or .json file")
+    data = read_data_file(path, "config file") or {}
+    if not isinstance(data, Mapping):
+        raise ValueError(f"config file {str(path)!r} must hold a mapping")
     return from_dict(EscortConfig, data)
 
 

@@ -19,13 +19,12 @@ scenario can be written as a YAML/JSON file with the same schema (``Scenario.fro
 from __future__ import annotations
 
 import dataclasses
-import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from .config import EscortConfig, from_dict, make_config, parse_override, replace_field, with_overrides
 from .core.control.adaptive import GAIN_PRESETS, Gains
@@ -38,6 +37,7 @@ from .core.sensing.disturbances import (
 )
 from .core.sensing.estimation import NavigationParams
 from .core.validation import coerce_fields, require_at_most
+from .data_files import MAX_BYTES, read_data_file
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
 
@@ -93,6 +93,11 @@ class RandomField:
         return tuple(out)
 
 
+#: what a scenario's name may be: it names files (``escort-env run --out DIR`` writes
+#: ``DIR/<name>_*.png``), so no separator, no leading dot, nothing that leaves ``DIR``
+SCENARIO_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A scene to run.
@@ -144,6 +149,11 @@ class Scenario:
 
     def __post_init__(self) -> None:
         coerce_fields(self)
+        if not (isinstance(self.name, str) and SCENARIO_NAME.fullmatch(self.name)):
+            raise ValueError(
+                "Scenario.name must be a plain name (it names the output files): letters, digits, '_', '-' "
+                f"and '.', at most 64, not starting with '.' or '-', got {self.name!r}"
+            )
         try:
             magnitude = np.asarray(self.disturbance_magnitude, dtype=float)
         except (TypeError, ValueError):
@@ -266,46 +276,16 @@ class Scenario:
 
     @classmethod
     def from_file(cls, path: str | Path) -> "Scenario":
-        """A scenario from a YAML or JSON file (at most ``MAX_SCENARIO_BYTES``, UTF-8, YAML
-        without anchors and aliases: a scenario never needs them, and expanding them is how a
-        few hundred bytes become gigabytes)."""
-        path = Path(path)
-        if not path.exists():
-            raise ValueError(f"scenario file {str(path)!r} does not exist")
-        if not path.is_file():
-            raise ValueError(f"scenario file {str(path)!r} is not a file")
-        size = path.stat().st_size
-        if size > MAX_SCENARIO_BYTES:
-            raise ValueError(f"scenario file {str(path)!r} is {size} bytes; at most {MAX_SCENARIO_BYTES} are read")
-        try:
-            text = path.read_bytes().decode("utf-8")
-        except UnicodeDecodeError as err:
-            raise ValueError(
-                f"scenario file {str(path)!r} is not UTF-8 text ({err.reason} at byte {err.start})"
-            ) from None
-        try:
-            data = json.loads(text) if path.suffix.lower() == ".json" else yaml.load(text, Loader=_NoAliasLoader)
-        except (json.JSONDecodeError, yaml.YAMLError) as err:
-            raise ValueError(
-                f"scenario file {str(path)!r} is not valid {path.suffix.lstrip('.') or 'YAML'}: {err}"
-            ) from None
+        """A scenario from a YAML or JSON file (read by ``data_files.read_data_file``: at most
+        1 MiB of UTF-8, no YAML aliases, no key twice, nested at most 32 deep)."""
+        data = read_data_file(path, "scenario file")
         if not isinstance(data, Mapping):
             raise ValueError(f"scenario file {str(path)!r} must hold a mapping")
         return cls.from_dict(data)
 
 
-#: the largest scenario file read [bytes] (a scenario is a few hundred)
-MAX_SCENARIO_BYTES = 1 << 20
-
-
-class _NoAliasLoader(yaml.SafeLoader):
-    """PyYAML's safe loader without aliases (``*name``): refused where they appear."""
-
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise yaml.YAMLError(f"aliases (*{event.anchor}) are not allowed in a scenario file, at {event.start_mark}")
-        return super().compose_node(parent, index)
+#: the largest scenario file read [bytes]
+MAX_SCENARIO_BYTES = MAX_BYTES
 
 
 def _gains(value: Gains | str) -> Gains:

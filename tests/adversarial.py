@@ -1,7 +1,8 @@
 """Adversarial fuzz of the PettingZoo environment: random and extreme configurations within the
-validated ranges, random and extreme actions; every observation, reward and ``state()`` must be
-finite and inside its space, whatever the configuration does to the physics (a blow-up ends the
-episode as ``diverged``).
+validated ranges, scenario files drawn up to the bounds (moving obstacles at the fastest accepted
+speeds and frequencies), reward weights up to their bound, random and extreme actions; every
+observation, reward and ``state()`` must be finite and inside its space, whatever the
+configuration does to the physics (a blow-up ends the episode as ``diverged``).
 
     python -m tests.adversarial --steps 1000000      # ``make fuzz`` (about 15 min on 2 cores)
 
@@ -11,8 +12,12 @@ episode as ``diverged``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -43,6 +48,49 @@ def random_overrides(rng: np.random.Generator) -> list[str]:
     return [f"{k}={CHOICES[k][int(rng.integers(len(CHOICES[k])))]}" for k in chosen]
 
 
+def random_scenario(rng: np.random.Generator, path: Path):
+    """A scenario file drawn up to the bounds, written to ``path`` and read back as a user's would
+    be: a named scenario's route with up to five obstacles near its start, each as fast as
+    accepted (drift plus oscillation at ``MAX_OBSTACLE_SPEED``, frequencies up to
+    ``MAX_ANGULAR_FREQUENCY``)."""
+    from escort_env.core.physics.obstacles import MAX_ANGULAR_FREQUENCY, MAX_OBSTACLE_SPEED
+    from escort_env.scenarios import Scenario, make_scenario
+
+    base = make_scenario(SCENARIOS[int(rng.integers(len(SCENARIOS)))])
+    obstacles = []
+    for _ in range(int(rng.integers(1, 6))):
+        speed = MAX_OBSTACLE_SPEED * float(rng.choice([0.1, 0.5, 0.999]))
+        drift = speed * float(rng.uniform())
+        omega = float(rng.choice([0.0, 1.0, MAX_ANGULAR_FREQUENCY]))
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        amplitude = (speed - drift) / omega / np.sqrt(3.0) if omega else 0.0
+        obstacles.append(
+            {
+                "center": (np.asarray(base.start) + rng.uniform(-30, 30, 3)).tolist(),
+                "radius": float(rng.uniform(0.5, 5.0)),
+                "velocity": (drift * direction).tolist(),
+                "amplitude": [amplitude] * 3,
+                "angular_frequency": omega,
+                "phase": rng.uniform(0, 2 * np.pi, 3).tolist(),
+            }
+        )
+    data = {"name": "drawn", "route": dataclasses.asdict(base.route), "start": list(base.start), "obstacles": obstacles}
+    path.write_text(json.dumps(data))
+    return Scenario.from_file(path)
+
+
+def random_weights(rng: np.random.Generator) -> dict[str, float]:
+    """Reward weights, each zero, its default or the largest accepted."""
+    from escort_env.core.rules.reward import RewardWeights
+
+    top = RewardWeights.MAX_WEIGHT
+    return {
+        f.name: float(rng.choice([0.0, getattr(RewardWeights(), f.name), top]))
+        for f in dataclasses.fields(RewardWeights)
+    }
+
+
 def _action(rng: np.random.Generator) -> np.ndarray:
     kind = int(rng.integers(4))
     if kind == 0:
@@ -61,12 +109,20 @@ def fuzz(steps: int, seed: int = 0, episode_cap: int = 400, progress: bool = Fal
     rng = np.random.default_rng(seed)
     done, episodes, reasons = 0, 0, {}
     start = time.monotonic()
+    folder = Path(tempfile.mkdtemp(prefix="escort-fuzz-"))
     while done < steps:
         scenario = SCENARIOS[int(rng.integers(len(SCENARIOS)))]
         overrides = random_overrides(rng)
-        where = f"scenario={scenario} overrides={overrides}"
+        weights = random_weights(rng)
+        drawn = rng.random() < 1 / 3
+        where = f"scenario={'a drawn file' if drawn else scenario} overrides={overrides} reward_weights={weights}"
         try:
-            env = escort_env.parallel_env(scenario=scenario, overrides=overrides, max_cycles=episode_cap)
+            if drawn:
+                scenario = random_scenario(rng, folder / "drawn.json")
+                where += f" obstacles={[o.__dict__ for o in scenario.obstacles]}"
+            env = escort_env.parallel_env(
+                scenario=scenario, overrides=overrides, max_cycles=episode_cap, reward_weights=weights
+            )
         except ValueError as err:  # a combination the configuration refuses, with its reason
             assert str(err), f"an empty error under {where}"
             reasons["refused"] = reasons.get("refused", 0) + 1

@@ -64,8 +64,8 @@ def _cap_training() -> None:
         small |= {"eval_seeds": cfg.eval_seeds[:2], "checkpoint_every": 128, "progress_bar": False}
         return fit(dataclasses.replace(cfg, **small), resume)
 
-    def small_evaluate(residual, scratch, scenarios, presets, seed, episodes, seconds, progress=True):
-        return assess(residual, scratch, scenarios, presets, seed, 1, min(seconds, 1.0), progress=False)
+    def small_evaluate(residual, scratch, scenarios, presets, seed, episodes, seconds, progress=True, **options):
+        return assess(residual, scratch, scenarios, presets, seed, 1, min(seconds, 1.0), progress=False, **options)
 
     train.train, evaluate.evaluate = small_train, small_evaluate
 

@@ -93,7 +93,14 @@ def test_nothing_above_the_core_calls_a_kernel():
 #: data modules (config, scenarios) and the policy interface sit just above the core.
 LAYERS = (
     ("escort_env.core",),
-    ("escort_env.config", "escort_env.scenarios", "escort_env.policy", "escort_env.extras", "escort_env._moved"),
+    (
+        "escort_env.config",
+        "escort_env.data_files",
+        "escort_env.scenarios",
+        "escort_env.policy",
+        "escort_env.extras",
+        "escort_env._moved",
+    ),
     ("escort_env.world",),
     ("escort_env.task",),
     ("escort_env.fronts", "escort_env.escort_v0"),

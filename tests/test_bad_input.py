@@ -257,3 +257,178 @@ def test_a_controller_that_blows_up_is_named_not_the_simulator_input():
     policy.act = lambda obs: act(obs) * np.where(np.arange(2)[:, None, None] == 1, np.nan, 1.0)
     with pytest.raises(ValueError, match=r"RGSAPFExpert computed a non-finite τ̄ for vehicle 0 of scene 1"):
         step_policy(world, policy)
+
+
+# ---------------------------------------------------------------------------- issue 33: types, sizes, settings
+@pytest.mark.parametrize(
+    "variables",
+    [
+        {"ESCORT_ENV_THREADS": "abc"},
+        {"ESCORT_ENV_THREADS": "100000"},
+        {"ESCORT_ENV_SPIN_US": "inf"},
+        {"ESCORT_ENV_SPIN_US": "nan"},
+        {"ESCORT_ENV_WAIT_US": "-3"},
+    ],
+)
+def test_a_bad_thread_setting_is_one_warning_not_a_crash_at_import(variables):
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, escort_env\n"
+        "from escort_env.core.compiled import rows\n"
+        "env = escort_env.vector_env(num_scenes=300, scenario='spiral')\n"
+        "env.seed(0); env.reset(); env.step(np.zeros((env.num_envs, 3)))\n"
+        "print(rows.THREADS)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-W", "always::RuntimeWarning", "-c", code],
+        env={**os.environ, **variables},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    name = next(iter(variables))
+    assert name in out.stderr and "RuntimeWarning" in out.stderr, out.stderr
+    assert 1 <= int(out.stdout.split()[-1]) <= 256
+
+
+@pytest.mark.parametrize("value", ["no", "false", 1, None, [True]])
+def test_a_boolean_field_takes_true_or_false_only(value):
+    from escort_env.task.spec import EscortSpec
+
+    with pytest.raises(ValueError, match="hov_is_agent must be true or false"):
+        EscortSpec.make("spiral", hov_is_agent=value)
+    with pytest.raises(ValueError, match="must be true or false"):
+        escort_env.parallel_env(hov_is_agent=value)
+    with pytest.raises(ValueError, match="reconfig.enabled|ReconfigParams.enabled"):
+        escort_env.make_scenario("spiral").with_overrides({"reconfig.enabled": value})
+
+
+def test_an_integer_too_large_for_any_field_names_the_field():
+    from escort_env.scenarios import make_scenario
+
+    with pytest.raises(ValueError, match="Scenario.duration must be a number within"):
+        make_scenario("spiral").replace(duration=int("9" * 400))
+
+
+def test_a_data_file_with_a_duplicate_key_or_deep_nesting_is_refused_in_one_line(tmp_path):
+    from escort_env.config import load_config, parse_override
+    from escort_env.scenarios import Scenario
+
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("name: a\nduration: 5\nduration: 50\n")
+    with pytest.raises(ValueError, match="'duration' appears twice"):
+        Scenario.from_file(twice)
+    twice_json = tmp_path / "twice.json"
+    twice_json.write_text('{"name": "a", "name": "b"}')
+    with pytest.raises(ValueError, match="'name' appears twice"):
+        Scenario.from_file(twice_json)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 5000 + "]" * 5000)
+    with pytest.raises(ValueError, match="nests deeper than"):
+        Scenario.from_file(deep)
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("a: &a [1, 1, 1, 1, 1, 1, 1, 1]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a]\nc: [*b, *b, *b, *b]\n")
+    with pytest.raises(ValueError, match="aliases"):
+        load_config(bomb)
+    with pytest.raises(ValueError, match="override 'duration=\\[1,': its value is not a YAML value"):
+        parse_override("duration=[1,")
+
+
+@pytest.mark.parametrize(
+    "obstacle",
+    [
+        {"velocity": [1e300, -1e300, 1e300]},
+        {"velocity": [1e12, 0, 0]},
+        {"amplitude": [1e6, 0, 0], "angular_frequency": 0.1},
+        {"amplitude": [10, 0, 0], "angular_frequency": 1e9},
+        {"amplitude": [10, 10, 0], "angular_frequency": 5.0},  # 70 m/s
+    ],
+)
+def test_an_obstacle_faster_than_any_vessel_is_refused_where_it_is_given(tmp_path, obstacle):
+    import json
+
+    from escort_env.scenarios import Scenario
+
+    path = tmp_path / "fast.json"
+    path.write_text(json.dumps({"name": "fast", "obstacles": [{"center": [30, 30, 30], "radius": 2, **obstacle}]}))
+    with pytest.raises(ValueError, match="Obstacle"):
+        Scenario.from_file(path)
+
+
+def test_reward_weights_keep_every_reward_finite_in_float32():
+    from escort_env.core.physics.state import MAX_POSITION
+    from escort_env.core.rules.reward import RewardWeights, agent_rewards
+
+    with pytest.raises(ValueError, match="RewardWeights.formation must be at most 1e\\+06"):
+        escort_env.vector_env(num_scenes=2, reward_weights={"formation": 1e308, "tracking": 1e308})
+    with pytest.raises(ValueError, match="RewardWeights.tracking"):
+        escort_env.parallel_env(reward_weights={"tracking": 1e38})
+    top = RewardWeights(**{k: RewardWeights.MAX_WEIGHT for k in ("formation", "tracking", "control", "collision")})
+    worst = 2 * np.sqrt(3) * MAX_POSITION  # the farthest two vehicles can be apart
+    incidence = np.ones((8, 12))
+    rewards, _ = agent_rewards(
+        top,
+        np.full((4, 12), worst),
+        incidence,
+        np.full(4, worst),
+        np.ones((4, 8, 3)),
+        np.ones((4, 8), dtype=bool),
+        np.zeros(4, dtype=bool),
+    )
+    assert np.all(np.isfinite(rewards.astype(np.float32))) and np.abs(rewards).max() < 1e21
+
+
+def test_a_seed_out_of_range_and_actions_that_are_not_real_numbers_are_refused_at_once():
+    venv = escort_env.vector_env(num_scenes=2)
+    for seed in (2**70, -1, 1.5):
+        with pytest.raises(ValueError, match="seed must be an integer from 0 to 2\\*\\*62"):
+            venv.seed(seed)
+    venv.seed(0)
+    venv.reset()
+    for actions in (np.full((venv.num_envs, 3), 0.1 + 0.5j), np.full((venv.num_envs, 3), "0.5")):
+        with pytest.raises(ValueError, match="actions must be real numbers"):
+            venv.step(actions)
+    env = escort_env.parallel_env()
+    env.reset(seed=0)
+    acts = {a: np.zeros(3) for a in env.agents}
+    acts["escort_0"] = np.array([0.1j, 0, 0])
+    with pytest.raises(ValueError, match="action of 'escort_0' must be real numbers"):
+        env.step(acts)
+    acts["escort_0"] = ["0.1", "0", "0"]
+    with pytest.raises(ValueError, match="action of 'escort_0' must be real numbers"):
+        env.step(acts)
+
+
+def test_work_beyond_the_budget_is_refused_up_front_with_the_numbers(monkeypatch):
+    from escort_env.core import validation
+    from escort_env.scenarios import make_scenario
+    from escort_env.tools.cli import main
+
+    with pytest.raises(ValueError, match="SimParams.control_dt must be at least 0.0001 s"):
+        make_scenario("spiral").with_overrides(["duration=0.05", "sim.control_dt=1e-12"])
+    assert main(["run", "--scenario", "spiral", "--set", "duration=1e7", "sim.control_dt=0.001", "--quiet"]) == 2
+    with pytest.raises(ValueError, match="exceed the batch budget of 65536.*ESCORT_ENV_MAX_SCENES"):
+        escort_env.vector_env(num_scenes=10**6)
+    monkeypatch.setattr(validation, "MAX_EPISODE_STEPS", 50)
+    with pytest.raises(ValueError, match="an episode of 2e\\+04 control periods exceeds the budget of 50"):
+        escort_env.parallel_env(scenario="spiral")
+
+
+@pytest.mark.parametrize(
+    "override, named",
+    [
+        ("vehicle.damping=[[1, 0], [0, 1, 0], [0, 0, 1]]", "VehicleParams.damping"),
+        ("duration=" + "9" * 400, "Scenario.duration"),
+        ("sim.current=[1e6, 0, 0]", "SimParams.current"),
+        ("vehicle.mass=1e-300", "VehicleParams.mass"),
+    ],
+)
+def test_a_bad_value_names_its_key(override, named):
+    from escort_env.scenarios import make_scenario
+
+    with pytest.raises(ValueError, match=named):
+        make_scenario("spiral").with_overrides([override])

@@ -202,3 +202,42 @@ def test_cli_user_errors_are_one_line_and_exit_code_2(args, says):
     assert "Traceback" not in proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("escort-env: error:") and says in lines[0]
+
+
+# ---------------------------------------------------------------------------- issue 33: folders that always recover
+def test_a_run_stopped_before_its_first_checkpoint_starts_again_in_place(tmp_path, capsys):
+    cfg = _tiny(tmp_path, total_steps=128, checkpoint_every=128)
+    run = Path(cfg.out)
+    (run / "logs").mkdir(parents=True)  # what a run killed before its first checkpoint leaves
+    (run / "config.json").write_text(json.dumps(cfg.to_json()))
+    (run / "evaluations.csv").write_text("timesteps\n")
+    with pytest.raises(ValueError, match="no complete checkpoint.*start the run afresh.*nothing to lose"):
+        train(cfg, resume=True)
+    train(cfg)  # a fresh start takes the folder over
+    assert "restarting" in capsys.readouterr().out and checkpoints(run)
+    stranger = tmp_path / "documents"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="is not empty"):  # a folder that is not a run's is never cleaned
+        train(_tiny(tmp_path, out=str(stranger)))
+    assert (stranger / "notes.txt").read_text() == "mine"
+
+
+def test_a_run_stopped_while_replacing_best_gets_it_back_and_leftovers_go(tmp_path, capsys):
+    from training.runs import recover_policy_folders
+
+    cfg = _tiny(tmp_path)
+    train(cfg)
+    run = Path(cfg.out)
+    os.replace(run / "final", run / f".final.old{os.getpid()}")  # killed between the two renames
+    (run / ".best.tmp123").mkdir()  # a half-written copy
+    (run / "checkpoints" / "step_final").mkdir()  # a stray folder
+    recover_policy_folders(run)
+    said = capsys.readouterr().out
+    assert (run / "final" / "model.zip").is_file() and verify_policy_folder(run / "final") is None
+    assert "recovered" in said and "removed" in said and not list(run.glob(".*.tmp*")) + list(run.glob(".*.old*"))
+    with pytest.warns(UserWarning, match="step_final"):
+        assert all(p.name != "step_final" for p in checkpoints(run))
+    cfg2 = TrainConfig(**{**cfg.to_json(), "total_steps": cfg.total_steps + 128})
+    with pytest.warns(UserWarning, match="step_final"):
+        train(cfg2, resume=True)  # the stray folder is ignored, not an int() traceback

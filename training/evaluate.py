@@ -31,7 +31,7 @@ from escort_env.core.rules.metrics import confidence_interval, paired_difference
 from escort_env.core.rules.predicates import edge_errors
 
 from .envs import EnvOptions, make_venv
-from .runs import check_policy_folder, load_policy, policy_config, read_evaluations
+from .runs import load_policy, policy_config, read_evaluations, require_verified
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
 
@@ -154,15 +154,18 @@ def evaluate(
     episodes: int,
     seconds: float,
     progress: bool = True,
+    trust_unverified: bool = False,
 ) -> dict:
     """Every (scenario, preset, policy) on seeds ``seed .. seed + episodes − 1``; a nested dict
-    results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}."""
+    results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}.
+    The policy folders are checked against their manifests before any episode runs (a folder
+    without one needs ``trust_unverified``)."""
     from tqdm.auto import tqdm
 
     policies: list[tuple[str, Path | None, dict]] = [("expert", None, {})]
     for name, folder in (("residual", residual), ("scratch", scratch)):
         if folder is not None:
-            folder = check_policy_folder(folder)  # before any episode runs
+            folder = require_verified(folder, trust_unverified)  # before any episode runs
             policies.append((name, folder, policy_config(folder)))
     jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
     results: dict = {}
@@ -177,7 +180,7 @@ def evaluate(
             options = EnvOptions.from_config(cfg, strict=False)
             options = options.replace(scenario=scenario, overrides=overrides, episode_seconds=seconds)
             venv = make_venv(options, episodes, evaluation=True)
-            model, norm = load_policy(folder, venv)
+            model, norm = load_policy(folder, venv, trust_unverified)
             if norm is not None:
                 venv = norm
             act = _policy_act(model, None)  # the frozen VecNormalize wrapper normalises
@@ -336,6 +339,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per episode")
     parser.add_argument("--out", default="out/evaluate", help="folder for the table, JSON and plots")
     parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument(
+        "--trust-unverified",
+        action="store_true",
+        help="load policy folders without a manifest.json (unchecked: only from a source you trust)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -345,7 +353,15 @@ def run_from_args(args: argparse.Namespace) -> int:
     residual = None if args.residual == "none" else args.residual
     scratch = None if args.scratch == "none" else args.scratch
     results = evaluate(
-        residual, scratch, args.scenarios, args.presets, args.seed, args.episodes, args.seconds, progress=not args.quiet
+        residual,
+        scratch,
+        args.scenarios,
+        args.presets,
+        args.seed,
+        args.episodes,
+        args.seconds,
+        progress=not args.quiet,
+        trust_unverified=args.trust_unverified,
     )
     table = markdown_table(results, args.seed, args.episodes, args.seconds)
     print(table)

@@ -11,27 +11,23 @@ Array = np.ndarray
 
 __all__ = ["FrozenPolicy"]
 
-REPOSITORY = Path(__file__).resolve().parent.parent
-
 
 class FrozenPolicy:
     """The deterministic action (rows, 3) of the policy saved in ``folder`` for observation rows
     (rows, size), normalised with the folder's own VecNormalize statistics (never updated).
     ``config`` is the run's ``config.json`` (in the folder, or in its parent for a run's
-    ``best/``, ``final/``). Loading unpickles the folder's model: load only
-    folders from sources you trust."""
+    ``best/``, ``final/``). ``folder`` is a path as the caller means it (a folder that a saved
+    config names was resolved against that config's folder first: ``runs.policy_config``); it is
+    loaded as ``runs.load_policy`` loads (checked against its manifest, nothing unpickled)."""
 
-    def __init__(self, folder: str | Path) -> None:
-        from .runs import check_policy_folder, load_policy, policy_config, read_normalization
+    def __init__(self, folder: str | Path, trust_unverified: bool = False) -> None:
+        from .runs import load_policy, policy_config, read_normalization, require_verified
 
-        folder = Path(folder)
-        if not folder.is_absolute() and not folder.exists():
-            folder = REPOSITORY / folder  # a shipped policy names its escorts from the repository's root
-        self.folder = check_policy_folder(folder)
+        self.folder = require_verified(folder, trust_unverified)
         self.config = policy_config(self.folder)
-        self.model, _ = load_policy(self.folder)
+        self.model, _ = load_policy(self.folder, trust_unverified=trust_unverified)
         self.mean = self.var = None
-        stats = read_normalization(self.folder)
+        stats = read_normalization(self.folder, trust_unverified)
         if stats is not None and stats["settings"]["norm_obs"]:
             self.mean, self.var = stats["obs_mean"], stats["obs_var"]
             self.clip, self.epsilon = float(stats["settings"]["clip_obs"]), float(stats["settings"]["epsilon"])

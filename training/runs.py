@@ -12,11 +12,13 @@ SHA-256, written last): ``verify_policy_folder`` checks a folder against it, and
 takes the newest checkpoint that passes, saying which it skipped and why. ``RunLock`` keeps a
 second process out of a run folder while one is using it.
 
-A policy folder is code, not data: ``model.zip`` is read through cloudpickle and SAC's
-``replay_buffer.pkl`` (and the ``vecnormalize.pkl`` of folders saved before ``.npz``) through
-pickle, which run whatever the file says. Load policy folders only from sources you trust. The
-normalisation statistics are written as plain arrays (``vecnormalize.npz``, read without
-unpickling).
+A saved model can carry code: ``model.zip`` holds cloudpickled entries, SAC's
+``replay_buffer.pkl`` (and the ``vecnormalize.pkl`` of folders saved before ``.npz``) are
+pickles. ``load_policy`` therefore checks a folder against its manifest first (a folder without
+one needs ``trust_unverified``) and reads the model without unpickling (``training.trust``); the
+normalisation statistics are plain arrays (``vecnormalize.npz``, read without unpickling), and
+an old pickle is read only when trusted. A resumed run's own checkpoints are read whole (their
+optimiser state and replay buffer), after the same check.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ import hashlib
 import json
 import os
 import pickle
+import re
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +56,7 @@ __all__ = [
     "RunLock",
     "intact_checkpoint",
     "read_evaluations",
+    "require_verified",
     "verify_policy_folder",
     "save_policy",
     "truncate_evaluations",
@@ -171,8 +176,47 @@ def checkpoints(out: str | Path) -> list[Path]:
     """A run's checkpoint folders, oldest first. A folder only gets its ``step_N`` name once
     complete (temporary ones are hidden), so each was whole when written; whether it still is,
     ``verify_policy_folder`` says."""
-    done = [p for p in (Path(out) / "checkpoints").glob("step_*") if p.is_dir()]
+    done = []
+    for p in (Path(out) / "checkpoints").glob("step_*"):
+        if p.is_dir() and _STEP.fullmatch(p.name):
+            done.append(p)
+        elif p.is_dir():
+            warnings.warn(f"ignoring {p}: not a checkpoint this project writes (step_<timesteps>)", stacklevel=2)
     return sorted(done, key=checkpoint_step)
+
+
+_STEP = re.compile(r"step_[0-9]{1,19}")
+
+
+def recover_policy_folders(out: str | Path, report=print) -> None:
+    """Finish what a run killed inside ``save_policy`` left: a policy folder moved aside and not
+    yet replaced (``.best.old*`` with no ``best/``) is put back, and the other hidden leftovers
+    (older copies, half-written ones) are removed, each said in one line."""
+    out = Path(out)
+    for hidden in sorted(out.glob(".*.old*")) + sorted(out.glob(".*.tmp*")) + sorted(out.glob("checkpoints/.*.tmp*")):
+        if not hidden.is_dir():
+            continue
+        name = hidden.name[1:].split(".old")[0] if ".old" in hidden.name else None
+        target = hidden.parent / name if name else None
+        if target is not None and not target.exists() and verify_policy_folder(hidden) is None:
+            os.replace(hidden, target)
+            report(f"recovered {target} (a run was stopped while replacing it)")
+        else:
+            shutil.rmtree(hidden, ignore_errors=True)
+            report(f"removed {hidden} (left by a run that was stopped while saving)")
+
+
+#: what a run writes into its folder (``train``): a folder holding nothing else is a run's
+RUN_FILES = {".lock", "config.json", "evaluations.csv", "expert_baseline.json", "logs", "checkpoints", "best", "final"}
+
+
+def holds_progress(out: str | Path) -> bool:
+    """Whether a folder holds anything a fresh start in it would lose: a checkpoint, a policy, or
+    anything that is not a run's (a folder that is not a run folder at all)."""
+    out = Path(out)
+    if any(p.name not in RUN_FILES for p in out.iterdir()):
+        return True
+    return bool(checkpoints(out)) or any((out / name / "model.zip").is_file() for name in ("best", "final"))
 
 
 def checkpoint_step(folder: Path) -> int:
@@ -191,6 +235,8 @@ def intact_checkpoint(out: str | Path, report=print) -> Path | None:
     skips is reported (``report``: a callable taking one line) with the reason."""
     for folder in reversed(checkpoints(out)):
         problem = verify_policy_folder(folder)
+        if problem is None and not (folder / MANIFEST).is_file():  # every checkpoint is written with one
+            problem = f"{MANIFEST} is missing, so its files cannot be checked"
         if problem is None:
             return folder
         report(f"skipping damaged checkpoint {folder}: {problem}")
@@ -249,21 +295,48 @@ def check_policy_folder(folder: str | Path) -> Path:
     raise ValueError(f"no policy in {folder}: expected {folder / 'model.zip'} and {folder / 'state.json'}{hint}")
 
 
-def load_policy(folder: str | Path, venv=None):
-    """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
-    frozen (evaluation: no updates, raw rewards). Loading unpickles the folder's files, which
-    can run code: load only policy folders from sources you trust (module docstring)."""
-
+def require_verified(folder: str | Path, trust_unverified: bool = False) -> Path:
+    """``folder`` if it is an intact saved policy checked against its manifest; else a
+    ``ValueError`` that says what is wrong. A folder without a manifest passes only with
+    ``trust_unverified`` (its files cannot be checked, and loading it may run its code)."""
     folder = check_policy_folder(folder)
-    state = json.loads((folder / "state.json").read_text())
-    cls = algo_class(state["algo"])
-    model = cls.load(folder / "model.zip", device="cpu")
-    return model, (frozen_normalization(folder, venv) if venv is not None else None)
+    problem = verify_policy_folder(folder)
+    if problem is not None:
+        raise ValueError(f"{folder}: {problem}; refusing to load it")
+    if not (folder / MANIFEST).is_file() and not trust_unverified:
+        raise ValueError(
+            f"{folder} has no {MANIFEST}, so its files cannot be checked and loading them may run code they "
+            "carry; load it only if you trust where it came from (--trust-unverified, trust_unverified=True)"
+        )
+    return folder
 
 
-def frozen_normalization(folder: Path, venv):
+def load_policy(folder: str | Path, venv=None, trust_unverified: bool = False):
+    """(model, VecNormalize or None) of a saved policy folder; with ``venv``, the statistics wrap it
+    frozen (evaluation: no updates, raw rewards). The folder is checked against its manifest
+    first (``require_verified``) and its model read without unpickling (``training.trust``)."""
+    from .trust import safe_custom_objects, warn_outside_package
+
+    folder = require_verified(folder, trust_unverified)
+    warn_outside_package(folder)
+    try:
+        state = json.loads((folder / "state.json").read_text())
+        cls = algo_class(state["algo"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{folder / 'state.json'} does not name a known algorithm ({err})") from None
+    path = folder / "model.zip"
+    try:
+        model = cls.load(path, device="cpu", custom_objects=safe_custom_objects(path, cls))
+    except ValueError:
+        raise
+    except Exception as err:  # SB3 and torch say a damaged file many ways (AssertionError, RuntimeError, ...)
+        raise ValueError(f"{path} could not be loaded ({type(err).__name__}: {err})") from None
+    return model, (frozen_normalization(folder, venv, trust_unverified) if venv is not None else None)
+
+
+def frozen_normalization(folder: Path, venv, trust_unverified: bool = False):
     """``load_normalization`` for evaluation: statistics never updated, rewards left raw."""
-    norm = load_normalization(folder, venv)
+    norm = load_normalization(folder, venv, trust_unverified)
     if norm is not None:
         norm.training = False
         norm.norm_reward = False
@@ -288,11 +361,12 @@ def save_normalization(norm, path: Path) -> None:
     )
 
 
-def read_normalization(folder: Path) -> dict | None:
+def read_normalization(folder: Path, trust_unverified: bool = False) -> dict | None:
     """A policy folder's VecNormalize statistics as plain values, without an environment: its
     ``settings`` (``_NORM_SETTINGS``) and the ``obs_mean``, ``obs_var``, ``obs_count``,
     ``ret_mean``, ``ret_var``, ``ret_count`` arrays; from ``vecnormalize.npz`` (read with
-    ``allow_pickle=False``) or a pre-``.npz`` folder's pickle. None if it has neither."""
+    ``allow_pickle=False``) or, with ``trust_unverified``, a pre-``.npz`` folder's pickle. None
+    if it has neither."""
     folder = Path(folder)
     path = folder / "vecnormalize.npz"
     if path.is_file():
@@ -303,6 +377,7 @@ def read_normalization(folder: Path) -> dict | None:
     old = folder / "vecnormalize.pkl"
     if not old.is_file():
         return None
+    _refuse_pickle(old, trust_unverified)
     with old.open("rb") as f:
         norm = pickle.load(f)  # a VecNormalize saved without its environment
     out = {"settings": {k: getattr(norm, k) for k in _NORM_SETTINGS}}
@@ -311,15 +386,27 @@ def read_normalization(folder: Path) -> dict | None:
     return out
 
 
-def load_normalization(folder: Path, venv):
+def _refuse_pickle(path: Path, trust_unverified: bool) -> None:
+    if not trust_unverified:
+        raise ValueError(
+            f"{path} is a pickle (saved before vecnormalize.npz), which can run code when read; load it only if "
+            "you trust where it came from (--trust-unverified, trust_unverified=True)"
+        )
+
+
+def load_normalization(folder: Path, venv, trust_unverified: bool = False):
     """The ``VecNormalize`` of a policy folder around ``venv`` (None if it has none): from
-    ``vecnormalize.npz`` (read with ``allow_pickle=False``), or a pre-``.npz`` folder's pickle."""
+    ``vecnormalize.npz`` (read with ``allow_pickle=False``), or with ``trust_unverified`` a
+    pre-``.npz`` folder's pickle."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = Path(folder)
     if not (folder / "vecnormalize.npz").is_file():
         old = folder / "vecnormalize.pkl"
-        return VecNormalize.load(str(old), venv) if old.is_file() else None
+        if not old.is_file():
+            return None
+        _refuse_pickle(old, trust_unverified)
+        return VecNormalize.load(str(old), venv)
     data = read_normalization(folder)
     norm = VecNormalize(venv, training=True, **data["settings"])
     if norm.obs_rms.mean.shape != data["obs_mean"].shape:
@@ -344,7 +431,12 @@ def policy_config(folder: Path) -> dict:
         path = folder.parent / "config.json"  # runs/<name>/final/ beside runs/<name>/config.json
     if not path.is_file():
         raise ValueError(f"no config.json for the policy in {folder} (looked there and in its parent)")
-    return renamed_kwargs(str(path), json.loads(path.read_text()), ENV_OPTIONS)
+    config = renamed_kwargs(str(path), json.loads(path.read_text()), ENV_OPTIONS)
+    if config.get("escort_policy"):  # relative to this config's folder, never the working directory
+        from .trust import resolve_named_policy
+
+        config["escort_policy"] = str(resolve_named_policy(config["escort_policy"], path.parent))
+    return config
 
 
 # ---------------------------------------------------------------------------- evaluations.csv

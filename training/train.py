@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import time
 from collections.abc import Sequence
@@ -41,9 +42,12 @@ from .runs import (
     algo_class,
     append_evaluation,
     checkpoints,
+    holds_progress,
     intact_checkpoint,
     load_normalization,
+    policy_config,
     read_evaluations,
+    recover_policy_folders,
     save_policy,
     truncate_evaluations,
     write_json_atomic,
@@ -62,6 +66,15 @@ __all__ = [
     "train",
     "zero_mean_residual",
 ]
+
+
+def _saved_config(cfg: TrainConfig, out: Path) -> dict:
+    """The run's ``config.json``: its escort policy named relative to the run's folder (where
+    loading resolves it, never the working directory: ``training.trust``)."""
+    saved = cfg.to_json()
+    if cfg.escort_policy:
+        saved["escort_policy"] = os.path.relpath(Path(cfg.escort_policy).resolve(), out.resolve())
+    return saved
 
 
 def _train_venv(cfg: TrainConfig):
@@ -198,8 +211,15 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     out = Path(cfg.out)
     existed = out.exists()
     with RunLock(out):  # first: a folder another process trains in is refused as such
+        recover_policy_folders(out, lambda line: print(line, flush=True))
         if not resume and existed and any(p.name != ".lock" for p in out.iterdir()):
-            raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
+            if holds_progress(out):
+                raise ValueError(f"{out} is not empty: pass --resume to continue that run, or another --out")
+            # a run stopped before its first checkpoint: nothing to lose, start it again in place
+            print(f"restarting {out} afresh: it holds no checkpoint and no policy", flush=True)
+            for p in out.iterdir():
+                if p.name != ".lock":
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
         try:
             model, callback = _set_up(cfg, resume)
         except Exception:
@@ -230,7 +250,8 @@ def _set_up(cfg: TrainConfig, resume: bool):
     ckpt = intact_checkpoint(out, lambda line: print(line, flush=True)) if resume else None
     if resume and ckpt is None:
         raise ValueError(
-            f"--resume: no complete checkpoint under {out / 'checkpoints'} (none written, or every one damaged)"
+            f"--resume: no complete checkpoint under {out / 'checkpoints'} (none written, or every one damaged); "
+            f"start the run afresh without --resume{'' if holds_progress(out) else ' (it holds nothing to lose)'}"
         )
     if ckpt is not None:
         state = json.loads((ckpt / "state.json").read_text())
@@ -247,7 +268,7 @@ def _set_up(cfg: TrainConfig, resume: bool):
         venv.seed(cfg.seed + 7919 * (parts + 1))  # fresh training episodes, still reproducible
     else:
         out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / "config.json", cfg.to_json())
+        write_json_atomic(out / "config.json", _saved_config(cfg, out))
         if cfg.normalize:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg.gamma)
         venv.seed(cfg.seed)
@@ -307,7 +328,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if args.resume:
         if not saved.is_file():
             raise ValueError(f"--resume: no run in {saved.parent} (expected {saved})")
-        base = json.loads(saved.read_text())
+        base = policy_config(saved.parent)  # the escort policy resolved against the run's folder
     elif args.config:
         base = json.loads(Path(args.config).read_text())
     given = given_fields(args, TrainConfig)

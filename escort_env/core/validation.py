@@ -10,6 +10,7 @@ import numpy as np
 
 from .compiled import elementwise as elementwise_kernels
 from .compiled.dispatch import accelerated
+from .compiled.settings import env_number
 
 __all__ = ["coerce_fields", "require_at_most", "require_positive", "require_nonnegative", "unit_actions"]
 
@@ -17,18 +18,53 @@ _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 _UNIT = np.ones(3)  # the actions' bounds, ±1 per channel
 
 
+#: the largest integer a field takes (beyond it numpy cannot hold it, and no count or size is that large)
+_LARGEST_INT = 2**63 - 1
+
+
+#: The work one simulation may be asked for before it is refused up front, with the numbers: a
+#: batch of at most ``MAX_SCENES`` scenes (about 30 kB each: 65536 take some 2 GB) and episodes of
+#: at most ``MAX_EPISODE_STEPS`` control periods (a day of 10 ms periods is 8.6e6). Raise them
+#: knowingly with ``ESCORT_ENV_MAX_SCENES`` / ``ESCORT_ENV_MAX_STEPS``.
+MAX_SCENES = int(env_number("ESCORT_ENV_MAX_SCENES", 65536, 1, 2**40, whole=True))
+MAX_EPISODE_STEPS = int(env_number("ESCORT_ENV_MAX_STEPS", 10_000_000, 1, 2**62, whole=True))
+
+
+def require_work_budget(num_scenes: int | None = None, steps: int | float | None = None) -> None:
+    """A ``ValueError`` with the numbers if a batch or an episode exceeds the work budget above."""
+    if num_scenes is not None and num_scenes > MAX_SCENES:
+        raise ValueError(
+            f"{num_scenes} scenes exceed the batch budget of {MAX_SCENES} (about 30 kB each); "
+            "set ESCORT_ENV_MAX_SCENES to allow more"
+        )
+    if steps is not None and steps > MAX_EPISODE_STEPS:
+        raise ValueError(
+            f"an episode of {steps:.3g} control periods exceeds the budget of {MAX_EPISODE_STEPS:.3g} "
+            "(duration / sim.control_dt); set ESCORT_ENV_MAX_STEPS to allow more"
+        )
+
+
 def coerce_fields(obj: Any) -> None:
-    """Check the types of a frozen dataclass's ``float`` and ``int`` fields before any range check:
-    a number passes (an int where a float is declared too); a string that spells a number
-    (``"5e-3"``: YAML 1.1 reads scientific notation without a dot as a string) becomes that
-    number; anything else — a bool, an unparsable string, a list, None — is a ``ValueError``
-    that names the field and what it got."""
+    """Check the types of a frozen dataclass's ``float``, ``int`` and ``bool`` fields before any
+    range check: a number passes (an int where a float is declared too); a string that spells a
+    number (``"5e-3"``: YAML 1.1 reads scientific notation without a dot as a string) becomes
+    that number; a bool field takes ``True`` or ``False`` only (``"no"`` or ``"false"`` as a
+    string would otherwise read as true); anything else — a bool for a number, an unparsable
+    string, a list, None, an integer beyond 64 bits — is a ``ValueError`` that names the field
+    and what it got."""
     for f in dataclasses.fields(obj):
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-        if kind not in ("float", "int"):
+        if kind not in ("float", "int", "bool"):
             continue
         value = getattr(obj, f.name)
         where = f"{type(obj).__name__}.{f.name}"
+        if kind == "bool":
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{where} must be true or false, got {value!r} ({type(value).__name__})")
+            object.__setattr__(obj, f.name, bool(value))
+            continue
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool) and abs(int(value)) > _LARGEST_INT:
+            raise ValueError(f"{where} must be a number within ±{_LARGEST_INT:.3g}, got {len(str(value))} digits")
         if isinstance(value, bool) or not isinstance(value, (numbers.Real, str)):
             raise ValueError(f"{where} must be a number, got {value!r} ({type(value).__name__})")
         if isinstance(value, str):
@@ -92,8 +128,13 @@ def _unit_actions_kernel(actions, rows: int) -> np.ndarray:
 )
 def unit_actions(actions, rows: int) -> np.ndarray:
     """A front's normalised actions (rows, 3), checked (shape, finite) and clipped to [-1, 1],
-    as float64; a clear ``ValueError`` for a wrong shape or a non-finite value."""
-    a = np.asarray(actions, dtype=float)
+    as float64; a clear ``ValueError`` for a wrong shape, a value that is not a real number (a
+    string, a complex number: numpy would parse the one and drop the other's imaginary part) or a
+    non-finite value."""
+    raw = np.asarray(actions)
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"actions must be real numbers (surge, pitch, yaw in [-1, 1]), got an array of {raw.dtype}")
+    a = np.asarray(raw, dtype=float)
     if a.shape != (rows, 3):
         raise ValueError(
             f"actions must have shape ({rows}, 3) (one row per scene × agent: surge, pitch, "

@@ -153,11 +153,15 @@ class EscortParallelEnv(ParallelEnv):
         # one array for all agents (a per-agent loop of numpy calls is most of a B = 1 step's
         # overhead); the per-agent checks run only to name the culprit
         try:
-            stacked = np.array([actions[agent] for agent in self.agents], dtype=float)
+            raw = np.array([actions[agent] for agent in self.agents])
+            stacked = raw.astype(float) if raw.dtype.kind in "biuf" else None  # not strings, not complex
         except (TypeError, ValueError):
             stacked = None
         if stacked is None or stacked.shape != (len(self.agents), 3) or not np.isfinite(stacked).all():
             for agent in self.agents:
+                kind = np.asarray(actions[agent]).dtype
+                if kind.kind not in "biuf":
+                    raise ValueError(f"action of {agent!r} must be real numbers (surge, pitch, yaw), got {kind}")
                 a = np.asarray(actions[agent], dtype=float)
                 if a.shape != (3,):
                     raise ValueError(

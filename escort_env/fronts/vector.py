@@ -29,6 +29,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from ..core.physics.sim import scene_seeds
 from ..core.validation import unit_actions
 from ..scenarios import Scenario
 from ..task.escort_task import TERMINATION_REASONS, EscortTask
@@ -71,6 +72,7 @@ class BatchVecEnv(VecEnv):
         """Seed the next ``reset``: scene b gets ``seed + b`` (every row of a scene shares it)."""
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        scene_seeds(seed, np.arange(self.num_scenes), self.num_scenes)  # a bad seed is said here, not at reset
         self._scene_seed = int(seed)
         return [self._scene_seed + b for b in np.repeat(np.arange(self.num_scenes), self.agents_per_scene)]
 

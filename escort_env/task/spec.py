@@ -19,7 +19,7 @@ from ..config import EscortConfig
 from ..core.control.formation import Formation
 from ..core.renamed import renamed_attributes, renamed_keywords, renamed_kwargs
 from ..core.rules.reward import RewardWeights
-from ..core.validation import coerce_fields
+from ..core.validation import coerce_fields, require_work_budget
 from ..scenarios import Scenario, make_scenario
 
 __all__ = ["EscortSpec"]
@@ -71,6 +71,7 @@ class EscortSpec:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
             object.__setattr__(self, name, int(value))
+        require_work_budget(steps=self.max_cycles)
         if self.num_obstacles > MAX_OBSTACLE_SLOTS:
             raise ValueError(
                 f"num_obstacles must be at most {MAX_OBSTACLE_SLOTS} observed obstacles (8 values each per agent), "

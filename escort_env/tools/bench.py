@@ -224,9 +224,10 @@ def profile_step(
 
 
 def bench_parallel_env(min_time: float = 1.0, seed: int = 0) -> dict:
+    from ..core.validation import MAX_EPISODE_STEPS
     from ..fronts.parallel import EscortParallelEnv
 
-    env = EscortParallelEnv(scenario="spiral", max_cycles=10**9)
+    env = EscortParallelEnv(scenario="spiral", max_cycles=MAX_EPISODE_STEPS)  # never truncated while timed
     env.reset(seed=seed)
     actions = {a: np.zeros(3, dtype=np.float32) for a in env.possible_agents}
 

@@ -24,6 +24,7 @@ import os
 import threading
 
 from .jit_options import jit, numba
+from .settings import env_number
 
 __all__ = [
     "THREADS",
@@ -47,17 +48,17 @@ PARALLEL_ROWS = 256
 LIGHT_PARALLEL_ROWS = 8 * PARALLEL_ROWS
 
 
+#: the most threads ``ESCORT_ENV_THREADS`` may ask for (each is an OS thread; more than the
+#: machine's cores only wait on each other)
+MAX_THREADS = 256
+
+
 def _default_threads() -> int:
-    env = os.environ.get("ESCORT_ENV_THREADS")
-    if env is not None:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise ValueError(f"ESCORT_ENV_THREADS must be a whole number of threads, got {env!r}") from None
     try:
-        return max(1, min(len(os.sched_getaffinity(0)), 8))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
-        return max(1, min(os.cpu_count() or 1, 8))
+        cores = os.cpu_count() or 1
+    return int(env_number("ESCORT_ENV_THREADS", max(1, min(cores, 8)), 1, MAX_THREADS, whole=True))
 
 
 #: Threads a large batch is split over (``ESCORT_ENV_THREADS``; default: the usable cores, at most 8).

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from .jit_options import jit
+from .settings import env_number
 
 try:
     from llvmlite import ir
@@ -37,10 +38,10 @@ except ImportError:  # pragma: no cover - numba is a dependency
 __all__ = ["Team", "SPIN_US", "WAIT_US", "SETTLE_US", "LOSS_SHARE", "PROBATION", "REST_MAX_S", "REST_S"]
 
 #: How long a worker polls for its next share before it sleeps [µs] (``ESCORT_ENV_SPIN_US``; 0: never poll).
-SPIN_US = float(os.environ.get("ESCORT_ENV_SPIN_US", "1000"))
+SPIN_US = env_number("ESCORT_ENV_SPIN_US", 1000.0, 0.0, 1.0e6)
 
 #: How long the caller polls for the workers' completion before it sleeps [µs] (``ESCORT_ENV_WAIT_US``).
-WAIT_US = float(os.environ.get("ESCORT_ENV_WAIT_US", os.environ.get("ESCORT_ENV_SPIN_US", "1000")))
+WAIT_US = env_number("ESCORT_ENV_WAIT_US", SPIN_US, 0.0, 1.0e6)
 
 #: A split is late when it took more than ``LATE`` times what one thread would have (the
 #: caller's share times the shares): a worker that wakes from sleep at a step's first kernel

@@ -70,11 +70,20 @@ class VehicleParams:
         require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
         for name in ("mass", "inertia_pitch", "inertia_yaw"):
             require_at_most(self, name, 1.0e9, "kg or kg·m²", "a vehicle heavier than a supertanker")
+            if getattr(self, name) < 1.0e-3:  # 1/m scales every acceleration: a vanishing mass overflows them
+                raise ValueError(
+                    f"VehicleParams.{name} must be at least 0.001 kg or kg·m², got {getattr(self, name)!r}"
+                )
         require_at_most(self, "hand_length", 100.0, "m", "a hand point 100 m ahead of the vehicle")
-        require_at_most(self, "damping", 1.0e9, "", "damping no water gives")
-        damping = np.asarray(self.damping, dtype=float)
+        try:
+            damping = np.asarray(self.damping, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"VehicleParams.damping must be a finite 3x3 matrix of numbers, got {self.damping!r}"
+            ) from None
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):
             raise ValueError(f"VehicleParams.damping must be a finite 3x3 matrix, got shape {damping.shape}")
+        require_at_most(self, "damping", 1.0e9, "", "damping no water gives")
         if np.linalg.eigvalsh(0.5 * (damping + damping.T)).min() < -1e-12:
             raise ValueError(
                 "VehicleParams.damping must have a positive semi-definite symmetric part "

@@ -47,6 +47,15 @@ def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
     return tuple(float(x) for x in arr)  # type: ignore[return-value]
 
 
+#: the fastest an obstacle may move [m/s]: faster than any vessel (a torpedo makes some 30 m/s),
+#: so that what the vehicles observe of it (relative positions within the sensor range, its
+#: velocity) stays far inside the observations' bound
+MAX_OBSTACLE_SPEED = 50.0
+#: the fastest an obstacle may oscillate [rad/s]: beyond the control rate's Nyquist frequency
+#: (π / 0.01 s ≈ 314 rad/s at the default 10 ms) its motion is aliasing, not a path
+MAX_ANGULAR_FREQUENCY = 100.0
+
+
 @dataclass(frozen=True)
 class Obstacle:
     """One obstacle.
@@ -82,8 +91,14 @@ class Obstacle:
         require_at_most(self, "radius", 1.0e4, "m", "an obstacle the size of a sea")
         require_at_most(self, "height", 1.0e4, "m", "an obstacle taller than the ocean is deep")
         require_at_most(self, "center", 1.0e5, "m", "an obstacle 100 km from the scene")
-        if not np.isfinite(self.angular_frequency):
-            raise ValueError(f"Obstacle.angular_frequency must be finite, got {self.angular_frequency!r}")
+        require_at_most(self, "amplitude", 1.0e4, "m", "an oscillation wider than the obstacle may be large")
+        require_at_most(self, "angular_frequency", MAX_ANGULAR_FREQUENCY, "rad/s", "faster than the control rate sees")
+        speed = float(np.linalg.norm(self.velocity) + np.linalg.norm(self.amplitude) * abs(self.angular_frequency))
+        if speed > MAX_OBSTACLE_SPEED:
+            raise ValueError(
+                f"Obstacle moves at up to {speed:.3g} m/s (|velocity| + |amplitude|·ω); at most {MAX_OBSTACLE_SPEED:g} "
+                "m/s, faster than any vessel, is accepted"
+            )
 
     @classmethod
     def circling(

@@ -37,6 +37,7 @@ from ..compiled import physics as physics_kernels
 from ..compiled.dispatch import accelerated
 from ..compiled.rows import expect_rows
 from ..sensing.disturbances import CurrentField
+from ..validation import require_work_budget
 from .contacts import Contacts
 from .dynamics import VehicleParams, attitude_trig, hand_position, hand_velocity, heading, kinetic_energy
 from .integrate import Integrator
@@ -57,6 +58,10 @@ Array = np.ndarray
 __all__ = ["SimParams", "InitialConditions", "SimState", "Sim", "normalize_attitude", "scene_seeds", "INTEGRATORS"]
 
 
+#: the largest seed (a scene's seed s + b, and the seeds derived from it, stay within 64 bits)
+MAX_SEED = 2**62
+
+
 def scene_seeds(seed: int | Sequence[int | None] | None, rows: Array, num_scenes: int) -> dict[int, int | None]:
     """Scene → seed for the scenes ``rows`` being reset, by the batch's convention: an int s
     seeds scene b with s + b, a sequence gives one seed per scene (all ``num_scenes`` of them),
@@ -65,8 +70,8 @@ def scene_seeds(seed: int | Sequence[int | None] | None, rows: Array, num_scenes
     def check(s, what: str = "seed"):
         if s is None:
             return None
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
-            raise ValueError(f"{what} must be a non-negative integer or None, got {s!r}")
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 0 <= s <= MAX_SEED:
+            raise ValueError(f"{what} must be an integer from 0 to 2**62 or None, got {s!r}")
         return int(s)
 
     if seed is None or isinstance(seed, (int, np.integer, bool, float, str)):
@@ -107,6 +112,7 @@ class Sim:
     ) -> None:
         if isinstance(num_scenes, bool) or not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
             raise ValueError(f"num_scenes must be an integer >= 1, got {num_scenes!r}")
+        require_work_budget(num_scenes=int(num_scenes))
         if not isinstance(initial, InitialConditions):
             raise ValueError(f"initial must be InitialConditions, got {type(initial).__name__}")
         self.num_scenes = int(num_scenes)

@@ -35,6 +35,8 @@ INTEGRATORS = ("exact", "rk4", "semi_implicit")
 #: |position| and |velocity| accepted by ``Sim.set_state`` [m, m/s or rad/s]: far beyond any
 #: scene, small enough that squared distances cannot overflow.
 MAX_POSITION = 1.0e6
+#: the shortest control period [s]
+MIN_CONTROL_DT = 1.0e-4
 MAX_RATE = 1.0e3
 
 
@@ -94,6 +96,11 @@ class SimParams:
         object.__setattr__(self, "actuator_limits", tuple(float(x) for x in limits))
         require_at_most(self, "actuator_limits", 1.0e6, "N or N·m", "thrust no underwater vehicle has")
         require_at_most(self, "control_dt", 1.0, "s", "a controller that acts less than once a second")
+        if self.control_dt < MIN_CONTROL_DT:
+            raise ValueError(
+                f"SimParams.control_dt must be at least {MIN_CONTROL_DT:g} s (no thruster follows a command that "
+                f"changes faster than 10 kHz), got {self.control_dt!r}"
+            )
         if not (0 < self.pitch_limit < np.pi / 2):
             raise ValueError(f"SimParams.pitch_limit must lie in (0, π/2) rad, got {self.pitch_limit!r}")
         if not (np.isfinite(self.pitch_restoring) and self.pitch_restoring >= 0):
@@ -104,6 +111,7 @@ class SimParams:
         if current.shape != (3,) or not np.all(np.isfinite(current)):
             raise ValueError(f"SimParams.current must be 3 finite numbers in m/s, got {self.current!r}")
         object.__setattr__(self, "current", tuple(float(x) for x in current))
+        require_at_most(self, "current", 10.0, "m/s", "twice the strongest tidal race")
 
     @property
     def physics_dt(self) -> float:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..compiled import reward as kernels
 from ..compiled.dispatch import accelerated
-from ..validation import coerce_fields, require_nonnegative
+from ..validation import coerce_fields, require_at_most, require_nonnegative
 
 Array = np.ndarray
 
@@ -40,9 +40,18 @@ class RewardWeights:
     collision: float = 10.0
     escort: float = 0.1
 
+    #: the largest weight: the sim keeps positions within ±MAX_POSITION (1e6 m), so an edge or
+    #: tracking error is at most 2√3·1e6 m and its square 1.2e13 m²; at 1e6 per term a tick's
+    #: reward stays below 1e20, and a return over 1e7 ticks below 1e27, far inside float32's
+    #: 3.4e38 (what the VecEnv hands a learner)
+    MAX_WEIGHT = 1.0e6
+
     def __post_init__(self) -> None:
         coerce_fields(self)
-        require_nonnegative(self, ("formation", "tracking", "control", "collision", "escort"))
+        names = ("formation", "tracking", "control", "collision", "escort")
+        require_nonnegative(self, names)
+        for name in names:
+            require_at_most(self, name, self.MAX_WEIGHT, "", "a weight that could carry a reward out of float32")
 
 
 @accelerated(kernels.edge_sums, eligible=kernels.edge_sums_eligible)
