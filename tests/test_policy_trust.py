@@ -139,3 +139,19 @@ def test_a_scenario_name_cannot_lead_its_files_out_of_the_output_folder(tmp_path
     assert (
         Scenario.from_file(path.with_name("ok.json")) if False else make_scenario("spiral").replace(name="my-run_2.b")
     )
+
+
+def test_evaluate_from_a_hostile_directory_runs_the_package_s_policies(tmp_path, monkeypatch):
+    """``escort-env evaluate``'s own function, run where a hostile ``training/policies`` lies."""
+    from training.evaluate import evaluate
+
+    marker = tmp_path / "ran.txt"
+    for name in ("escorts_ppo", "residual_ppo"):
+        _hostile_copy(ESCORTS, tmp_path / "training" / "policies" / name, marker)
+    monkeypatch.chdir(tmp_path)
+    results = evaluate(SHIPPED["residual"], None, ["spiral"], ["none"], 1000, 1, 0.3, progress=False)
+    assert set(results["spiral"]["none"]) == {"expert", "residual"} and not marker.exists()
+    with pytest.raises(ValueError, match="refusing|no manifest"):
+        hostile = tmp_path / "training" / "policies" / "residual_ppo"
+        (hostile / "state.json").write_text((hostile / "state.json").read_text() + " ")  # tampered after its manifest
+        evaluate(hostile, None, ["spiral"], ["none"], 1000, 1, 0.3, progress=False)
