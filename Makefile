@@ -47,7 +47,8 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# 10⁶ steps of random and extreme configurations and actions (tests/adversarial.py; ~35 min on 2 cores)
+# 10⁶ steps of random and extreme configurations, drawn scenario files and reward weights, and
+# actions, one process per core (tests/adversarial.py; ~35 min on 2 cores)
 fuzz: install
 	$(BIN)/python -m tests.adversarial --steps 1000000
 

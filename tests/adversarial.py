@@ -4,7 +4,7 @@ speeds and frequencies), reward weights up to their bound, random and extreme ac
 observation, reward and ``state()`` must be finite and inside its space, whatever the
 configuration does to the physics (a blow-up ends the episode as ``diverged``).
 
-    python -m tests.adversarial --steps 1000000      # ``make fuzz`` (about 15 min on 2 cores)
+    python -m tests.adversarial --steps 1000000      # ``make fuzz`` (one process per core; ~35 min on 2)
 
 ``tests/test_bad_input.py`` runs a short version in the suite.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import tempfile
 import time
@@ -155,16 +156,40 @@ def _check(env, obs: dict, rewards: dict | None, where: str) -> None:
         assert np.isfinite(r), f"non-finite reward of {agent} under {where}"
 
 
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--workers", type=int, default=_default_workers(), help="processes, each its share of the steps (seed + k)"
+    )
     args = parser.parse_args(argv)
     start = time.monotonic()
-    out = fuzz(args.steps, args.seed, progress=True)
+    workers = max(1, min(args.workers, args.steps))
+    shares = [args.steps // workers + (k < args.steps % workers) for k in range(workers)]
+    if workers == 1:
+        parts = [fuzz(args.steps, args.seed, progress=True)]
+    else:  # one environment steps one scene: separate processes are what uses the cores
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers) as pool:
+            runs = [pool.submit(fuzz, n, args.seed + k, 400, k == 0) for k, n in enumerate(shares)]
+            parts = [r.result() for r in runs]
+    reasons: dict = {}
+    for part in parts:
+        for k, v in part["reasons"].items():
+            reasons[k] = reasons.get(k, 0) + v
     print(
-        f"no non-finite or out-of-space value in {out['steps']:,} steps, {out['episodes']} configurations, "
-        f"{time.monotonic() - start:.0f} s; episode ends: {out['reasons']}"
+        f"no non-finite or out-of-space value in {sum(p['steps'] for p in parts):,} steps, "
+        f"{sum(p['episodes'] for p in parts)} configurations, {workers} processes, "
+        f"{time.monotonic() - start:.0f} s; episode ends: {reasons}"
     )
     return 0
 
