@@ -14,7 +14,7 @@ import numpy as np
 from .core.control.adaptive import Gains
 from .core.control.expert import RGSAPFExpert
 from .core.guidance.guidance import ExpertInput
-from .core.renamed import HOV_IS_AGENT, renamed_keywords, renamed_kwargs
+from .core.renamed import renamed_keywords, warn_renamed
 from .core.sensing.messages import ReceiverViews
 
 Array = np.ndarray
@@ -40,11 +40,8 @@ def drives_hov(policy: FormationPolicy) -> bool:
     if hasattr(policy, "hov_is_agent"):
         return bool(policy.hov_is_agent)
     if hasattr(policy, "control_target"):
-        return bool(
-            renamed_kwargs(type(policy).__name__, {"control_target": policy.control_target}, HOV_IS_AGENT)[
-                "hov_is_agent"
-            ]
-        )
+        warn_renamed(type(policy).__name__, "control_target", "hov_is_agent", stacklevel=3)
+        return bool(policy.control_target)
     raise ValueError(f"{type(policy).__name__} must say whether it drives the HOV (a bool attribute hov_is_agent)")
 
 

@@ -97,6 +97,17 @@ def test_woken_ahead_of_work_the_workers_still_serve_every_post():
         np.testing.assert_array_equal(out, k + np.arange(9.0))
 
 
+def _split_once(team: Team, share) -> bool:
+    """One split of four rows over the caller and one worker; False (nothing run) while the team rests."""
+    if not team.try_claim():
+        return False
+    try:
+        team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
+    finally:
+        team.release()
+    return True
+
+
 def test_the_team_rests_while_its_splits_come_in_late_and_then_splits_again():
     """Workers that come late (descheduled by other work: here a share that sleeps) make a
     split slower than the caller alone; after a few such splits the team rests (``try_claim``
@@ -114,13 +125,7 @@ def test_the_team_rests_while_its_splits_come_in_late_and_then_splits_again():
         out[lo:hi] = 1.0
 
     def split() -> bool:
-        if not team.try_claim():
-            return False
-        try:
-            team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
-        finally:
-            team.release()
-        return True
+        return _split_once(team, share)
 
     splits = 0
     while split():
@@ -152,13 +157,7 @@ def test_a_machine_that_stays_busy_makes_the_rests_longer_and_a_quiet_one_short_
         time.sleep(0.004 if lo > 0 and slow[0] else 0.0005)
 
     def split() -> bool:
-        if not team.try_claim():
-            return False
-        try:
-            team.run(share, [(0, 2), (2, 4)], (np.zeros(4),))
-        finally:
-            team.release()
-        return True
+        return _split_once(team, share)
 
     lengths = []
     for _ in range(4):  # late every time it wakes: rests of 0.02, 0.04, 0.08, 0.16 s

@@ -33,12 +33,9 @@ __all__ = ["MODES", "EnvOptions", "frozen_escorts", "make_venv"]
 
 MODES = ("residual", "scratch")
 
-#: the old names of ``EnvOptions`` fields (``escort_env.core.renamed``)
-RENAMED = ENV_OPTIONS
 
-
-@renamed_attributes(RENAMED)
-@renamed_keywords(RENAMED)
+@renamed_attributes(ENV_OPTIONS)
+@renamed_keywords(ENV_OPTIONS)
 @dataclass(frozen=True)
 class EnvOptions(ResidualOptions):
     """A training environment: ``ResidualOptions`` (how a residual acts; residual mode) and the task.
@@ -70,7 +67,7 @@ class EnvOptions(ResidualOptions):
     terminate_on_contact: bool = True
 
     #: the old names of fields (``escort_env.core.renamed``), which a saved config may still use
-    RENAMED: ClassVar[dict[str, str]] = RENAMED
+    RENAMED: ClassVar[dict[str, str]] = ENV_OPTIONS
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -117,7 +114,7 @@ class EnvOptions(ResidualOptions):
         return probe.replace(max_cycles=int(cycles), hov_is_agent=bool(self.hov_is_agent), **task)
 
     def replace(self, **changes: Any) -> EnvOptions:
-        return dataclasses.replace(self, **renamed_kwargs(f"{type(self).__name__}.replace", changes, RENAMED))
+        return dataclasses.replace(self, **renamed_kwargs(f"{type(self).__name__}.replace", changes, ENV_OPTIONS))
 
     def env_options(self) -> EnvOptions:
         """These options alone (a ``TrainConfig`` or ``RLlibConfig`` without its trainer's fields)."""
@@ -132,7 +129,7 @@ class EnvOptions(ResidualOptions):
         """The options of a JSON object (an RLlib ``env_config``, a run's ``config.json``). ``strict``:
         a key that is no field is an error; otherwise other keys (a trainer's) are left out. A run
         written before a field existed gets that field's default."""
-        data = renamed_kwargs("EnvOptions", data, RENAMED)
+        data = renamed_kwargs("EnvOptions", data, ENV_OPTIONS)
         names = {f.name for f in dataclasses.fields(EnvOptions)}
         unknown = sorted(set(data) - names)
         if strict and unknown:

@@ -31,7 +31,7 @@ from escort_env.core.rules.metrics import confidence_interval, paired_difference
 from escort_env.core.rules.predicates import edge_errors
 
 from .envs import EnvOptions, make_venv
-from .runs import load_policy, policy_config, read_evaluations, require_verified
+from .runs import frozen_normalization, load_policy, policy_config, read_evaluations
 
 __all__ = ["SHIPPED", "confidence_interval", "evaluate", "evaluate_model", "main", "run_episodes"]
 
@@ -158,19 +158,20 @@ def evaluate(
 ) -> dict:
     """Every (scenario, preset, policy) on seeds ``seed .. seed + episodes − 1``; a nested dict
     results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}.
-    The policy folders are checked against their manifests before any episode runs (a folder
-    without one needs ``trust_unverified``)."""
+    Each policy folder is loaded once, before any episode runs (checked against its manifest: a
+    folder without one needs ``trust_unverified``)."""
     from tqdm.auto import tqdm
 
-    policies: list[tuple[str, Path | None, dict]] = [("expert", None, {})]
+    policies: list[tuple[str, Path | None, dict, object]] = [("expert", None, {}, None)]
     for name, folder in (("residual", residual), ("scratch", scratch)):
         if folder is not None:
-            folder = require_verified(folder, trust_unverified)  # before any episode runs
-            policies.append((name, folder, policy_config(folder)))
+            model, _ = load_policy(folder, trust_unverified=trust_unverified)
+            folder = Path(folder)
+            policies.append((name, folder, policy_config(folder), model))
     jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
     results: dict = {}
     bar = tqdm(jobs, desc="evaluate", disable=not progress)
-    for scenario, preset, (name, folder, cfg) in bar:
+    for scenario, preset, (name, folder, cfg, model) in bar:
         bar.set_postfix_str(f"{scenario} / {preset} / {name}")
         overrides = [f"disturbances={preset}"]
         if name == "expert":
@@ -180,7 +181,7 @@ def evaluate(
             options = EnvOptions.from_config(cfg, strict=False)
             options = options.replace(scenario=scenario, overrides=overrides, episode_seconds=seconds)
             venv = make_venv(options, episodes, evaluation=True)
-            model, norm = load_policy(folder, venv, trust_unverified)
+            norm = frozen_normalization(folder, venv, trust_unverified)
             if norm is not None:
                 venv = norm
             act = _policy_act(model, None)  # the frozen VecNormalize wrapper normalises

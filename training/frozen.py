@@ -21,11 +21,11 @@ class FrozenPolicy:
     loaded as ``runs.load_policy`` loads (checked against its manifest, nothing unpickled)."""
 
     def __init__(self, folder: str | Path, trust_unverified: bool = False) -> None:
-        from .runs import load_policy, policy_config, read_normalization, require_verified
+        from .runs import check_policy_folder, load_policy, policy_config, read_normalization
 
-        self.folder = require_verified(folder, trust_unverified)
+        self.folder = check_policy_folder(folder)
+        self.model, _ = load_policy(self.folder, trust_unverified=trust_unverified)  # verified first
         self.config = policy_config(self.folder)
-        self.model, _ = load_policy(self.folder, trust_unverified=trust_unverified)
         self.mean = self.var = None
         stats = read_normalization(self.folder, trust_unverified)
         if stats is not None and stats["settings"]["norm_obs"]:

@@ -24,7 +24,7 @@ from escort_env.tools.robustness import AXES, plot, summarize_episodes, write_js
 
 from .envs import EnvOptions, make_venv
 from .evaluate import _policy_act, run_episodes
-from .runs import frozen_normalization, load_policy, policy_config, require_verified
+from .runs import check_policy_folder, frozen_normalization, load_policy, policy_config
 
 __all__ = ["residual_curves", "add_residual", "add_residual_curves", "main"]
 
@@ -44,7 +44,7 @@ def residual_curves(
     ``seconds``; ``overrides`` are set for every point, before the axis's own."""
     from tqdm.auto import tqdm
 
-    folder = require_verified(folder, trust_unverified)
+    folder = check_policy_folder(folder)
     cfg = policy_config(folder)
     trained = EnvOptions.from_config(cfg, strict=False)
     if trained.mode != "residual":
@@ -57,9 +57,8 @@ def residual_curves(
         raise ValueError(f"unknown robustness axis {unknown[0]!r}; expected some of {', '.join(AXES)}")
     jobs = [(axis, float(x)) for axis, values in axes.items() for x in values]
     curves: dict[str, list[dict]] = {axis: [] for axis in axes}
-    model, _ = load_policy(
-        folder, trust_unverified=trust_unverified
-    )  # once; each point's environment gets the folder's statistics
+    # once (checked against its manifest first); each point's environment gets the folder's statistics
+    model, _ = load_policy(folder, trust_unverified=trust_unverified)
     for axis, x in tqdm(jobs, desc="residual robustness", disable=not progress):
         options = trained.replace(scenario=scenario, overrides=(*overrides, *AXES[axis][1](x)), episode_seconds=seconds)
         venv = make_venv(options, len(seeds), evaluation=True)

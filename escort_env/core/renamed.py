@@ -31,6 +31,7 @@ __all__ = [
     "renamed_attributes",
     "renamed_keywords",
     "renamed_kwargs",
+    "warn_renamed",
 ]
 
 #: the HOV is an agent: its old names
@@ -46,11 +47,12 @@ ENV_OPTIONS = {"target_is_agent": "hov_is_agent", "hov_residual": "hov_is_agent"
 T = TypeVar("T")
 
 
-def _warn(owner: str, old: str, new: str) -> None:
+def warn_renamed(owner: str, old: str, new: str, stacklevel: int = 4) -> None:
+    """The ``DeprecationWarning`` that ``owner``'s ``old`` is now ``new``."""
     warnings.warn(
         f"{owner}: {old!r} is now called {new!r}; the old name goes in the next release",
         DeprecationWarning,
-        stacklevel=4,
+        stacklevel=stacklevel,
     )
 
 
@@ -64,7 +66,7 @@ def renamed_kwargs(owner: str, kwargs: Mapping[str, Any], renames: Mapping[str, 
                 raise TypeError(
                     f"{owner}: {old!r} and {new!r} are one keyword (the old and the new name); give {new!r}"
                 )
-            _warn(owner, old, new)
+            warn_renamed(owner, old, new)
             out[new] = out.pop(old)
     return out
 
@@ -98,7 +100,7 @@ def renamed_attributes(renames: Mapping[str, str]) -> Callable[[type[T]], type[T
         for old, new in renames.items():
 
             def read(self: Any, old: str = old, new: str = new) -> Any:
-                _warn(type(self).__name__, old, new)
+                warn_renamed(type(self).__name__, old, new)
                 return getattr(self, new)
 
             setattr(cls, old, property(read, doc=f"Deprecated: ``{new}``."))
