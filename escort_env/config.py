@@ -34,7 +34,7 @@ from .core.control.formation import Formation, make_formation
 from .core.physics.dynamics import VehicleParams
 from .core.physics.state import InitialConditions, SimParams
 from .core.validation import coerce_fields, require_at_most
-from .data_files import read_data_file
+from .data_files import parse_yaml, read_data_file
 
 __all__ = [
     "VehicleParams",
@@ -297,15 +297,10 @@ def parse_override(item: str) -> tuple[str, Any]:
         raise ValueError(f"override {item!r} must look like key=value (e.g. sim.control_dt=0.002)")
     key, raw = item.split("=", 1)
     try:
-        value = yaml.safe_load(raw)
+        value = parse_yaml(raw)
     except (yaml.YAMLError, RecursionError) as err:
-        problem = getattr(err, "problem", None) or type(err).__name__
+        problem = getattr(err, "problem", None) or str(err).split(",")[0] or type(err).__name__
         raise ValueError(f"override {item!r}: its value is not a YAML value ({problem})") from None
-    if isinstance(value, str):
-        try:  # YAML 1.1 reads "1e-3" (no dot in the mantissa) as a string
-            value = float(value)
-        except ValueError:
-            pass
     return key.strip(), value
 
 

@@ -10,12 +10,13 @@ is one ``ValueError`` that names the file and what is wrong.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "read_data_file"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "read_data_file", "parse_yaml"]
 
 #: the largest file read [bytes]
 MAX_BYTES = 1 << 20
@@ -40,6 +41,20 @@ class _StrictLoader(yaml.SafeLoader):
                 raise yaml.YAMLError(f"the key {key!r} appears twice in one mapping, at {key_node.start_mark}")
             seen.add(key)
         return super().construct_mapping(node, deep=deep)
+
+
+# YAML 1.1 (PyYAML) reads ``1e5`` or ``-2E-3``, scientific notation without a dot, as a string;
+# YAML 1.2 and JSON read them as numbers, as does every user who writes one.
+_StrictLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"), list("-+0123456789")
+)
+
+
+def parse_yaml(text: str) -> Any:
+    """``text`` read by the strict loader of this module (no aliases, no duplicate keys,
+    scientific notation as numbers); ``yaml.YAMLError`` or ``RecursionError`` on bad text."""
+    return yaml.load(text, Loader=_StrictLoader)
 
 
 def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
@@ -89,7 +104,7 @@ def read_data_file(path: str | Path, what: str) -> Any:
         if kind == "JSON":
             data = json.loads(text, object_pairs_hook=_no_duplicates)
         else:
-            data = yaml.load(text, Loader=_StrictLoader)
+            data = parse_yaml(text)
     except RecursionError:
         raise ValueError(f"{what} {str(path)!r} nests deeper than {MAX_DEPTH} levels") from None
     except (ValueError, yaml.YAMLError) as err:  # json.JSONDecodeError is a ValueError

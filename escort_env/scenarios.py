@@ -36,10 +36,24 @@ from .core.sensing.disturbances import (
     make_disturbances,
 )
 from .core.sensing.estimation import NavigationParams
-from .core.validation import coerce_fields, require_at_most
+from .core.validation import MAX_COORDINATE, MAX_LENGTH, coerce_fields, require_at_most
 from .data_files import MAX_BYTES, read_data_file
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
+
+
+def _numbers(obj: Any, name: str, size: int) -> np.ndarray:
+    """The field ``name`` of ``obj`` as ``size`` floats (stored back as a tuple of them), or a
+    ``ValueError`` that names it."""
+    value = getattr(obj, name)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != (size,):
+        raise ValueError(f"{type(obj).__name__}.{name} must be {size} numbers [m], got {value!r}")
+    object.__setattr__(obj, name, tuple(float(x) for x in arr))
+    return arr
 
 
 @dataclass(frozen=True)
@@ -66,18 +80,22 @@ class RandomField:
         coerce_fields(self)
         if not 0 <= self.count <= self.MAX_COUNT:
             raise ValueError(f"RandomField.count must lie in [0, {self.MAX_COUNT}] obstacles, got {self.count!r}")
-        r = np.asarray(self.radius_range, dtype=float)
-        if r.shape != (2,) or not (np.all(np.isfinite(r)) and 0 < r[0] <= r[1]):
+        r = _numbers(self, "radius_range", 2)
+        if not (np.all(np.isfinite(r)) and 0 < r[0] <= r[1]):
             raise ValueError(
                 f"RandomField.radius_range must be (min, max) radii with 0 < min <= max [m], got {self.radius_range!r}"
             )
-        box_min, box_max = np.asarray(self.box_min, dtype=float), np.asarray(self.box_max, dtype=float)
-        if box_min.shape != (3,) or box_max.shape != (3,) or not np.all(np.isfinite(box_min + box_max)):
+        box_min, box_max = _numbers(self, "box_min", 3), _numbers(self, "box_max", 3)
+        if not np.all(np.isfinite(box_min + box_max)):
             raise ValueError("RandomField.box_min and box_max must be 3 finite numbers each [m]")
         if np.any(box_min > box_max):
             raise ValueError(f"RandomField.box_min must lie below box_max, got {self.box_min!r} and {self.box_max!r}")
         if not (np.isfinite(self.keep_clear) and self.keep_clear >= 0):
             raise ValueError(f"RandomField.keep_clear must be a finite distance >= 0 m, got {self.keep_clear!r}")
+        for name in ("box_min", "box_max"):
+            require_at_most(self, name, MAX_COORDINATE, "m", "obstacles 100 km from the scene")
+        for name in ("radius_range", "keep_clear"):
+            require_at_most(self, name, MAX_LENGTH, "m", "wider than the ocean is deep")
 
     def draw(self, rng: np.random.Generator, start: np.ndarray, goal: np.ndarray) -> tuple[Obstacle, ...]:
         out: list[Obstacle] = []

@@ -100,3 +100,15 @@ def test_overrides_read_exponent_numbers_as_numbers():
 
     assert parse_override("disturbances.acoustic.dropout=1e-3") == ("disturbances.acoustic.dropout", 1e-3)
     assert parse_override("name=spiral") == ("name", "spiral")
+    # inside a list and in a file too (YAML 1.1 would give the strings "1e5" and "-2E-3")
+    assert parse_override("random_field.box_max=[1e5, -2E-3, 3]") == ("random_field.box_max", [1e5, -2e-3, 3])
+    assert parse_override("a='1e5'") == ("a", "1e5")  # a quoted string stays one
+
+
+def test_a_yaml_file_reads_exponent_numbers_as_numbers(tmp_path):
+    from escort_env.data_files import read_data_file
+
+    path = tmp_path / "scene.yaml"
+    path.write_text("sim:\n  control_dt: 5e-3\n  actuator_limits: [2e2, 2E1, 5]\n")
+    assert read_data_file(path, "configuration") == {"sim": {"control_dt": 5e-3, "actuator_limits": [200.0, 20.0, 5]}}
+    assert load_config(path).sim.actuator_limits == (200.0, 20.0, 5.0)

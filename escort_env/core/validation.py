@@ -12,11 +12,50 @@ from .compiled import elementwise as elementwise_kernels
 from .compiled.dispatch import accelerated
 from .compiled.settings import env_number
 
-__all__ = ["coerce_fields", "require_at_most", "require_positive", "require_nonnegative", "unit_actions"]
+__all__ = [
+    "coerce_fields",
+    "require_at_least",
+    "require_at_most",
+    "require_positive",
+    "require_nonnegative",
+    "unit_actions",
+    "MAX_COORDINATE",
+    "MAX_LENGTH",
+    "MIN_LENGTH",
+    "MAX_SPEED",
+    "MAX_ACCEL",
+    "MAX_RATE",
+    "MAX_TIME",
+    "MAX_ANGLE",
+    "MAX_GAIN",
+]
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 _UNIT = np.ones(3)  # the actions' bounds, ±1 per channel
 
+
+#: The physical scales the parameters' bounds derive from. Within them every quantity the
+#: simulation forms (a position, a speed, a squared distance, a gain times an error) stays many
+#: orders of magnitude inside float64 and inside the observations' bound; ``tests/test_bounds.py``
+#: steps every numeric field at the largest and smallest value accepted.
+#: a coordinate [m]: a scene within 100 km of its origin
+MAX_COORDINATE = 1.0e5
+#: a length, radius or distance [m]: the ocean's depth
+MAX_LENGTH = 1.0e4
+#: a length something is divided by [m]: one millimetre
+MIN_LENGTH = 1.0e-3
+#: a speed [m/s]: ~100 knots, faster than any vessel (the obstacles' bound too)
+MAX_SPEED = 50.0
+#: an acceleration [m/s²]: 10 g
+MAX_ACCEL = 100.0
+#: a rate, frequency or bandwidth [1/s, rad/s]: beyond any thruster's response
+MAX_RATE = 1.0e3
+#: a duration or time constant [s]: some four months, longer than any episode
+MAX_TIME = 1.0e7
+#: an angle [rad]: beyond ±1000 rad an angle only loses digits
+MAX_ANGLE = 1.0e3
+#: a gain or weight [-]: one that saturates on any error
+MAX_GAIN = 1.0e6
 
 #: the largest integer a field takes (beyond it numpy cannot hold it, and no count or size is that large)
 _LARGEST_INT = 2**63 - 1
@@ -108,6 +147,16 @@ def require_at_most(obj: Any, name: str, bound: float, unit: str, why: str) -> N
         raise ValueError(
             f"{type(obj).__name__}.{name} must be at most {bound:g}{' ' + unit if unit else ''} in magnitude ({why}), "
             f"got {getattr(obj, name)!r}"
+        )
+
+
+def require_at_least(obj: Any, name: str, bound: float, unit: str, why: str) -> None:
+    """Raise ``ValueError`` if the field ``name`` (a number) is below ``bound``: ``why`` says
+    what divides by it."""
+    value = getattr(obj, name)
+    if value < bound:
+        raise ValueError(
+            f"{type(obj).__name__}.{name} must be at least {bound:g}{' ' + unit if unit else ''} ({why}), got {value!r}"
         )
 
 

@@ -42,7 +42,15 @@ import numpy as np
 from ..compiled import control as control_kernels
 from ..compiled.dispatch import accelerated
 from ..physics.dynamics import hand_force_to_body, regressor
-from ..validation import coerce_fields, require_at_most, require_nonnegative, require_positive
+from ..validation import (
+    MAX_GAIN,
+    MAX_LENGTH,
+    MAX_TIME,
+    coerce_fields,
+    require_at_most,
+    require_nonnegative,
+    require_positive,
+)
 
 Array = np.ndarray
 
@@ -307,8 +315,18 @@ class Gains:
             require_positive(self, ("lag_response",))
         if self.cross_delay is not None:
             require_positive(self, ("cross_delay",))
-        for name in ("k_a", "k_v", "k_t", "gamma", "guard_stiffness", "guard_damping"):
-            require_at_most(self, name, 1.0e6, "", "a gain that saturates on any error")
+        for name in ("k_a", "k_v", "k_t", "gamma", "guard_stiffness", "guard_damping", "adapt_floor", "adapt_sigma"):
+            require_at_most(self, name, MAX_GAIN, "", "a gain that saturates on any error")
+        for name in ("cross_weight", "adapt_bound"):
+            if getattr(self, name) is not None:
+                require_at_most(self, name, MAX_GAIN, "", "a weight that drowns every other term")
+        for name in ("pinv_damping", "cross_length"):
+            if getattr(self, name) is not None:
+                require_at_most(self, name, MAX_LENGTH, "m", "wider than the ocean is deep")
+        for name in ("stale_after", "cross_delay", "lag_response"):
+            if getattr(self, name) is not None:
+                require_at_most(self, name, MAX_TIME, "s", "longer than any episode")
+        require_at_most(self, "guard_angle", np.pi / 2, "rad", "the pitch singularity lies at π/2")
 
     def delay_weight(self, delay: float) -> float:
         """The factor 1 / (1 + τ/τ_ref) on κ for a link of nominal delay τ [s] (1 without scheduling)."""

@@ -29,7 +29,19 @@ from ..compiled import route as route_kernels
 from ..compiled.dispatch import accelerated
 from ..control.formation import Formation, min_safe_scale
 from ..physics.obstacles import ObstacleField
-from ..validation import coerce_fields, require_positive
+from ..validation import (
+    MAX_ACCEL,
+    MAX_ANGLE,
+    MAX_COORDINATE,
+    MAX_LENGTH,
+    MAX_RATE,
+    MAX_SPEED,
+    MAX_TIME,
+    coerce_fields,
+    require_at_least,
+    require_at_most,
+    require_positive,
+)
 from .planner import Planner, PlannerParams
 
 Array = np.ndarray
@@ -81,6 +93,24 @@ class Route:
             if arr.shape != (3,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"Route.{name} must be 3 finite numbers [m], got {getattr(self, name)!r}")
             object.__setattr__(self, name, tuple(float(x) for x in arr))
+            require_at_most(self, name, MAX_COORDINATE, "m", "a route 100 km from the scene")
+        require_at_most(self, "radius", MAX_LENGTH, "m", "a helix wider than the ocean is deep")
+        require_at_most(self, "goal_tolerance", MAX_LENGTH, "m", "a goal reached from anywhere")
+        require_at_most(self, "climb_rate", MAX_SPEED, "m/s", "faster than any vessel")
+        require_at_most(self, "phase", MAX_ANGLE, "rad", "an angle that has lost its digits")
+        require_at_most(self, "ramp_time", MAX_TIME, "s", "longer than any episode")
+        # the helix's speed r ω and its centripetal acceleration r ω² (eq. of ``_reference``)
+        if self.radius * abs(self.angular_rate) > MAX_SPEED:
+            raise ValueError(
+                f"Route.radius × angular_rate is the spiral's speed and must be at most {MAX_SPEED:g} m/s "
+                f"(faster than any vessel), got {self.radius!r} m × {self.angular_rate!r} rad/s"
+            )
+        if self.radius * self.angular_rate**2 > MAX_ACCEL:
+            raise ValueError(
+                f"Route.radius × angular_rate² is the spiral's acceleration and must be at most "
+                f"{MAX_ACCEL:g} m/s² (10 g), got {self.radius!r} m × ({self.angular_rate!r} rad/s)²"
+            )
+        require_at_most(self, "angular_rate", MAX_RATE, "rad/s", "beyond any thruster's response")
 
     def reference(self, t: Array) -> tuple[Array, Array, Array]:
         """Reference point, velocity and acceleration at times t (B,), each (B, 3)."""
@@ -139,6 +169,10 @@ class ReconfigParams:
         require_positive(self, ("margin", "clearance", "min_scale", "bandwidth"))
         if self.min_scale > 1:
             raise ValueError(f"ReconfigParams.min_scale must be at most 1, got {self.min_scale!r}")
+        for name in ("margin", "clearance"):
+            require_at_most(self, name, MAX_LENGTH, "m", "a gap wider than the ocean is deep")
+        require_at_least(self, "min_scale", 1e-3, "", "the formation's size divides by it")
+        require_at_most(self, "bandwidth", MAX_RATE, "rad/s", "beyond any thruster's response")
 
 
 @dataclass(eq=False)

@@ -54,7 +54,19 @@ import numpy as np
 from ..compiled import planning as planning_kernels
 from ..compiled.dispatch import accelerated
 from ..physics.obstacles import ObstacleField
-from ..validation import coerce_fields, require_nonnegative, require_positive
+from ..validation import (
+    MAX_ACCEL,
+    MAX_GAIN,
+    MAX_LENGTH,
+    MAX_SPEED,
+    MAX_TIME,
+    MIN_LENGTH,
+    coerce_fields,
+    require_at_least,
+    require_at_most,
+    require_nonnegative,
+    require_positive,
+)
 
 Array = np.ndarray
 
@@ -145,6 +157,28 @@ class PlannerParams:
                 "lookahead",
             ),
         )
+        limits = {
+            MAX_SPEED: (
+                "m/s",
+                "faster than any vessel",
+                ("max_speed", "reverse_speed", "forward_speed", "stall_speed"),
+            ),
+            MAX_ACCEL: ("m/s²", "10 g", ("max_accel", "accel_limit")),
+            MAX_LENGTH: (
+                "m",
+                "wider than the ocean is deep",
+                ("goal_radius", "influence_radius", "safe_distance", "band", "arrival_radius", "min_distance"),
+            ),
+            MAX_TIME: ("s", "longer than any episode", ("response_time", "stall_time", "lookahead")),
+            MAX_GAIN: ("", "a gain that saturates on any error", ("k_rep_init", "learning_rate", "escape_gain")),
+            # (ρ / ρ_g)^h of eq. 22, with ρ / ρ_g < 1e9 inside the bounds above: 1e9^16 = 1e144
+            16.0: ("", "a power that overflows far from the goal", ("goal_exponent",)),
+        }
+        for bound, (unit, why, names) in limits.items():
+            for name in names:
+                require_at_most(self, name, bound, unit, why)
+        for name in ("goal_radius", "min_distance"):  # eq. 26 and the force laws divide by them
+            require_at_least(self, name, MIN_LENGTH, "m", "the force laws divide by it")
         if not self.safe_distance < self.influence_radius - self.band:
             raise ValueError("PlannerParams needs safe_distance < influence_radius - band")
 

@@ -18,6 +18,7 @@ stays finite along a simulated trajectory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -65,16 +66,23 @@ class VehicleParams:
     damping: tuple[tuple[float, ...], ...] = field(default_factory=_paper_damping)
     hand_length: float = 0.5
 
+    #: the range of a mass or inertia [kg, kg·m²] and the largest damping entry
+    MIN_INERTIA: ClassVar[float] = 1.0e-3
+    MAX_INERTIA: ClassVar[float] = 1.0e9
+
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_positive(self, ("mass", "inertia_pitch", "inertia_yaw", "hand_length"))
         for name in ("mass", "inertia_pitch", "inertia_yaw"):
-            require_at_most(self, name, 1.0e9, "kg or kg·m²", "a vehicle heavier than a supertanker")
-            if getattr(self, name) < 1.0e-3:  # 1/m scales every acceleration: a vanishing mass overflows them
+            require_at_most(self, name, self.MAX_INERTIA, "kg or kg·m²", "a vehicle heavier than a supertanker")
+            if getattr(self, name) < self.MIN_INERTIA:  # 1/m scales every acceleration: 0 overflows them
                 raise ValueError(
-                    f"VehicleParams.{name} must be at least 0.001 kg or kg·m², got {getattr(self, name)!r}"
+                    f"VehicleParams.{name} must be at least {self.MIN_INERTIA:g} kg or kg·m², "
+                    f"got {getattr(self, name)!r}"
                 )
         require_at_most(self, "hand_length", 100.0, "m", "a hand point 100 m ahead of the vehicle")
+        if self.hand_length < 1.0e-2:  # the moment arm L divides the inertias (I / L², eq. 3b): 0 overflows them
+            raise ValueError(f"VehicleParams.hand_length must be at least 0.01 m, got {self.hand_length!r}")
         try:
             damping = np.asarray(self.damping, dtype=float)
         except (TypeError, ValueError):
@@ -83,7 +91,7 @@ class VehicleParams:
             ) from None
         if damping.shape != (3, 3) or not np.all(np.isfinite(damping)):
             raise ValueError(f"VehicleParams.damping must be a finite 3x3 matrix, got shape {damping.shape}")
-        require_at_most(self, "damping", 1.0e9, "", "damping no water gives")
+        require_at_most(self, "damping", self.MAX_INERTIA, "", "damping no water gives")
         if np.linalg.eigvalsh(0.5 * (damping + damping.T)).min() < -1e-12:
             raise ValueError(
                 "VehicleParams.damping must have a positive semi-definite symmetric part "

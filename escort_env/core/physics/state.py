@@ -14,7 +14,7 @@ import numpy as np
 from ..compiled import elementwise as elementwise_kernels
 from ..compiled.arrays import contiguous
 from ..compiled.dispatch import accelerated
-from ..validation import coerce_fields, require_at_most
+from ..validation import MAX_ANGLE, MAX_COORDINATE, MAX_SPEED, coerce_fields, require_at_most
 from .obstacles import FAR_DISTANCE
 
 Array = np.ndarray
@@ -112,6 +112,8 @@ class SimParams:
             raise ValueError(f"SimParams.current must be 3 finite numbers in m/s, got {self.current!r}")
         object.__setattr__(self, "current", tuple(float(x) for x in current))
         require_at_most(self, "current", 10.0, "m/s", "twice the strongest tidal race")
+        # weight × metacentric height of a 1e9 kg vehicle: the bound on its masses and damping
+        require_at_most(self, "pitch_restoring", 1.0e9, "N·m", "a vehicle heavier than a supertanker")
 
     @property
     def physics_dt(self) -> float:
@@ -156,10 +158,14 @@ class InitialConditions:
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"InitialConditions.{name} must be finite and >= 0, got {value!r}")
         require_at_most(self, "position_noise", 1.0e3, "m", "vehicles scattered over kilometres")
+        require_at_most(self, "hand_positions", MAX_COORDINATE, "m", "a vehicle 100 km from the scene")
+        for name in ("heading", "attitude_noise"):
+            require_at_most(self, name, MAX_ANGLE, "rad", "an angle that has lost its digits")
         surge = np.broadcast_to(np.asarray(self.initial_surge, dtype=float), (len(hp),))
         if not np.all(np.isfinite(surge)):
             raise ValueError("InitialConditions.initial_surge must be finite")
         object.__setattr__(self, "initial_surge", tuple(float(x) for x in surge))
+        require_at_most(self, "initial_surge", MAX_SPEED, "m/s", "faster than any vessel")
 
     @property
     def num_vehicles(self) -> int:

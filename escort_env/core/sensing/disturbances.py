@@ -28,7 +28,16 @@ from typing import Sequence
 import numpy as np
 
 from ..physics.dynamics import VehicleParams
-from ..validation import coerce_fields, require_at_most, require_nonnegative
+from ..validation import (
+    MAX_COORDINATE,
+    MAX_LENGTH,
+    MAX_RATE,
+    MIN_LENGTH,
+    coerce_fields,
+    require_at_least,
+    require_at_most,
+    require_nonnegative,
+)
 from .messages import Received
 
 Array = np.ndarray
@@ -126,6 +135,12 @@ class CurrentField:
             require_at_most(self, name, 10.0, "m/s", "faster than any ocean current")
         require_at_most(self, "shear", 1.0, "1/s", "a current changing by 1 m/s per metre of depth")
         require_at_most(self, "vortex_strength", 1.0e4, "m²/s", "a whirlpool")
+        require_at_most(self, "gust_frequency", MAX_RATE, "rad/s", "beyond any thruster's response")
+        for name in ("shear_depth", "vortex_center"):
+            require_at_most(self, name, MAX_COORDINATE, "m", "100 km from the scene")
+        require_at_most(self, "shear_direction", 1.0, "", "a direction; each component at most 1")
+        require_at_most(self, "vortex_core", MAX_LENGTH, "m", "a vortex wider than the ocean is deep")
+        require_at_least(self, "vortex_core", MIN_LENGTH, "m", "the vortex's velocity divides by r_c²")
 
     @property
     def is_uniform(self) -> bool:
@@ -197,12 +212,14 @@ class ModelMismatch:
             f_d = 1 + rng.uniform(-1, 1, (3, 3)) * self.damping
             D = nominal.damping_matrix * f_d
             D = 0.5 * (D + D.T) if np.allclose(nominal.damping_matrix, nominal.damping_matrix.T) else D
+            # a draw stays inside what a vehicle may be (it only matters at the bounds' edges)
+            low, high = VehicleParams.MIN_INERTIA, VehicleParams.MAX_INERTIA
             out.append(
                 VehicleParams(
-                    mass=nominal.mass * f_m,
-                    inertia_pitch=nominal.inertia_pitch * f_i1,
-                    inertia_yaw=nominal.inertia_yaw * f_i2,
-                    damping=D,
+                    mass=min(max(nominal.mass * f_m, low), high),
+                    inertia_pitch=min(max(nominal.inertia_pitch * f_i1, low), high),
+                    inertia_yaw=min(max(nominal.inertia_yaw * f_i2, low), high),
+                    damping=np.clip(D, -high, high),
                     hand_length=nominal.hand_length,
                 )
             )

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..validation import coerce_fields, require_positive
+from ..validation import coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
 
@@ -44,6 +44,8 @@ class NavigationParams:
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_positive(self, ("accel_std",))
+        # beyond it every fix is trusted outright anyway; its square enters the Riccati equation
+        require_at_most(self, "accel_std", 1.0e4, "m/s²", "a process noise of a thousand g")
 
 
 def steady_state_gain(dt: float, position_std: float, velocity_std: float, accel_std: float) -> Array:
