@@ -16,6 +16,7 @@ from .core.control.expert import RGSAPFExpert
 from .core.guidance.guidance import ExpertInput
 from .core.renamed import renamed_keywords, warn_renamed
 from .core.sensing.messages import ReceiverViews
+from .tuned import resolve_gains
 
 Array = np.ndarray
 
@@ -104,6 +105,8 @@ def make_expert(
         kwargs: further constructor keywords of ``policy_class``.
     """
     target = spec.hov_is_agent if hov_is_agent is None else bool(hov_is_agent)
+    if policy_class is RGSAPFExpert or issubclass(policy_class, RGSAPFExpert):
+        gains = resolve_gains(gains)  # a tuned preset's name too (escort_env.tuned)
     n = spec.formation.num_vehicles
     receivers = n if target else n - 1
 

@@ -27,17 +27,19 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .config import EscortConfig, from_dict, make_config, parse_override, replace_field, with_overrides
-from .core.control.adaptive import GAIN_PRESETS, Gains
+from .core.control.adaptive import Gains
 from .core.guidance.guidance import ReconfigParams, Route
 from .core.guidance.planner import PlannerParams
 from .core.physics.obstacles import Obstacle
 from .core.sensing.disturbances import (
+    ONBOARD,
     DisturbanceConfig,
     make_disturbances,
 )
 from .core.sensing.estimation import NavigationParams
 from .core.validation import MAX_COORDINATE, MAX_LENGTH, coerce_fields, require_at_most
 from .data_files import MAX_BYTES, read_data_file
+from .tuned import resolve_autopilot
 
 __all__ = ["Scenario", "RandomField", "SCENARIOS", "make_scenario", "list_scenarios"]
 
@@ -307,12 +309,8 @@ MAX_SCENARIO_BYTES = MAX_BYTES
 
 
 def _gains(value: Gains | str) -> Gains:
-    """A ``Gains`` or a preset name (``GAIN_PRESETS``) as ``Gains``."""
-    if isinstance(value, Gains):
-        return value
-    if isinstance(value, str) and value in GAIN_PRESETS:
-        return GAIN_PRESETS[value]
-    raise ValueError(f"autopilot must be Gains or a preset name, one of {sorted(GAIN_PRESETS)}; got {value!r}")
+    """A ``Gains`` or a preset name (``GAIN_PRESETS``, or a tuned preset's HOV gains) as ``Gains``."""
+    return resolve_autopilot(value)
 
 
 def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> DisturbanceConfig:
@@ -322,13 +320,17 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
     head, _, rest = path.partition(".")
     if head == "actuator_lag" and not rest:
         return dataclasses.replace(d, actuator_lag=float(value))
-    if head in ("current", "noise", "mismatch", "acoustic") and rest:
+    if head == "onboard" and not rest:  # a graded set of instruments by name
+        if value not in ONBOARD:
+            raise ValueError(f"unknown onboard sensors {value!r}; expected one of {sorted(ONBOARD)} or onboard.* keys")
+        return dataclasses.replace(d, onboard=ONBOARD[value])
+    if head in ("current", "noise", "mismatch", "acoustic", "onboard") and rest:
         return dataclasses.replace(
             d, **{head: replace_field(getattr(d, head), rest, value, f"disturbances.{path}", head)}
         )
     raise ValueError(
         f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
-        "current.*, noise.*, mismatch.* or acoustic.*"
+        "current.*, noise.*, mismatch.*, acoustic.* or onboard.*"
     )
 
 

@@ -20,13 +20,14 @@ import numpy as np
 
 from .core.control.target import TargetAutopilot, desired_velocity
 from .core.guidance.guidance import ExpertInput, Guidance, GuidanceOutput
-from .core.physics.dynamics import VehicleParams, parameter_vector
+from .core.physics.dynamics import VehicleParams, attitude_trig, hand_velocity, parameter_vector
 from .core.physics.obstacles import Obstacle
 from .core.physics.sim import Sim, scene_seeds
 from .core.renamed import AUTOPILOT_RESIDUAL, HOV_IS_AGENT, renamed_keywords
 from .core.sensing.disturbances import AcousticChannel
 from .core.sensing.estimation import NavigationFilter
 from .core.sensing.messages import Received, ReceiverViews, compose_messages, receiver_views
+from .core.sensing.navigation import DeadReckoningFilter
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
@@ -72,8 +73,17 @@ class World:
         self.magnitude = np.ones(B)
         self.channel = AcousticChannel(d.acoustic, dt) if d.acoustic.active else None
         self.navigation = None
-        if d.noise.active and scenario.navigation.enabled:
-            self.navigation = NavigationFilter(dt, d.noise.position_std, d.noise.velocity_std, scenario.navigation)
+        nav, onboard = scenario.navigation, d.onboard
+        if (d.noise.active or onboard.active) and nav.enabled:
+            if nav.method == "dead_reckoning":
+                # σ of u = T(θ, φ) η from the sensors' σ at 1 m/s and the hand length's lever
+                lever = cfg.vehicle.hand_length
+                spread = np.hypot(np.hypot(onboard.dvl_std, onboard.attitude_std), lever * onboard.rate_std)
+                self.navigation = DeadReckoningFilter(
+                    dt, nav.current_std, nav.accel_std, float(spread), drift=nav.current_drift
+                )
+            else:
+                self.navigation = NavigationFilter(dt, d.noise.position_std, d.noise.velocity_std, nav)
         #: whether ``expert_input`` extrapolates held messages to now (p + age · ṗ)
         self.extrapolate = True
         sim.set_current_field(d.current)
@@ -81,6 +91,10 @@ class World:
         self._nominal_vehicles = [self._vehicle_params(i) for i in range(sim.num_vehicles)]
         #: the sensors' reading of (hand position, hand velocity) this control tick, each (B, n, 3)
         self.measured: tuple[Array, Array] | None = None
+        #: each vehicle's own (pitch, yaw, body velocity, attitude_trig) as its AHRS, gyros and
+        #: DVL give them this tick (the truth where ``disturbances.onboard`` is exact)
+        self.motion: tuple[Array, Array, Array, Array] | None = None
+        self._fix_hold: Array | None = None  # the last fix of each vehicle (B, n, 3), without a filter
         #: what every receiver holds after the acoustic channel this tick (None without a link)
         self.received: Received | None = None
         self.guide: GuidanceOutput | None = None
@@ -155,12 +169,24 @@ class World:
         sim = self.sim
         scale = self.magnitude if self.scenario.randomises_disturbances else None
         reading = self.disturbances.noise.apply(sim.hand_position, sim.hand_velocity, sim.rngs, scale)
-        if self.navigation is not None:
+        fix, dvl = self._read_motion(scale, restart)
+        if isinstance(self.navigation, DeadReckoningFilter):
+            reading = self._dead_reckon(reading, restart, fix, dvl)
+        elif self.navigation is not None:
             if restart is not None:
                 self.navigation.reset(*reading, mask=restart)
                 reading = (self.navigation.position.copy(), self.navigation.velocity.copy())
             else:
-                reading = tuple(a.copy() for a in self.navigation.update(*reading))
+                reading = tuple(a.copy() for a in self.navigation.update(*reading, fix=fix))
+        elif fix is not None:  # no filter: each vehicle holds its last fix
+            if self._fix_hold is None or restart is not None:
+                rows = slice(None) if restart is None or self._fix_hold is None else restart
+                if self._fix_hold is None:
+                    self._fix_hold = reading[0].copy()
+                self._fix_hold[rows] = reading[0][rows]
+            else:
+                self._fix_hold = np.where(fix[..., None], reading[0], self._fix_hold)
+            reading = (self._fix_hold.copy(), reading[1])
         self.measured = reading
         self.received = None
         if self.channel is not None:
@@ -170,6 +196,39 @@ class World:
             scale = np.stack([g.scale, g.scale_rate, g.scale_accel], axis=-1)
             message = compose_messages(position, velocity, self.hov, e_t, v_d, self._hov_accel, scale)
             self.received = self.channel.transmit(message, sim.rngs)
+
+    def _read_motion(self, scale: Array | None, restart: Array | None) -> tuple[Array | None, Array | None]:
+        """Read every vehicle's AHRS, gyros and DVL into ``motion`` (a lost DVL reading: the
+        last one held); which vehicles get a position fix this tick and which a DVL reading."""
+        s, sim, onboard = self.sim.state, self.sim, self.disturbances.onboard
+        if not onboard.active:
+            self.motion = (s.pitch, s.yaw, s.body_velocity, sim.attitude_trig)
+            return None, None
+        got = onboard.read(s.pitch, s.yaw, s.body_velocity, sim.rngs, scale)
+        eta = got.body_velocity
+        if got.dvl is not None and self.motion is not None and restart is None:
+            eta = eta.copy()
+            eta[..., 0] = np.where(got.dvl, eta[..., 0], self.motion[2][..., 0])
+        self.motion = (got.pitch, got.yaw, eta, attitude_trig(got.pitch, got.yaw))
+        tick = np.rint(s.time / self.control_dt).astype(np.int64)
+        fix = onboard.fixes(tick, sim.num_vehicles, self.control_dt)
+        if fix is not None and restart is not None:
+            fix = fix | np.asarray(restart, dtype=bool)[:, None]  # an episode starts at a fix
+        return fix, got.dvl
+
+    def _dead_reckon(self, reading, restart: Array | None, fix, dvl) -> tuple[Array, Array]:
+        """The dead-reckoning filter's (position, velocity) from this tick's readings and each
+        vehicle's measured attitude and velocity through the water (``motion``)."""
+        noise = self.disturbances.noise
+        pitch, yaw, eta, _ = self.motion
+        relative = hand_velocity(pitch, yaw, eta, self.sim.hand_length)
+        # the preset's σ, whatever this episode's magnitude: a deployed filter is tuned once
+        sigmas = (noise.position_std, noise.velocity_std)
+        if restart is not None:
+            out = self.navigation.reset(*reading, relative, *sigmas, mask=restart)
+        else:
+            out = self.navigation.update(*reading, relative, *sigmas, fix=fix, dvl=dvl)
+        return tuple(a.copy() for a in out)
 
     @property
     def waypoint_gain(self) -> Array | None:
@@ -195,12 +254,13 @@ class World:
     def measured_input(self) -> ExpertInput:
         """This tick's measurements of every vehicle, as if they were all in one place: what a
         centralised law would see without the acoustic link (a privileged teacher's input)."""
-        s, g = self.sim.state, self.guide
+        g = self.guide
         position, velocity = self.measured
+        pitch, yaw, eta, trig = self.motion
         return ExpertInput(
-            pitch=s.pitch,
-            yaw=s.yaw,
-            body_velocity=s.body_velocity,
+            pitch=pitch,
+            yaw=yaw,
+            body_velocity=eta,
             hand_position=position,
             hand_velocity=velocity,
             hand_length=self.sim.hand_length,
@@ -211,7 +271,7 @@ class World:
             distance_rate=g.distance_rate,
             dv_rate=g.dv_rate,
             target_accel=None if np.isnan(self._hov_accel).all() else self._hov_accel,
-            attitude_trig=self.sim.attitude_trig,
+            attitude_trig=trig,
         )
 
     @renamed_keywords(HOV_IS_AGENT)
@@ -265,12 +325,13 @@ class World:
         else:
             tau[:, :hov] = tau_controlled
         if autopilot_residual or not hov_is_agent:
-            s, g = sim.state, self.guide
+            g = self.guide
+            pitch, yaw, eta, trig = self.motion
             # the HOV steers on its own navigation solution, as the escorts do on theirs
             self.autopilot_tau = self.autopilot.act(
-                s.pitch[:, hov],
-                s.yaw[:, hov],
-                s.body_velocity[:, hov],
+                pitch[:, hov],
+                yaw[:, hov],
+                eta[:, hov],
                 self.measured[0][:, hov],
                 self.measured[1][:, hov],
                 sim.hand_length[:, hov],
@@ -278,7 +339,7 @@ class World:
                 g.waypoint_velocity,
                 g.waypoint_accel,
                 self._waypoint_gain,
-                sim.attitude_trig[:, hov],
+                trig[:, hov],
             )
             if hov_is_agent:
                 tau[:, hov] += self.autopilot_tau  # Sim.step saturates the sum

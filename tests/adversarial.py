@@ -39,6 +39,12 @@ CHOICES: dict[str, tuple] = {
     "disturbances.noise.position_std": (0.0, 1.0, 100.0),
     "disturbances.current.uniform": ("[0,0,0]", "[10,-10,10]", "[-3,2,0]"),
     "disturbances.actuator_lag": (0.0, 0.5, 5.0),
+    "disturbances.onboard.attitude_std": (0.0, 0.017, 0.5),
+    "disturbances.onboard.dvl_std": (0.0, 0.03, 10.0),
+    "disturbances.onboard.dvl_dropout": (0.0, 0.2, 0.99),
+    "disturbances.onboard.fix_period": (0.0, 0.1, 2.0, 1000.0),
+    "navigation.method": ("dead_reckoning", "constant_velocity"),
+    "navigation.current_drift": ("true", "false"),
 }
 
 

@@ -96,6 +96,7 @@ LAYERS = (
     (
         "escort_env.config",
         "escort_env.data_files",
+        "escort_env.tuned",
         "escort_env.scenarios",
         "escort_env.policy",
         "escort_env.extras",

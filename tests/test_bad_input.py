@@ -88,6 +88,18 @@ def test_the_simulator_holds_a_diverging_scene_still_and_flags_it():
         ("disturbances.acoustic.delay=1e300", "AcousticLink.delay must be at most"),
         ("autopilot.k_t=1e300", "Gains.k_t must be at most"),
         ("duration=1e300", "Scenario.duration must be at most"),
+        # the onboard sensors and the navigation filter (issue 34)
+        ("disturbances.onboard.attitude_std=1", "OnboardSensors.attitude_std must be at most"),
+        ("disturbances.onboard.attitude_std=-0.1", "OnboardSensors.attitude_std must be finite and >= 0"),
+        ("disturbances.onboard.rate_std=abc", "OnboardSensors.rate_std must be a number"),
+        ("disturbances.onboard.dvl_std=100", "OnboardSensors.dvl_std must be at most"),
+        ("disturbances.onboard.dvl_dropout=1", "OnboardSensors.dvl_dropout is a probability below 1"),
+        ("disturbances.onboard.fix_period=1e300", "OnboardSensors.fix_period must be at most"),
+        ("disturbances.onboard.gps=1", "unknown scenario key 'disturbances.onboard.gps'; valid keys of onboard"),
+        ("navigation.method=ekf", "NavigationParams.method must be one of"),
+        ("navigation.current_std=0", "NavigationParams.current_std must be a finite positive number"),
+        ("navigation.current_std=100", "NavigationParams.current_std must be at most"),
+        ("navigation.current_drift=maybe", "NavigationParams.current_drift must be true or false"),
     ],
 )
 def test_bad_and_absurd_values_are_refused_naming_the_field(override, names):

@@ -256,6 +256,16 @@ def test_presets_are_graded_on_every_axis():
     assert np.all(axes(mild) < axes(real)) and np.all(axes(real) < axes(harsh))
     assert set(DISTURBANCE_PRESETS) >= {"none", "mild", "realistic", "harsh", "pool"}
     assert harsh.actuator_lag == 0.25 and harsh.acoustic.delay == 0.5 and harsh.acoustic.dropout == 0.3
+    # the onboard instruments' own grades (``disturbances.onboard=NAME``), strictly on every axis
+    from escort_env.core.sensing.disturbances import ONBOARD
+
+    def instruments(o):
+        return np.array([o.attitude_std, o.rate_std, o.dvl_std, o.dvl_dropout, o.fix_period])
+
+    grades = [instruments(ONBOARD[k]) for k in ("exact", "mild", "realistic", "harsh")]
+    assert all(np.all(a < b) for a, b in zip(grades, grades[1:]))
+    # every disturbance preset keeps exact instruments and a fix every tick (for now: docs/design.md)
+    assert not any(p.onboard.active for p in DISTURBANCE_PRESETS.values())
 
 
 def test_robustness_command_writes_strict_json_and_a_figure(tmp_path):

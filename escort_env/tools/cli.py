@@ -9,6 +9,7 @@
     escort-env train [--algo ppo|sac|td3] [--mode residual|scratch] [--out DIR] [--resume] ...   SB3 training
     escort-env train --engine rllib [--num-env-runners N] [--address auto] [--out DIR] [--resume] ...   RLlib PPO
     escort-env evaluate [--residual DIR] [--scratch DIR] [--episodes N] ...   learned policies against the expert
+    escort-env tune [--presets realistic] [--name tuned-realistic] [--out DIR] ...   CMA-ES over the expert's gains
 
 Policies are loaded by name when asked: the CLI is the one module of ``escort_env`` that loads
 ``baselines`` (and ``training``), so the package itself never depends on them.
@@ -140,6 +141,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .episode import run_scenario
 
     make, implied = policy_factory(args.policy, args.gains, hov_is_agent=args.full_law)
+    if args.gains.startswith("tuned-"):  # a tuned preset holds the HOV autopilot's gains too
+        implied = (*implied, f"autopilot={args.gains}")
     scenario = _scenario_from_args(args, implied)
     seeds = [args.seed + k for k in range(args.episodes)]
     metrics, arrays = run_scenario(scenario, make, seeds, progress=not args.quiet)
@@ -286,7 +289,10 @@ def _scenario_arguments(parser: argparse.ArgumentParser, default: str | None) ->
     parser.add_argument("--scenario", default=default, help="a named scenario (see `escort-env scenarios`)")
     parser.add_argument("--scenario-file", default=None, help="a scenario as YAML/JSON (instead of --scenario)")
     parser.add_argument(
-        "--gains", default="default", help="the expert's gain preset: default (10 ms control) or paper (1-5 ms)"
+        "--gains",
+        default="default",
+        help="the expert's gain preset: default (10 ms control), paper (1-5 ms), plain, or a tuned one "
+        "(tuned-realistic, tuned-harsh: the HOV autopilot's gains too; escort-env tune writes them)",
     )
     parser.add_argument("--seed", type=int, default=0, help="the (first) episode's seed")
     parser.add_argument(
@@ -298,6 +304,12 @@ def _scenario_arguments(parser: argparse.ArgumentParser, default: str | None) ->
     )
     parser.add_argument("--json", default=None, help="write the metrics as JSON here")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from . import tune
+
+    return tune.run_from_args(args)
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
@@ -389,6 +401,13 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     robust.add_argument("--quiet", action="store_true", help="no progress bars")
     robust.set_defaults(func=_cmd_robustness)
+    tune = sub.add_parser(
+        "tune", help="CMA-ES over the expert's and the HOV autopilot's gains: a tuned gain preset", **explained
+    )
+    from . import tune as tune_module
+
+    tune_module.add_arguments(tune)
+    tune.set_defaults(func=_cmd_tune)
     # train's options carry their defaults in their help already (from TrainConfig's docstring)
     train = sub.add_parser("train", help="train a residual (or from-scratch) policy with SB3 PPO/SAC")
     train.set_defaults(func=_cmd_train)

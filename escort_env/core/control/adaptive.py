@@ -280,6 +280,8 @@ class Gains:
         cross_length: reference edge length ℓ [m] normalising the term, κ (ℓ/d̄)², with d̄ the RMS
             desired edge length, so that its stiffness does not grow with the formation's size;
             None: no normalisation (the paper's form).
+        output_scale: a factor on the law's saturated τ̄ before it goes to the thrusters (1: the
+            law as derived); a tuned preset's overall gain (``escort-env tune``).
     """
 
     k_a: float = 8.0
@@ -300,6 +302,7 @@ class Gains:
     cross_length: float | None = 10.0
     cross_delay: float | None = 0.05
     lag_response: float | None = 0.02
+    output_scale: float = 1.0
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -327,6 +330,8 @@ class Gains:
             if getattr(self, name) is not None:
                 require_at_most(self, name, MAX_TIME, "s", "longer than any episode")
         require_at_most(self, "guard_angle", np.pi / 2, "rad", "the pitch singularity lies at π/2")
+        require_positive(self, ("output_scale",))
+        require_at_most(self, "output_scale", 10.0, "", "ten times what the law asks for")
 
     def delay_weight(self, delay: float) -> float:
         """The factor 1 / (1 + τ/τ_ref) on κ for a link of nominal delay τ [s] (1 without scheduling)."""

@@ -142,4 +142,6 @@ class RGSAPFExpert(AdaptiveTracker):
             trig=None if obs.attitude_trig is None else obs.attitude_trig[:, c],
             saturate=True,  # to the limits (when set): what the law sends
         )
+        if g.output_scale != 1.0:
+            tau_bar = g.output_scale * tau_bar  # a tuned preset's overall gain (Gains.output_scale)
         return self.compensator.command(tau_bar)

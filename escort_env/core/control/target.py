@@ -113,4 +113,6 @@ class TargetAutopilot(AdaptiveTracker):
             limits=self.limits,
             trig=attitude_trig,
         )
+        if self.gains.output_scale != 1.0:
+            tau_bar = self.gains.output_scale * tau_bar  # a tuned preset's overall gain (Gains.output_scale)
         return self.compensator.command(tau_bar)

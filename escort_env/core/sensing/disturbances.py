@@ -39,6 +39,7 @@ from ..validation import (
     require_nonnegative,
 )
 from .messages import Received
+from .onboard import OnboardSensors
 
 Array = np.ndarray
 
@@ -362,6 +363,8 @@ class DisturbanceConfig:
         mismatch: per-episode model mismatch (controllers keep nominal values).
         actuator_lag: first-order lag of the thrusters [s] (0: none).
         acoustic: delay and dropout of neighbour and broadcast messages (agents' observations).
+        onboard: each vehicle's AHRS, gyros, DVL and how often its position is fixed
+            (``onboard.OnboardSensors``; the default: exact, a fix every tick).
     """
 
     current: CurrentField = CurrentField()
@@ -369,6 +372,7 @@ class DisturbanceConfig:
     mismatch: ModelMismatch = ModelMismatch()
     actuator_lag: float = 0.0
     acoustic: AcousticLink = AcousticLink()
+    onboard: OnboardSensors = OnboardSensors()
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -376,12 +380,26 @@ class DisturbanceConfig:
         require_at_most(self, "actuator_lag", 60.0, "s", "thrusters that answer after a minute")
         if not isinstance(self.acoustic, AcousticLink):
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
+        if not isinstance(self.onboard, OnboardSensors):
+            raise ValueError(f"DisturbanceConfig.onboard must be an OnboardSensors, got {type(self.onboard).__name__}")
 
 
-def _open_water(scale: float, noise: SensorNoise, mismatch: float, lag: float, delay: float, dropout: float):
+EXACT_ONBOARD = OnboardSensors()
+
+
+def _open_water(
+    scale: float,
+    noise: SensorNoise,
+    mismatch: float,
+    lag: float,
+    delay: float,
+    dropout: float,
+    onboard: OnboardSensors = EXACT_ONBOARD,
+):
     """Open-water disturbances: a current of ``scale`` × (0.15, 0.1, 0) m/s with gusts of
     ``scale`` × (0.1, 0.05, 0) m/s (2 min period) and ``scale`` × 0.005 1/s of shear."""
     return DisturbanceConfig(
+        onboard=onboard,
         current=CurrentField(
             uniform=(0.15 * scale, 0.1 * scale, 0.0),
             gust=(0.1 * scale, 0.05 * scale, 0.0),
@@ -395,6 +413,19 @@ def _open_water(scale: float, noise: SensorNoise, mismatch: float, lag: float, d
         acoustic=AcousticLink(delay=delay, dropout=dropout),
     )
 
+
+#: The vehicles' own instruments in open water, graded (docs/design.md, "Navigation"): a good
+#: MEMS AHRS and fixes at 10 Hz (mild); a typical AUV's AHRS (0.3°), gyros, a DVL with 1 cm/s of
+#: noise losing 5 % of its pings, acoustic fixes at 1 Hz (realistic); a poor AHRS (1°), a DVL
+#: that loses a fifth of its pings and fixes every 2 s (harsh). Opt in with
+#: ``disturbances.onboard=realistic``; the disturbance presets keep exact instruments until the
+#: safety layer holds with them (docs/design.md says what failed).
+ONBOARD: dict[str, OnboardSensors] = {
+    "exact": EXACT_ONBOARD,
+    "mild": OnboardSensors(attitude_std=0.0017, rate_std=0.0005, dvl_std=0.005, dvl_dropout=0.01, fix_period=0.1),
+    "realistic": OnboardSensors(attitude_std=0.005, rate_std=0.001, dvl_std=0.01, dvl_dropout=0.05, fix_period=1.0),
+    "harsh": OnboardSensors(attitude_std=0.017, rate_std=0.005, dvl_std=0.03, dvl_dropout=0.2, fix_period=2.0),
+}
 
 #: Graded presets. ``realistic`` is open water as an AUV meets it: a 0.18 m/s current with
 #: ±0.11 m/s gusts and shear, the pool's sensor noise, ±20 % mass and inertia and ±30 % damping,

@@ -34,18 +34,38 @@ __all__ = ["NavigationParams", "NavigationFilter", "steady_state_gain"]
 class NavigationParams:
     """Attributes:
     enabled: filter the sensors' readings (only where they are noisy).
-    accel_std: σ_a, the process noise: how hard a vehicle may accelerate between ticks [m/s²].
-        Smaller smooths more and lags more.
+    method: ``"dead_reckoning"`` (``navigation.DeadReckoningFilter``: the vehicle's attitude and
+        velocity through the water dead-reckon its position, fixes correct it and estimate the
+        current) or ``"constant_velocity"`` (this module's ``NavigationFilter``: position and
+        velocity from the readings alone).
+    accel_std: σ_a, the process noise: how hard a vehicle may accelerate between ticks [m/s²]
+        (``constant_velocity``; ``dead_reckoning``: how fast a held velocity drifts while the
+        DVL is out). Smaller smooths more and lags more.
+    current_std: σ_c, the current's random walk [m/s/√s] (``dead_reckoning``): smaller trusts
+        the current estimate longer; with ``current_drift``, the random walk of the current's
+        rate of change [m/s²/√s].
+    current_drift: also estimate how fast the current changes (``dead_reckoning``), so that a
+        current that changes steadily (a tide, a gust, a shear the vehicle climbs through) is
+        followed without lag.
     """
 
     enabled: bool = True
+    method: str = "constant_velocity"
     accel_std: float = 5.0
+    current_std: float = 0.002
+    current_drift: bool = False
+
+    METHODS = ("dead_reckoning", "constant_velocity")
 
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_positive(self, ("accel_std",))
         # beyond it every fix is trusted outright anyway; its square enters the Riccati equation
         require_at_most(self, "accel_std", 1.0e4, "m/s²", "a process noise of a thousand g")
+        if self.method not in self.METHODS:
+            raise ValueError(f"NavigationParams.method must be one of {self.METHODS}, got {self.method!r}")
+        require_positive(self, ("current_std",))
+        require_at_most(self, "current_std", 10.0, "m/s/√s", "a current that changes by 10 m/s in a second")
 
 
 def steady_state_gain(dt: float, position_std: float, velocity_std: float, accel_std: float) -> Array:
@@ -111,11 +131,15 @@ class NavigationFilter:
             self.position[rows], self.velocity[rows] = position[rows], velocity[rows]
         return self.position, self.velocity
 
-    def update(self, position: Array, velocity: Array) -> tuple[Array, Array]:
-        """One tick: predict by Δt, correct with this reading (B, n, 3) each; the new estimate."""
+    def update(self, position: Array, velocity: Array, fix: Array | None = None) -> tuple[Array, Array]:
+        """One tick: predict by Δt, correct with this reading (B, n, 3) each; the new estimate.
+        ``fix`` (B, n): where a position fix came (None: everywhere); elsewhere only the
+        velocity reading corrects (the steady-state gain, kept: this filter's simplification)."""
         p_prior = self.position + self.dt * self.velocity
         v_prior = self.velocity
         rp, rv = position - p_prior, velocity - v_prior
+        if fix is not None:
+            rp = np.where(np.asarray(fix, dtype=bool)[..., None], rp, 0.0)
         K = self.gain
         self.position = p_prior + K[0, 0] * rp + K[0, 1] * rv
         self.velocity = v_prior + K[1, 0] * rp + K[1, 1] * rv
