@@ -53,7 +53,8 @@ def row(r: dict) -> str:
     d, t, diff = r["default"], r[r["tuned"]], r["difference"]
     return (
         f"| {r['scenario']} | `{r['disturbances']}` | `{r['tuned']}` | {d['formation_rmse_m']:.4f} → "
-        f"{t['formation_rmse_m']:.4f} ({100 * r['relative']:+.0f} %) | {diff[0]:+.4f} [{diff[1]:+.4f}, {diff[2]:+.4f}] | "
+        f"{t['formation_rmse_m']:.4f} ({100 * r['relative']:+.0f} %) | "
+        f"{diff[0]:+.4f} [{diff[1]:+.4f}, {diff[2]:+.4f}] | "
         f"{d['tracking_rmse_m']:.3f} → {t['tracking_rmse_m']:.3f} | {d['collisions']} → {t['collisions']} |"
     )
 
@@ -61,7 +62,9 @@ def row(r: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--presets", nargs="+", default=["realistic", "harsh"])
-    parser.add_argument("--tuned", nargs="+", default=None, help="one tuned preset per preset (default: tuned-<preset>)")
+    parser.add_argument(
+        "--tuned", nargs="+", default=None, help="one tuned preset per preset (default: tuned-<preset>)"
+    )
     parser.add_argument("--scenarios", nargs="+", default=["spiral", "static_obstacles"])
     parser.add_argument("--seeds", type=int, default=32)
     parser.add_argument("--first-seed", type=int, default=98000)
@@ -70,8 +73,10 @@ def main() -> None:
     args = parser.parse_args()
     tuned = args.tuned or [f"tuned-{p}" for p in args.presets]
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    print("| scenario | disturbances | tuned | formation RMSE [m], default → tuned | paired Δ, 95 % CI [m] | "
-          "tracking RMSE [m] | collisions |")
+    print(
+        "| scenario | disturbances | tuned | formation RMSE [m], default → tuned | paired Δ, 95 % CI [m] | "
+        "tracking RMSE [m] | collisions |"
+    )
     print("|---|---|---|---|---|---|---|")
     rows = []
     for preset, name in zip(args.presets, tuned):

@@ -96,8 +96,9 @@ def make_expert(
     Args:
         spec: the task; its formation, control period, actuator limits and acoustic link are used.
         num_scenes: B.
-        gains: the expert's gains or a preset name (``default``, ``paper``); the HOV's autopilot
-            has its own, from the scenario.
+        gains: the expert's gains or a preset name (``default``, ``paper``, ``plain``, a tuned one
+            such as ``tuned-realistic``: ``escort_env.tuned``); the HOV's autopilot has its own,
+            from the scenario (``autopilot: tuned-realistic`` for a tuned preset's).
         hov_is_agent: the policy drives the HOV too (the paper's full law); default: whether
             the HOV is an agent of the spec.
         policy_class: any class with the experts' constructor (``RGSAPFExpert``, ``RandomPolicy``,

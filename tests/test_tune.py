@@ -91,3 +91,16 @@ def test_bad_presets_and_names_are_one_line_errors(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="--name must start with 'tuned-'"):
         tune.run_from_args(parser.parse_args(["--name", "../evil"]))
     assert isinstance(resolve_gains(None), Gains)
+
+
+def test_evaluate_sets_the_tuned_expert_beside_the_default_where_a_preset_is_tuned(written, tmp_path, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    from training.evaluate import evaluate
+
+    (tmp_path / "tuned-none.json").write_text(written.read_text())
+    monkeypatch.setenv("ESCORT_ENV_GAINS", str(tmp_path))
+    results = evaluate(None, None, ["spiral"], ["none", "mild"], seed=0, episodes=1, seconds=6.0, progress=False)
+    assert set(results["spiral"]["none"]) == {"expert", "expert-tuned"}
+    assert set(results["spiral"]["mild"]) == {"expert"}  # no tuned-mild: no column
+    tuned, default = (results["spiral"]["none"][k]["episodes"][0] for k in ("expert-tuned", "expert"))
+    assert tuned["formation_rmse_m"] != default["formation_rmse_m"]

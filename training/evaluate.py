@@ -158,24 +158,41 @@ def evaluate(
 ) -> dict:
     """Every (scenario, preset, policy) on seeds ``seed .. seed + episodes − 1``; a nested dict
     results[scenario][preset][policy] = {"episodes": [...], "error": (T,) mean curve, "time": (T,)}.
-    Each policy folder is loaded once, before any episode runs (checked against its manifest: a
+    The policies: the default expert; ``expert-tuned`` where a tuned gain preset ``tuned-<preset>``
+    exists (``escort-env tune``: its escorts' and HOV autopilot's gains); the learned ones. Each
+    policy folder is loaded once, before any episode runs (checked against its manifest: a
     folder without one needs ``trust_unverified``)."""
     from tqdm.auto import tqdm
 
+    from escort_env.tuned import tuned_presets
+
+    tuned = tuned_presets()
     policies: list[tuple[str, Path | None, dict, object]] = [("expert", None, {}, None)]
+    policies.append(("expert-tuned", None, {}, None))
     for name, folder in (("residual", residual), ("scratch", scratch)):
         if folder is not None:
             model, _ = load_policy(folder, trust_unverified=trust_unverified)
             folder = Path(folder)
             policies.append((name, folder, policy_config(folder), model))
-    jobs = [(s, p, pol) for s in scenarios for p in presets for pol in policies]
+    jobs = [
+        (s, p, pol)
+        for s in scenarios
+        for p in presets
+        for pol in policies
+        if pol[0] != "expert-tuned" or f"tuned-{p}" in tuned
+    ]
     results: dict = {}
     bar = tqdm(jobs, desc="evaluate", disable=not progress)
     for scenario, preset, (name, folder, cfg, model) in bar:
         bar.set_postfix_str(f"{scenario} / {preset} / {name}")
         overrides = [f"disturbances={preset}"]
-        if name == "expert":
-            expert = EnvOptions(mode="residual", scenario=scenario, overrides=overrides, episode_seconds=seconds)
+        if name in ("expert", "expert-tuned"):
+            gains = "default" if name == "expert" else f"tuned-{preset}"
+            if name == "expert-tuned":
+                overrides = [*overrides, f"autopilot={gains}"]  # the tuned HOV autopilot too
+            expert = EnvOptions(
+                mode="residual", scenario=scenario, overrides=overrides, episode_seconds=seconds, gains=gains
+            )
             venv, act = make_venv(expert, episodes, evaluation=True), None
         else:
             options = EnvOptions.from_config(cfg, strict=False)
