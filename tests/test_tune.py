@@ -104,3 +104,27 @@ def test_evaluate_sets_the_tuned_expert_beside_the_default_where_a_preset_is_tun
     assert set(results["spiral"]["mild"]) == {"expert"}  # no tuned-mild: no column
     tuned, default = (results["spiral"]["none"][k]["episodes"][0] for k in ("expert-tuned", "expert"))
     assert tuned["formation_rmse_m"] != default["formation_rmse_m"]
+
+
+def test_a_robustness_sweep_runs_a_tuned_preset_with_its_hov_autopilot(monkeypatch):
+    from escort_env.tools import cli, robustness
+
+    seen = {}
+
+    def record(world, make, seeds, progress=None):
+        seen[make.keywords["gains"]] = world.autopilot
+        return [], {}
+
+    monkeypatch.setattr(robustness, "run_scenario", record)
+    monkeypatch.setattr(robustness, "summarize_episodes", lambda metrics: {})
+    scenario = escort_env.make_scenario("spiral")
+    policies = {name: cli.policy_factory("rg-sapf", name)[0] for name in ("default", "tuned-harsh")}
+    robustness.sweep(
+        scenario,
+        policies,
+        [0],
+        axes=["lag"],
+        values={"lag": [0.0]},
+        policy_overrides={"tuned-harsh": ["autopilot=tuned-harsh"]},
+    )
+    assert seen["tuned-harsh"] == resolve_autopilot("tuned-harsh") != seen["default"] == scenario.autopilot

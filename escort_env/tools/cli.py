@@ -322,7 +322,8 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     scenario = make_scenario(args.scenario).with_overrides([f"duration={args.seconds}", *args.set])
     policies = {name: policy_factory("rg-sapf", name)[0] for name in args.gains}
     seeds = range(args.seed, args.seed + args.seeds)
-    result = robustness.sweep(scenario, policies, seeds, args.axes, progress=not args.quiet)
+    tuned = {name: [f"autopilot={name}"] for name in args.gains if name.startswith("tuned-")}  # and its HOV
+    result = robustness.sweep(scenario, policies, seeds, args.axes, progress=not args.quiet, policy_overrides=tuned)
     result["seconds"], result["overrides"] = float(args.seconds), list(args.set)
     if args.residual:
         # training is not part of the package (it needs the train extra): loaded by name
@@ -389,7 +390,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "robustness", help="sweep one disturbance at a time: the printed law against the default expert", **explained
     )
     robust.add_argument("--scenario", default="spiral", help="a named scenario")
-    robust.add_argument("--gains", nargs="+", default=["plain", "default"], help="gain presets compared")
+    robust.add_argument(
+        "--gains", nargs="+", default=["plain", "default"], help="gain presets compared (tuned-…: its HOV's gains too)"
+    )
     robust.add_argument("--axes", nargs="+", default=None, help="lag delay loss noise mismatch current (all)")
     robust.add_argument("--seeds", type=int, default=16, help="episodes per point (seeds seed..seed+N-1)")
     robust.add_argument("--seed", type=int, default=20000, help="the first seed (no test uses 20000..)")

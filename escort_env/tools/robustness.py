@@ -71,9 +71,12 @@ def sweep(
     axes: Sequence[str] | None = None,
     values: Mapping[str, Sequence[float]] | None = None,
     progress: bool | None = None,
+    policy_overrides: Mapping[str, Sequence[str]] | None = None,
 ) -> dict:
     """The curves as a JSON-ready dict: ``{"axes": {axis: {"label", "values", "policies": {name:
-    [point, ...]}}}}``, a point holding its ``value`` and ``summarize_episodes`` of its seeds."""
+    [point, ...]}}}}``, a point holding its ``value`` and ``summarize_episodes`` of its seeds.
+    ``policy_overrides``: scenario overrides a policy brings with it (a tuned preset's HOV
+    autopilot: ``{"tuned-harsh": ["autopilot=tuned-harsh"]}``)."""
     chosen = list(AXES) if axes is None else list(axes)
     unknown = [a for a in chosen if a not in AXES]
     if unknown:
@@ -86,7 +89,10 @@ def sweep(
         for x in xs:
             world = scenario.with_overrides(overrides(x))
             for name, make in policies.items():
-                metrics, _ = run_scenario(world, make, seeds, progress=progress)
+                own = (policy_overrides or {}).get(name)
+                metrics, _ = run_scenario(
+                    world.with_overrides(list(own)) if own else world, make, seeds, progress=progress
+                )
                 curves[name].append({"value": float(x), **summarize_episodes(metrics)})
         out["axes"][axis] = {"label": label, "values": list(map(float, xs)), "policies": curves}
     return out
