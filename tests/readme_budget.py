@@ -90,8 +90,8 @@ def _cap_robustness() -> None:
 
     sweep = robustness.sweep
 
-    def small_sweep(scenario, policies, seeds, axes=None, values=None, progress=None):
-        return sweep(scenario, policies, list(seeds)[:2], axes, values, progress=False)
+    def small_sweep(scenario, policies, seeds, axes=None, values=None, progress=None, **options):
+        return sweep(scenario, policies, list(seeds)[:2], axes, values, progress=False, **options)
 
     robustness.sweep = small_sweep
 
