@@ -178,14 +178,9 @@ class World:
                 reading = (self.navigation.position.copy(), self.navigation.velocity.copy())
             else:
                 reading = tuple(a.copy() for a in self.navigation.update(*reading, fix=fix))
-        elif fix is not None:  # no filter: each vehicle holds its last fix
-            if self._fix_hold is None or restart is not None:
-                rows = slice(None) if restart is None or self._fix_hold is None else restart
-                if self._fix_hold is None:
-                    self._fix_hold = reading[0].copy()
-                self._fix_hold[rows] = reading[0][rows]
-            else:
-                self._fix_hold = np.where(fix[..., None], reading[0], self._fix_hold)
+        elif fix is not None:  # no filter: each vehicle holds its last fix (an episode starts at one)
+            held = reading[0] if self._fix_hold is None else self._fix_hold
+            self._fix_hold = np.where(fix[..., None], reading[0], held)
             reading = (self._fix_hold.copy(), reading[1])
         self.measured = reading
         self.received = None

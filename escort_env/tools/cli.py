@@ -407,10 +407,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     tune = sub.add_parser(
         "tune", help="CMA-ES over the expert's and the HOV autopilot's gains: a tuned gain preset", **explained
     )
-    from . import tune as tune_module
-
-    tune_module.add_arguments(tune)
     tune.set_defaults(func=_cmd_tune)
+    if command in (None, "tune"):
+        from . import tune as tune_module
+
+        tune_module.add_arguments(tune)
     # train's options carry their defaults in their help already (from TrainConfig's docstring)
     train = sub.add_parser("train", help="train a residual (or from-scratch) policy with SB3 PPO/SAC")
     train.set_defaults(func=_cmd_train)

@@ -91,11 +91,16 @@ def score(
     condition; None: J is the raw mean RMSE) and each condition's metrics."""
     escorts, hov = candidate(x)
     per = {f"{s}:{p}": _condition_metrics(escorts, hov, s, p, seeds, seconds) for s, p in conditions}
+    return _objective(per, reference, collision_weight), per
+
+
+def _objective(per: dict, reference: dict | None, collision_weight: float) -> float:
+    """J of the module docstring from each condition's metrics."""
     terms = []
     for key, m in per.items():
         rmse = m["formation_rmse_m"] / (reference[key]["formation_rmse_m"] if reference else 1.0)
         terms.append(rmse + collision_weight * m["collisions"])
-    return float(np.mean(terms)), per
+    return float(np.mean(terms))
 
 
 def tune(
@@ -132,7 +137,7 @@ def tune(
         reference=reference,
         collision_weight=collision_weight,
     )
-    best = (evaluate(zero)[0], zero, reference)
+    best = (_objective(reference, reference, collision_weight), zero, reference)  # the default, run once
     default_j = best[0]
     options = {"bounds": [-LOG2_BOUND, LOG2_BOUND], "popsize": popsize, "seed": seed + 1, "verbose": -9}
     es = cma.CMAEvolutionStrategy(zero.tolist(), 0.5, options)

@@ -25,7 +25,7 @@ import numpy as np
 from ..compiled import geometry as geometry_kernels
 from ..compiled.arrays import constant
 from ..compiled.dispatch import accelerated
-from ..validation import coerce_fields, require_at_most, require_positive
+from ..validation import MAX_SPEED, coerce_fields, require_at_most, require_positive
 
 Array = np.ndarray
 
@@ -50,7 +50,7 @@ def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
 #: the fastest an obstacle may move [m/s]: faster than any vessel (a torpedo makes some 30 m/s),
 #: so that what the vehicles observe of it (relative positions within the sensor range, its
 #: velocity) stays far inside the observations' bound
-MAX_OBSTACLE_SPEED = 50.0
+MAX_OBSTACLE_SPEED = MAX_SPEED
 #: the fastest an obstacle may oscillate [rad/s]: beyond the control rate's Nyquist frequency
 #: (π / 0.01 s ≈ 314 rad/s at the default 10 ms) its motion is aliasing, not a path
 MAX_ANGULAR_FREQUENCY = 100.0

@@ -30,6 +30,11 @@ __all__ = ["DeadReckoningFilter"]
 _TINY = 1e-300  # keeps an innovation's variance > 0 where a sensor is exact and P has collapsed
 
 
+def _variance(std: Array | float, B: int) -> Array:
+    """σ² of a sensor, one per scene (σ a scalar or (B,)), as (B, 1) to broadcast over vehicles."""
+    return np.broadcast_to(np.square(np.asarray(std, dtype=float)), (B,))[:, None]
+
+
 class DeadReckoningFilter:
     """Filtered (hand position, hand velocity) of B scenes × n vehicles from dead reckoning.
 
@@ -90,14 +95,14 @@ class DeadReckoningFilter:
             self._input, self._outage = np.zeros((B, n, 3)), np.zeros((B, n))
         rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         P = np.zeros((B, n, k, k))
-        P[..., 0, 0] = np.broadcast_to(np.square(np.asarray(position_std, dtype=float)), (B,))[:, None]
+        P[..., 0, 0] = _variance(position_std, B)
         x = np.zeros((B, n, 3, k))
         x[..., 0] = position
         if velocity is None or velocity_std is None:
             P[..., 1, 1] = 1.0
         else:
             x[..., 1] = velocity - relative
-            P[..., 1, 1] = np.broadcast_to(np.square(np.asarray(velocity_std, dtype=float)), (B,))[:, None]
+            P[..., 1, 1] = _variance(velocity_std, B)
         if k == 3:
             P[..., 2, 2] = 0.001**2  # ċ: a current changing by 1 mm/s each second
         self.state[rows], self.covariance[rows] = x[rows], P[rows]
@@ -159,10 +164,10 @@ class DeadReckoningFilter:
         P[..., 0, 0] += np.square(self.input_std * dt) + np.square(self.hold_accel * self._outage * dt)
         self.covariance = P
         # a fix reads p; the velocity over ground, less u, reads c
-        rp = np.broadcast_to(np.square(np.asarray(position_std, dtype=float)), (B,))[:, None]
+        rp = _variance(position_std, B)
         self._correct(0, position - self.state[..., 0], rp, fix)
         if velocity is not None and velocity_std is not None:
-            rv = np.broadcast_to(np.square(np.asarray(velocity_std, dtype=float)), (B,))[:, None]
+            rv = _variance(velocity_std, B)
             self._correct(1, velocity - u_new - self.state[..., 1], rv, dvl)  # z_v − u needs this tick's u
         return self._publish()
 
