@@ -56,9 +56,10 @@ def test_the_hand_acceleration_the_layer_reads_is_the_residual_s():
     "gap, towards, expected",
     [
         (10.0, True, 1.0),  # beyond the margin: untouched
-        (1.5, True, 0.75),  # a quarter into the 2 m margin, at rest: 1.5 / 2
-        (1.5, False, 1.0),  # pushing away from the obstacle: untouched
-        (0.2, True, 0.1),
+        (2.5, True, 0.75),  # a quarter into the 2 m margin that ends 1 m (the reserve) out, at rest
+        (2.5, False, 1.0),  # pushing away from the obstacle: untouched
+        (1.2, True, 0.1),
+        (0.8, True, 0.0),  # inside the reserve: the expert's alone
     ],
 )
 def test_a_residual_towards_an_obstacle_fades_over_the_margin(gap, towards, expected):
@@ -72,9 +73,9 @@ def test_a_residual_towards_an_obstacle_fades_over_the_margin(gap, towards, expe
 
 def test_closing_speed_counts_ahead_and_the_speed_cap_stops_speeding_up():
     layer = SafetyLayer(margin=2.0, inertia=INERTIA, t_brake=2.0, speed_cap=2.0)
-    # 6 m away closing at 1 m/s: 6 − 2·1 = 4 m left, beyond the margin; at 2 m/s, 2 m: 1.0; at 2.5, 0.5
+    # 7 m away closing at 1 m/s: 7 − 2·1 = 5 m left, beyond margin and reserve; at 2.5 m/s, 2 m: 0.5
     for speed, expected in ((1.0, 1.0), (2.5, 0.5)):
-        sim = _sim(6.0, velocity=speed)
+        sim = _sim(7.0, velocity=speed)
         tau = _residual_for(sim, (0.0, 0.0, 1.0))  # sideways-up: not towards the obstacle
         assert layer.factors(sim, tau, np.array([0]))[0, 0] == pytest.approx(1.0)
         tau = _residual_for(sim, (1.0, 0.0, 0.0))  # towards it and speeding up
@@ -82,6 +83,29 @@ def test_closing_speed_counts_ahead_and_the_speed_cap_stops_speeding_up():
         assert layer.factors(sim, tau, np.array([0]))[0, 0] == pytest.approx(want, abs=1e-6)
     with pytest.raises(ValueError, match="margin"):
         SafetyLayer(margin=0.0, inertia=INERTIA)
+    with pytest.raises(ValueError, match="edge_slack"):
+        SafetyLayer(margin=2.0, inertia=INERTIA, edge_slack=0.0)
+    with pytest.raises(ValueError, match="reserve"):
+        SafetyLayer(margin=2.0, inertia=INERTIA, reserve=-0.1)
+
+
+@pytest.mark.parametrize(
+    "desired, push, expected",
+    [
+        (49.5, 1.0, 0.5),  # the 50 m edge stretched by 0.5 m, pulled further apart: half of the 1 m slack left
+        (49.5, -1.0, 1.0),  # pushed back towards its length: untouched
+        (50.5, -1.0, 0.5),  # compressed by 0.5 m and pushed closer
+        (50.5, 1.0, 1.0),
+        (48.0, 1.0, 0.0),  # already 2 m out of shape
+    ],
+)
+def test_a_residual_that_pulls_a_formation_edge_out_of_shape_fades_over_the_slack(desired, push, expected):
+    sim = _sim(10.0)  # the obstacle 10 m ahead: beyond the margin
+    layer = SafetyLayer(margin=2.0, inertia=INERTIA, edge_slack=1.0)
+    tau = _residual_for(sim, (push, 0.0, 0.0))  # vehicle 0 along ±x, away from / towards vehicle 1 at −50 m
+    formation = (np.array([[0, 1]]), np.array([[desired]]))
+    assert layer.factors(sim, tau, np.array([0]), formation)[0, 0] == pytest.approx(expected, abs=1e-9)
+    assert layer.factors(sim, tau, np.array([0]))[0, 0] == pytest.approx(1.0)  # without the formation: off
 
 
 def _hostile(venv):
@@ -112,6 +136,8 @@ def test_in_closed_loop_the_layer_keeps_a_hostile_residual_off_the_obstacles():
         clearance[margin] = [m["min_obstacle_clearance_m"] for m in out["metrics"]]
         if margin:
             assert all(m["collisions"] == 0 for m in out["metrics"])
-    # measured: without the layer 0.11-1.03 m, with it 1.82-2.27 m (the expert alone: 1.91-2.49 m)
+    # measured: without the layer 0.11-1.03 m, with it 1.58-2.55 m (the expert alone: 1.91-2.49 m). On 16
+    # further seeds (7300-7315) no contact under either navigation filter, least clearance 1.57 m
+    # (the expert alone: 1.47 m); without the edge guard vehicles touched one another in 2-3 of them.
     assert min(clearance[0.0]) < 0.5
     assert min(clearance[2.0]) > 1.5

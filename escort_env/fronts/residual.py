@@ -368,7 +368,9 @@ class ResidualVecEnv(BatchVecEnv):
                 residual[:, self.num_escorts :] = 0.0  # the HOV acts through its waypoint gain
         if self.safety is not None:
             limits = self.task.limits
-            residual = self.safety.apply(self.task.world.sim, residual * limits, self.task.vehicles) / limits
+            world = self.task.world
+            formation = (world.formation.edges, world.guide.distance)
+            residual = self.safety.apply(world.sim, residual * limits, self.task.vehicles, formation) / limits
         command = np.clip(expert_tau + residual, -1.0, 1.0)
         if self.config.hov_is_agent:
             command[:, self.num_escorts :] = residual[:, self.num_escorts :]

@@ -10,15 +10,23 @@ hull-to-hazard clearance [m]:
                                            (eq. 3b with eq. 6: ṗ = T η, M̄ η̇ = τ̄ + ...)
     v_h   = max(0, −n_h · ṗ_i)             how fast the vehicle closes on the hazard [m/s]
     c̃_h   = c_h − v_h · t_brake            the clearance left after t_brake at that speed
-    s_h   = clip(c̃_h / margin, 0, 1)        1 far away, 0 at (or past) the hazard
+    s_h   = clip(c̃_h / margin − r, 0, 1)    1 far away, 0 from r · margin of clearance
     s_v   = clip(2 − ‖ṗ_i‖ / v_cap, 0, 1)    1 up to v_cap, 0 from twice v_cap
-    Δτ̄   ← Δτ̄ · min(s_v if ṗ_i · a_r > 0 else 1, min_h (s_h if n_h · a_r < 0 else 1))
+    e_k   = ‖p_i − p_j‖ − d_ij              the error of each formation edge k = (i, j) of vehicle i
+    s_k   = clip(1 − (|e_k| + ė_k⁺ t_brake) / e_max, 0, 1)
+    Δτ̄   ← Δτ̄ · min(s_v if ṗ_i · a_r > 0 else 1, min_h (s_h if n_h · a_r < 0 else 1),
+                    min_k (s_k if a_r grows |e_k| else 1))
 
 A residual that accelerates the vehicle away from (or along) every nearby hazard is left as it
-is; one that accelerates it towards a hazard shrinks linearly to zero over the last ``margin``
-metres, counted ahead by the closing speed so that momentum gathered further out is caught too;
-and a residual may not speed a vehicle up past v_cap, since speed gathered far from every hazard
-carries it into one after the residual has faded. The layer only ever scales the residual down,
+is; one that accelerates it towards a hazard shrinks linearly to zero over ``margin`` metres,
+counted ahead by the closing speed so that momentum gathered further out is caught too, and is
+gone r · margin (``reserve``) before the hazard: a residual pushing steadily at a fraction of its
+bound otherwise slides the vehicle in until the expert's repulsion balances it (measured: 1.42 m
+from an obstacle that the expert alone kept 1.91 m away). A residual may not speed a vehicle up
+past v_cap, since speed gathered far from every hazard carries it into one after the residual has
+faded; and it may not pull a formation edge more than e_max (``edge_slack``) out of shape, since
+the expert has no repulsion between vehicles and from a formation pulled metres apart drives
+them into one another on its own. The layer only ever scales the residual down,
 so its bound still holds. It uses the nominal inertia (what the vehicle knows of itself) and the
 true clearances (what its own sonar ranges); ``tests/test_safety.py`` checks it against a
 hostile residual in closed loop.
@@ -42,20 +50,26 @@ __all__ = ["SafetyLayer"]
 class SafetyLayer:
     """Attributes: margin [m] over which a hazard-ward residual fades out (> 0); t_brake [s]: how
     far ahead the closing speed is counted; speed_cap [m/s]: above it a residual may not speed the
-    vehicle up further; inertia: nominal diag(M̄) (3,) [kg, kg·m², kg·m²]."""
+    vehicle up further; reserve: the clearance left to the expert alone, a fraction of ``margin``
+    (the fade runs from (1 + reserve) · margin down to reserve · margin); edge_slack [m]: the
+    formation edge error at which a residual that grows it has faded out; inertia: nominal
+    diag(M̄) (3,) [kg, kg·m², kg·m²]."""
 
     margin: float
     inertia: tuple[float, float, float]
     t_brake: float = 2.0
     speed_cap: float = 2.0
+    reserve: float = 0.5
+    edge_slack: float = 1.0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("margin", "speed_cap"))
-        require_nonnegative(self, ("t_brake",))
+        require_positive(self, ("margin", "speed_cap", "edge_slack"))
+        require_nonnegative(self, ("t_brake", "reserve"))
 
-    def factors(self, sim, tau_residual: Array, vehicles: Array) -> Array:
+    def factors(self, sim, tau_residual: Array, vehicles: Array, formation: tuple[Array, Array] | None = None) -> Array:
         """The scale (B, A) in [0, 1] of each agent's residual τ̄ ``tau_residual`` (B, A, 3) [N, N·m]
-        for the vehicles ``vehicles`` (A,) of ``sim`` (a ``core.sim.Sim``) in their state now."""
+        for the vehicles ``vehicles`` (A,) of ``sim`` (a ``core.sim.Sim``) in their state now;
+        ``formation``: (edges (l, 2), desired lengths d_ij (B, l) [m]) for the edge guard (None: off)."""
         s = sim.state
         center = s.center[:, vehicles]
         T = hand_jacobian(s.pitch[:, vehicles], s.yaw[:, vehicles], sim.hand_length[:, vehicles])
@@ -68,14 +82,48 @@ class SafetyLayer:
         factor = np.where(speeding_up, np.clip(2.0 - speed / self.speed_cap, 0.0, 1.0), 1.0)
         for normal, clearance in self._hazards(sim, center, vehicles):
             closing = np.maximum(-np.sum(normal * velocity, axis=-1), 0.0)
-            scale = np.clip((clearance - closing * self.t_brake) / self.margin, 0.0, 1.0)
+            scale = np.clip((clearance - closing * self.t_brake - self.reserve * self.margin) / self.margin, 0.0, 1.0)
             towards = np.sum(normal * accel, axis=-1) < 0.0
             factor = np.minimum(factor, np.where(towards, scale, 1.0))
+        if formation is not None:
+            factor = np.minimum(factor, self._edge_factors(sim, accel, vehicles, *formation))
         return factor
 
-    def apply(self, sim, tau_residual: Array, vehicles: Array) -> Array:
+    def apply(self, sim, tau_residual: Array, vehicles: Array, formation: tuple[Array, Array] | None = None) -> Array:
         """``tau_residual`` (B, A, 3) scaled by ``factors``."""
-        return tau_residual * self.factors(sim, tau_residual, vehicles)[..., None]
+        return tau_residual * self.factors(sim, tau_residual, vehicles, formation)[..., None]
+
+    def _edge_factors(self, sim, accel: Array, vehicles: Array, edges: Array, distance: Array) -> Array:
+        """The edge guard (B, A): a residual that would grow the error e = ‖p_i − p_j‖ − d_ij of
+        one of its vehicle's edges fades to zero as |e|, counted ahead by its growth rate, reaches
+        ``edge_slack``. The expert has no repulsion between vehicles (the paper's law relies on the
+        rigid formation to keep them apart), and from a formation pulled metres out of shape it
+        drives vehicles into one another on its own (measured: a hostile residual switched off at
+        t = 40 s left a scene from which the expert alone touched at t = 41 s)."""
+        B, A = accel.shape[:2]
+        edges = np.asarray(edges)
+        agent = np.full(sim.num_vehicles, -1)
+        agent[vehicles] = np.arange(A)
+        p, v = sim.hand_position, sim.hand_velocity
+        offset = p[:, edges[:, 0]] - p[:, edges[:, 1]]  # (B, l, 3), from j to i
+        length = np.linalg.norm(offset, axis=-1)
+        u = offset / np.maximum(length, 1e-9)[..., None]
+        error = length - distance
+        sign = np.sign(error)
+        growth = np.maximum(sign * np.sum(u * (v[:, edges[:, 0]] - v[:, edges[:, 1]]), axis=-1), 0.0)
+        scale = np.clip((self.edge_slack - np.abs(error) - growth * self.t_brake) / self.edge_slack, 0.0, 1.0)
+        factor = np.ones((B, A))
+        for end, direction in ((0, 1.0), (1, -1.0)):  # an edge's error grows as i moves along +u, j along −u
+            k = agent[edges[:, end]]
+            mine = k >= 0
+            if not mine.any():
+                continue
+            along = direction * np.sum(u[:, mine] * accel[:, k[mine]], axis=-1)
+            worsening = sign[:, mine] * along > 0.0
+            bound = np.where(worsening, scale[:, mine], 1.0)  # (B, l_mine)
+            for column, edge_bound in zip(k[mine], bound.T):
+                factor[:, column] = np.minimum(factor[:, column], edge_bound)
+        return factor
 
     @staticmethod
     def _hazards(sim, center: Array, vehicles: Array):
