@@ -1,10 +1,10 @@
 """The navigation filters compared in the expert's loop, paired by seed: the dead-reckoning filter
-against the constant-velocity one (the default), with the vehicles' attitude and body velocity
-exact ("exact": the presets' instruments) and with the graded instruments of the same name
-("graded": ``disturbances.onboard=<preset>``: AHRS and DVL noise, DVL dropouts, fixes at 1 Hz
-for ``realistic``).
+(the default) against the constant-velocity one, with the vehicles' attitude and body velocity
+exact and a fix every tick ("exact": ``disturbances.onboard=exact``) and with the instruments
+of the preset's own grade ("graded": the default; AHRS and DVL noise, DVL dropouts, fixes at
+1 Hz for ``realistic``).
 
-Seeds 96000.. are used by no test and no tuning run (the filter's σ_c was chosen on 93000-93007).
+Seeds 96000.. are used by no test and no tuning run (the filter's settings were chosen on 93000-93007).
 Each row: the mean formation RMSE and HOV tracking RMSE of both filters over the seeds, and the
 paired difference (dead reckoning − constant velocity) with its 95 % bootstrap interval.
 
@@ -31,7 +31,7 @@ def compare(scenario: str, preset: str, onboard: str, seeds: list[int], seconds:
     runs = {}
     for method in METHODS:
         overrides = [f"disturbances={preset}", f"duration={seconds}", f"navigation.method={method}", *extra]
-        overrides += [f"disturbances.onboard={preset}"] if onboard == "graded" else []
+        overrides += [f"disturbances.onboard={preset if onboard == 'graded' else 'exact'}"]
         metrics, _ = run_scenario(make_scenario(scenario).with_overrides(overrides), make_expert, seeds, progress=False)
         runs[method] = metrics
     out = {"scenario": scenario, "disturbances": preset, "onboard": onboard, "seeds": seeds, "seconds": seconds}

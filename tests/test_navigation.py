@@ -205,3 +205,21 @@ def test_in_the_loop_the_filter_carries_the_position_between_fixes_and_through_d
     assert rms < world.disturbances.noise.position_std  # better than a fix, between fixes too
     # inside the filter's own σ (which knows nothing of the unmodelled mismatch in the loop)
     assert rms < 2.0 * np.sqrt(np.mean(np.square(sigmas)))
+
+
+def test_an_agent_observes_its_own_attitude_and_body_velocity_as_its_instruments_give_them():
+    import escort_env
+
+    env = escort_env.parallel_env(scenario="spiral", overrides=["disturbances=realistic"], max_cycles=5)
+    env.reset(seed=3)
+    env.step({a: env.action_space(a).sample() * 0 for a in env.agents})
+    task = env.task
+    obs = task.observe()[0]
+    attitude = obs[:, task.layout.slices["attitude"]]
+    pitch, yaw, _, _ = task.world.motion
+    truth = task.world.sim.state
+    v = task.vehicles
+    measured = np.stack((np.sin(pitch), np.cos(pitch), np.sin(yaw), np.cos(yaw)), axis=-1)[0, v]
+    true = np.stack((np.sin(truth.pitch), np.cos(truth.pitch), np.sin(truth.yaw), np.cos(truth.yaw)), axis=-1)[0, v]
+    np.testing.assert_allclose(attitude, measured, atol=1e-6)  # float32
+    assert np.abs(attitude - true).max() > 1e-4  # the AHRS's 0.3° of noise, not the truth

@@ -264,8 +264,9 @@ def test_presets_are_graded_on_every_axis():
 
     grades = [instruments(ONBOARD[k]) for k in ("exact", "mild", "realistic", "harsh")]
     assert all(np.all(a < b) for a, b in zip(grades, grades[1:]))
-    # every disturbance preset keeps exact instruments and a fix every tick (for now: docs/design.md)
-    assert not any(p.onboard.active for p in DISTURBANCE_PRESETS.values())
+    # each open-water preset carries the instruments of its own grade; calm water and the pool exact ones
+    assert all(DISTURBANCE_PRESETS[k].onboard == ONBOARD[k] for k in ("mild", "realistic", "harsh"))
+    assert not DISTURBANCE_PRESETS["none"].onboard.active and not DISTURBANCE_PRESETS["pool"].onboard.active
 
 
 def test_robustness_command_writes_strict_json_and_a_figure(tmp_path):

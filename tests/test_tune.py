@@ -128,3 +128,14 @@ def test_a_robustness_sweep_runs_a_tuned_preset_with_its_hov_autopilot(monkeypat
         policy_overrides={"tuned-harsh": ["autopilot=tuned-harsh"]},
     )
     assert seen["tuned-harsh"] == resolve_autopilot("tuned-harsh") != seen["default"] == scenario.autopilot
+
+
+def test_the_objective_prices_worse_tracking_only_and_refuses_bad_weights():
+    ref = {"a": {"formation_rmse_m": 0.2, "tracking_rmse_m": 0.1, "collisions": 0.0}}
+    better = {"a": {"formation_rmse_m": 0.1, "tracking_rmse_m": 0.05, "collisions": 0.0}}
+    worse = {"a": {"formation_rmse_m": 0.1, "tracking_rmse_m": 0.15, "collisions": 1.0}}
+    assert tune._objective(better, ref, 0.5, 2.0) == pytest.approx(0.5)  # better tracking earns nothing
+    assert tune._objective(worse, ref, 0.5, 2.0) == pytest.approx(0.5 + 2.0 * 0.5 + 0.5)
+    for bad in ({"tracking_weight": -1.0}, {"collision_weight": float("nan")}):
+        with pytest.raises(ValueError, match="weight must be a finite number"):
+            tune.tune([("spiral", "realistic")], [7000], 1.0, budget=1, **bad)

@@ -112,12 +112,15 @@ class EscortTask:
         w = self.world
         s, g = w.sim.state, w.guide
         position, velocity = w.measured
+        # the agent's own attitude and body velocity as its AHRS and DVL give them (the truth
+        # where ``disturbances.onboard`` is exact)
+        pitch, yaw, body_velocity, trig = w.motion
         e_t, v_d = w.broadcast()
         return observe(
             self.vehicles,
-            s.pitch,
-            s.yaw,
-            s.body_velocity,
+            pitch,
+            yaw,
+            body_velocity,
             position,
             velocity,
             g.distance,
@@ -130,7 +133,7 @@ class EscortTask:
             self.layout,
             self.spec.sensor_range,
             w.received,
-            w.sim.attitude_trig,
+            trig,
             out,
         )
 

@@ -5,9 +5,13 @@ A CMA-ES search (the ``cma`` package) over multipliers of the expert's gains —
 the HOV autopilot's k_t and k_a, on tuning seeds of one preset or several. Each candidate runs
 the expert's whole loop (``tools.episode.run_scenario``) on every (scenario, preset) and scores
 
-    J = mean over the conditions of  RMSE / RMSE_default + collision_weight × collisions per episode
+    J = mean over the conditions of  RMSE / RMSE_default
+                                     + tracking_weight × max(0, tracking / tracking_default − 1)
+                                     + collision_weight × collisions per episode
 
-so that 1 is the default expert and each condition weighs alike whatever its scale. The
+so that 1 is the default expert and each condition weighs alike whatever its scale; the HOV's
+tracking RMSE is priced only where it gets worse (without it the search buys formation with
+tracking: +37 % of it for −23 % of formation error under ``realistic``). The
 default is the search's first candidate, so what is kept is never worse on the tuning seeds.
 The result is a tuned gain preset (``escort_env.tuned``), written as JSON with how it was found.
 
@@ -86,20 +90,22 @@ def score(
     seconds: float,
     reference: dict | None = None,
     collision_weight: float = 0.5,
+    tracking_weight: float = 1.0,
 ) -> tuple[float, dict]:
     """J of the module docstring for the candidate ``x`` (``reference``: the default's metrics per
     condition; None: J is the raw mean RMSE) and each condition's metrics."""
     escorts, hov = candidate(x)
     per = {f"{s}:{p}": _condition_metrics(escorts, hov, s, p, seeds, seconds) for s, p in conditions}
-    return _objective(per, reference, collision_weight), per
+    return _objective(per, reference, collision_weight, tracking_weight), per
 
 
-def _objective(per: dict, reference: dict | None, collision_weight: float) -> float:
+def _objective(per: dict, reference: dict | None, collision_weight: float, tracking_weight: float = 1.0) -> float:
     """J of the module docstring from each condition's metrics."""
     terms = []
     for key, m in per.items():
         rmse = m["formation_rmse_m"] / (reference[key]["formation_rmse_m"] if reference else 1.0)
-        terms.append(rmse + collision_weight * m["collisions"])
+        worse = max(0.0, m["tracking_rmse_m"] / reference[key]["tracking_rmse_m"] - 1.0) if reference else 0.0
+        terms.append(rmse + tracking_weight * worse + collision_weight * m["collisions"])
     return float(np.mean(terms))
 
 
@@ -113,6 +119,7 @@ def tune(
     workers: int = 1,
     collision_weight: float = 0.5,
     progress: bool | None = None,
+    tracking_weight: float = 1.0,
 ) -> dict:
     """Run the search; a JSON-ready dict: the best gains (as fields differing from ``default``),
     their multipliers, J and each condition's metrics for the best and the default."""
@@ -124,6 +131,9 @@ def tune(
 
     if budget < 1 or popsize < 2:
         raise ValueError(f"tune needs a budget >= 1 and a popsize >= 2, got {budget} and {popsize}")
+    for name, weight in (("collision_weight", collision_weight), ("tracking_weight", tracking_weight)):
+        if isinstance(weight, bool) or not (np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"tune's {name} must be a finite number >= 0, got {weight!r}")
     start = time.perf_counter()
     bar = tqdm(total=budget + 1, desc="tune", unit="candidate", disable=None if progress is None else not progress)
     zero = np.zeros(len(PARAMETERS))
@@ -136,8 +146,9 @@ def tune(
         seconds=seconds,
         reference=reference,
         collision_weight=collision_weight,
+        tracking_weight=tracking_weight,
     )
-    best = (_objective(reference, reference, collision_weight), zero, reference)  # the default, run once
+    best = (_objective(reference, reference, collision_weight, tracking_weight), zero, reference)  # the default, run once
     default_j = best[0]
     options = {"bounds": [-LOG2_BOUND, LOG2_BOUND], "popsize": popsize, "seed": seed + 1, "verbose": -9}
     es = cma.CMAEvolutionStrategy(zero.tolist(), 0.5, options)
@@ -170,6 +181,7 @@ def tune(
             "seconds": seconds,
             "evaluations": done + 1,
             "collision_weight": collision_weight,
+            "tracking_weight": tracking_weight,
             "objective": best[0],
             "objective_default": default_j,
             "multipliers": {
@@ -196,6 +208,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="the search's own seed")
     parser.add_argument("--workers", type=int, default=2, help="processes evaluating candidates side by side")
     parser.add_argument("--collision-weight", type=float, default=0.5, help="J's price of one collision per episode")
+    parser.add_argument(
+        "--tracking-weight", type=float, default=1.0, help="J's price of the HOV's tracking RMSE's relative rise"
+    )
     parser.add_argument("--name", default=None, help="the preset's name (default: tuned-<presets>)")
     parser.add_argument("--out", type=Path, default=Path("out/tune"), help="folder the preset's JSON goes to")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -217,6 +232,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         args.workers,
         args.collision_weight,
         progress=False if args.quiet else None,
+        tracking_weight=args.tracking_weight,
     )
     result["found"]["command"] = "escort-env tune " + " ".join(sys.argv[2:] if len(sys.argv) > 2 else [])
     args.out.mkdir(parents=True, exist_ok=True)

@@ -417,9 +417,9 @@ def _open_water(
 #: The vehicles' own instruments in open water, graded (docs/design.md, "Navigation"): a good
 #: MEMS AHRS and fixes at 10 Hz (mild); a typical AUV's AHRS (0.3°), gyros, a DVL with 1 cm/s of
 #: noise losing 5 % of its pings, acoustic fixes at 1 Hz (realistic); a poor AHRS (1°), a DVL
-#: that loses a fifth of its pings and fixes every 2 s (harsh). Opt in with
-#: ``disturbances.onboard=realistic``; the disturbance presets keep exact instruments until the
-#: safety layer holds with them (docs/design.md says what failed).
+#: that loses a fifth of its pings and fixes every 2 s (harsh). Each open-water preset carries the
+#: set of its own name; ``disturbances.onboard=exact`` gives any preset exact instruments and a
+#: fix every tick.
 ONBOARD: dict[str, OnboardSensors] = {
     "exact": EXACT_ONBOARD,
     "mild": OnboardSensors(attitude_std=0.0017, rate_std=0.0005, dvl_std=0.005, dvl_dropout=0.01, fix_period=0.1),
@@ -429,15 +429,16 @@ ONBOARD: dict[str, OnboardSensors] = {
 
 #: Graded presets. ``realistic`` is open water as an AUV meets it: a 0.18 m/s current with
 #: ±0.11 m/s gusts and shear, the pool's sensor noise, ±20 % mass and inertia and ±30 % damping,
-#: thrusters that answer in 0.1 s, acoustic messages 0.2 s late with 10 % lost. ``mild`` is half
+#: thrusters that answer in 0.1 s, acoustic messages 0.2 s late with 10 % lost, the instruments
+#: of ``ONBOARD["realistic"]`` (fixes once a second). ``mild`` is half
 #: of it on every axis; ``harsh`` markedly worse on every axis: a 0.4 m/s current, σ = 0.3 m and
 #: 0.2 m/s, ±40 % (±60 % damping), a 0.25 s lag, messages 0.5 s late with 30 % lost.
 DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
     "none": DisturbanceConfig(),
     "pool": DisturbanceConfig(noise=POOL_VISUAL_NOISE),
-    "mild": _open_water(0.5, SensorNoise(0.075, 0.05), 0.1, 0.05, 0.1, 0.05),
-    "realistic": _open_water(1.0, POOL_VISUAL_NOISE, 0.2, 0.1, 0.2, 0.1),
-    "harsh": _open_water(2.2, SensorNoise(0.3, 0.2), 0.4, 0.25, 0.5, 0.3),
+    "mild": _open_water(0.5, SensorNoise(0.075, 0.05), 0.1, 0.05, 0.1, 0.05, ONBOARD["mild"]),
+    "realistic": _open_water(1.0, POOL_VISUAL_NOISE, 0.2, 0.1, 0.2, 0.1, ONBOARD["realistic"]),
+    "harsh": _open_water(2.2, SensorNoise(0.3, 0.2), 0.4, 0.25, 0.5, 0.3, ONBOARD["harsh"]),
 }
 
 

@@ -47,13 +47,18 @@ class NavigationParams:
     current_drift: also estimate how fast the current changes (``dead_reckoning``), so that a
         current that changes steadily (a tide, a gust, a shear the vehicle climbs through) is
         followed without lag.
+
+    The defaults (dead reckoning with the drift state, σ = 1e-4 m/s²/√s) were chosen on seeds
+    93000-93007 under ``realistic`` (docs/design.md, "Navigation"): a current estimate that lags
+    a gust biases the velocity the HOV's autopilot steers on, and a bias b costs b / k_t of
+    tracking; the drift state follows the gust and keeps the formation's gain.
     """
 
     enabled: bool = True
-    method: str = "constant_velocity"
+    method: str = "dead_reckoning"
     accel_std: float = 5.0
-    current_std: float = 0.002
-    current_drift: bool = False
+    current_std: float = 0.0001
+    current_drift: bool = True
 
     METHODS = ("dead_reckoning", "constant_velocity")
 
