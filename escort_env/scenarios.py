@@ -324,13 +324,13 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
         if value not in ONBOARD:
             raise ValueError(f"unknown onboard sensors {value!r}; expected one of {sorted(ONBOARD)} or onboard.* keys")
         return dataclasses.replace(d, onboard=ONBOARD[value])
-    if head in ("current", "noise", "mismatch", "acoustic", "onboard") and rest:
+    if head in ("current", "noise", "mismatch", "acoustic", "onboard", "fault") and rest:
         return dataclasses.replace(
             d, **{head: replace_field(getattr(d, head), rest, value, f"disturbances.{path}", head)}
         )
     raise ValueError(
         f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
-        "current.*, noise.*, mismatch.*, acoustic.* or onboard.*"
+        "current.*, noise.*, mismatch.*, acoustic.*, onboard.* or fault.*"
     )
 
 

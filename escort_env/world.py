@@ -21,6 +21,7 @@ import numpy as np
 from .core.control.target import TargetAutopilot, desired_velocity
 from .core.guidance.guidance import ExpertInput, Guidance, GuidanceOutput
 from .core.physics.dynamics import VehicleParams, attitude_trig, hand_velocity, parameter_vector
+from .core.physics.faults import FaultDraw
 from .core.physics.obstacles import Obstacle
 from .core.physics.sim import Sim, scene_seeds
 from .core.renamed import AUTOPILOT_RESIDUAL, HOV_IS_AGENT, renamed_keywords
@@ -88,6 +89,8 @@ class World:
         self.extrapolate = True
         sim.set_current_field(d.current)
         sim.set_actuator_lag(d.actuator_lag)
+        #: each scene's drawn thruster fault (``core.physics.faults``; None: the scenario has none)
+        self.fault = FaultDraw(B, sim.num_vehicles) if d.fault.active else None
         self._nominal_vehicles = [self._vehicle_params(i) for i in range(sim.num_vehicles)]
         #: the sensors' reading of (hand position, hand velocity) this control tick, each (B, n, 3)
         self.measured: tuple[Array, Array] | None = None
@@ -143,6 +146,9 @@ class World:
                 spread = mismatch.scaled(self.magnitude[b]) if randomised else mismatch
                 drawn = [spread.draw(v, 1, self.sim.rng(b))[0] for v in self._nominal_vehicles]
                 self.sim.set_vehicle_params(drawn, one)
+        if self.fault is not None:
+            for b in np.flatnonzero(rows):
+                self.fault.set(b, self.disturbances.fault.draw(self.sim.rng(b), self.sim.num_vehicles - 1))
         self.guide = self.guidance.reset(self.sim.hand_position[:, self.hov], self.sim.state.time, rows)
         self.autopilot.reset(None if mask is None else rows)
         self.autopilot_tau[rows] = 0.0
@@ -190,7 +196,7 @@ class World:
             g = self.guide
             scale = np.stack([g.scale, g.scale_rate, g.scale_accel], axis=-1)
             message = compose_messages(position, velocity, self.hov, e_t, v_d, self._hov_accel, scale)
-            self.received = self.channel.transmit(message, sim.rngs)
+            self.received = self.channel.transmit(message, sim.rngs, sim.hand_position)
 
     def _read_motion(self, scale: Array | None, restart: Array | None) -> tuple[Array | None, Array | None]:
         """Read every vehicle's AHRS, gyros and DVL into ``motion`` (a lost DVL reading: the
@@ -341,6 +347,9 @@ class World:
             else:
                 tau[:, hov] = self.autopilot_tau
         time = sim.state.time
+        if self.fault is not None:  # a failed channel delivers a fraction of the saturated command
+            limits = np.asarray(self.config.sim.actuator_limits, dtype=float)
+            tau = np.minimum(np.maximum(tau, -limits), limits) * self.fault.effectiveness(time)
         sim.step(tau)
         self.guide = self.guidance.step(time, sim.obstacles)
         # The HOV's acceleration over the last period, as its IMU would report it.

@@ -148,7 +148,8 @@ def tune(
         collision_weight=collision_weight,
         tracking_weight=tracking_weight,
     )
-    best = (_objective(reference, reference, collision_weight, tracking_weight), zero, reference)  # the default, run once
+    # the default, run once
+    best = (_objective(reference, reference, collision_weight, tracking_weight), zero, reference)
     default_j = best[0]
     options = {"bounds": [-LOG2_BOUND, LOG2_BOUND], "popsize": popsize, "seed": seed + 1, "verbose": -9}
     es = cma.CMAEvolutionStrategy(zero.tolist(), 0.5, options)

@@ -1,5 +1,5 @@
-"""Disturbances: currents, sensor noise, model mismatch, actuator lag (acoustic delay and
-dropout come next).
+"""Disturbances: currents, sensor noise, model mismatch, actuator lag; the acoustic link is
+``acoustic``, the vehicles' own instruments ``onboard``, a thruster fault ``physics.faults``.
 
 ``CurrentField`` is the water's velocity at a position and time: a uniform part, a gust (a
 sinusoid in time), a linear shear with depth and a Lamb-Oseen vortex about a vertical axis;
@@ -28,6 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from ..physics.dynamics import VehicleParams
+from ..physics.faults import ThrusterFault
 from ..validation import (
     MAX_COORDINATE,
     MAX_LENGTH,
@@ -38,7 +39,7 @@ from ..validation import (
     require_at_most,
     require_nonnegative,
 )
-from .messages import Received
+from .acoustic import AcousticChannel, AcousticLink
 from .onboard import OnboardSensors
 
 Array = np.ndarray
@@ -228,132 +229,6 @@ class ModelMismatch:
 
 
 @dataclass(frozen=True)
-class AcousticLink:
-    """Acoustic communication between vehicles.
-
-    Attributes:
-        delay: messages (a neighbour's hand position and velocity, the HOV's broadcast e_t and
-            v_d) arrive this many seconds after they were sent (rounded to whole control
-            periods, so 0.2 s is 0.2 s at any ``control_dt``).
-        dropout: probability in [0, 1) that a message from one sender to one receiver is lost,
-            drawn independently per pair and step. A lost message is never invented: the
-            receiver keeps the last one it got and the observation's mask for that neighbour is 0.
-    """
-
-    delay: float = 0.0
-    dropout: float = 0.0
-
-    def __post_init__(self) -> None:
-        coerce_fields(self)
-        if isinstance(self.delay, bool) or not (np.isfinite(self.delay) and self.delay >= 0):
-            raise ValueError(f"disturbances.acoustic.delay must be a time in seconds >= 0, got {self.delay!r}")
-        require_at_most(self, "delay", 60.0, "s", "messages a minute late")
-        if isinstance(self.dropout, bool) or not (0.0 <= self.dropout < 1.0):
-            raise ValueError(f"disturbances.acoustic.dropout must be a probability in [0, 1), got {self.dropout!r}")
-
-    def periods(self, control_dt: float) -> int:
-        """The delay in whole control periods of ``control_dt`` [s]."""
-        return int(round(self.delay / control_dt))
-
-    @property
-    def active(self) -> bool:
-        return self.delay > 0 or self.dropout > 0
-
-
-class AcousticChannel:
-    """The messages every receiver holds, for B scenes of n vehicles (state of an ``AcousticLink``).
-
-    ``control_dt`` [s] turns the link's delay into control periods.
-    ``transmit(message, rngs)`` takes what every vehicle sends this period, (B, n, m) (the layout
-    of ``messages.MessageField``), and returns a ``messages.Received``: what every receiver holds
-    of every sender, whether it arrived this period, whether any message from that sender ever
-    arrived (elsewhere the held values are zeros and must not be used) and its age.
-    """
-
-    def __init__(self, link: AcousticLink, control_dt: float) -> None:
-        self.link = link
-        self.control_dt = control_dt
-        self.delay = link.periods(control_dt)  # [control periods]
-        #: per-scene delays [control periods] and dropouts (B,) once ``set_magnitude`` was called;
-        #: None: every scene has the link's own
-        self.delays: Array | None = None
-        self.dropouts: Array | None = None
-        self._sent: list[Array] = []
-        self._held: Array | None = None
-        self._ever: Array | None = None
-        self._count: Array | None = None
-
-    def reset(self, mask: Array | None = None) -> None:
-        """Forget everything (or, with a boolean ``mask`` (B,), the scenes it selects)."""
-        if mask is None or self._held is None:
-            self._sent, self._held, self._ever, self._count = [], None, None, None
-            self.age = None
-            return
-        rows = np.asarray(mask, dtype=bool)
-        self._held[rows] = 0.0
-        self._ever[rows] = False
-        self.age[rows] = 0
-        self._count[rows] = 0
-
-    #: the largest dropout ``set_magnitude`` gives (a link that still carries something)
-    MAX_DROPOUT = 0.95
-
-    def set_magnitude(self, scale: Array, mask: Array | None = None) -> None:
-        """Scale the link per scene: scene b's messages ``scale[b]`` × the delay late (rounded to
-        whole periods) and lost with ``scale[b]`` × the dropout (at most ``MAX_DROPOUT``), for
-        the scenes of the boolean ``mask`` (B,) (all by default); call it after ``reset``."""
-        scale = np.asarray(scale, dtype=float)
-        B = len(scale)
-        if self.delays is None or len(self.delays) != B:
-            self.delays = np.full(B, self.delay, dtype=np.int64)
-            self.dropouts = np.full(B, self.link.dropout)
-        rows = np.ones(B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        self.delays[rows] = np.round(self.link.delay * scale[rows] / self.control_dt).astype(np.int64)
-        self.dropouts[rows] = np.minimum(self.link.dropout * scale[rows], self.MAX_DROPOUT)
-
-    #: ages [control periods] of the held messages (B, n, n) after the last ``transmit``
-    #: (messages carry their send time); 0 on the diagonal, meaningless where never known.
-    age: Array | None = None
-
-    def transmit(self, message: Array, rngs: Sequence[np.random.Generator]) -> Received:
-        B, n, m = message.shape
-        # one delay and dropout for every scene, or each scene's own (set_magnitude): the same steps
-        per_scene = self.delays is not None
-        delay = self.delays if per_scene else self.delay
-        dropout = self.dropouts if per_scene else np.full(B, self.link.dropout)
-        self._sent.append(np.array(message, copy=True))
-        self._sent = self._sent[-(int(np.max(delay)) + 1) :]
-        if self._held is None:
-            self._held = np.zeros((B, n, n, m))
-            self._ever = np.zeros((B, n, n), dtype=bool)
-            self.age = np.zeros((B, n, n), dtype=np.int64)
-            self._count = np.zeros(B, dtype=np.int64)
-        self._count += 1  # messages sent since each scene's reset
-        arrived = np.zeros((B, n, n), dtype=bool)
-        due_rows = self._count > delay  # a message sent `delay` periods ago is due now
-        if np.any(due_rows):
-            arrived[due_rows] = True
-            for b in np.flatnonzero(due_rows & (dropout > 0)):  # each scene's own generator, for reproducible scenes
-                arrived[b] = rngs[b].random((n, n)) >= dropout[b]
-            if per_scene:  # each scene's message from its own delay ago
-                due = np.zeros((B, n, m))
-                for d in np.unique(delay[due_rows]):
-                    scenes = due_rows & (delay == d)
-                    due[scenes] = self._sent[-(int(d) + 1)][scenes]
-            else:
-                due = self._sent[0]
-            # (B, 1, n, m): sender j's message, for every receiver
-            self._held = np.where(arrived[..., None], due[:, None, :, :], self._held)
-        eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, delay[:, None, None] if per_scene else delay, self.age + 1)
-        self.age[:, eye] = 0
-        arrived |= eye  # a vehicle always knows its own state
-        self._ever |= arrived
-        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
-        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
-
-
-@dataclass(frozen=True)
 class DisturbanceConfig:
     """Everything between the world and what controllers see or command.
 
@@ -365,6 +240,8 @@ class DisturbanceConfig:
         acoustic: delay and dropout of neighbour and broadcast messages (agents' observations).
         onboard: each vehicle's AHRS, gyros, DVL and how often its position is fixed
             (``onboard.OnboardSensors``; the default: exact, a fix every tick).
+        fault: a thruster channel that fails part-way through an episode
+            (``core.physics.faults.ThrusterFault``; the default: never).
     """
 
     current: CurrentField = CurrentField()
@@ -373,6 +250,7 @@ class DisturbanceConfig:
     actuator_lag: float = 0.0
     acoustic: AcousticLink = AcousticLink()
     onboard: OnboardSensors = OnboardSensors()
+    fault: ThrusterFault = ThrusterFault()
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -382,6 +260,8 @@ class DisturbanceConfig:
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
         if not isinstance(self.onboard, OnboardSensors):
             raise ValueError(f"DisturbanceConfig.onboard must be an OnboardSensors, got {type(self.onboard).__name__}")
+        if not isinstance(self.fault, ThrusterFault):
+            raise ValueError(f"DisturbanceConfig.fault must be a ThrusterFault, got {type(self.fault).__name__}")
 
 
 EXACT_ONBOARD = OnboardSensors()
