@@ -13,7 +13,8 @@ ground. ``OnboardSensors`` adds the instruments a vehicle navigates with between
 The controllers then steer on the measured attitude and body velocity, and the navigation
 filter dead-reckons from them (``navigation.DeadReckoningFilter``). All zero (the default and
 ``none``): the vehicle knows its attitude and body velocity exactly and gets a fix every tick.
-The presets' values and where they come from are in ``docs/disturbances.md``.
+The graded sets' values and where they come from are in ``docs/design.md`` ("Navigation");
+each open-water disturbance preset carries the set of its own grade.
 """
 
 from __future__ import annotations
