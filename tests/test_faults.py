@@ -73,3 +73,16 @@ def test_a_fault_out_of_range_is_a_one_line_error_naming_it(override, names):
     with pytest.raises(ValueError, match=names) as caught:
         make_scenario("spiral").with_overrides([override])
     assert "\n" not in str(caught.value)
+
+
+def test_the_varying_preset_changes_within_an_episode_and_the_expert_survives_it():
+    from escort_env.core.sensing.disturbances import DISTURBANCE_PRESETS
+    from escort_env.policy import make_expert
+    from escort_env.tools.episode import run_scenario
+
+    v = DISTURBANCE_PRESETS["varying"]
+    assert v.fault.active and v.acoustic.per_pair and v.acoustic.burst_enter > 0
+    assert v.current.gust_frequency > 0 and v.current.vortex_strength > 0 and v.onboard.active
+    scenario = make_scenario("static_obstacles").with_overrides(["disturbances=varying", "duration=8"])
+    metrics, _ = run_scenario(scenario, make_expert, [0, 1], progress=False)
+    assert all(np.isfinite(m["formation_rmse_m"]) and m["collisions"] == 0 for m in metrics)

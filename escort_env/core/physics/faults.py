@@ -68,7 +68,7 @@ class ThrusterFault:
 
     def draw(self, rng: np.random.Generator, num_escorts: int) -> tuple[int, int, float, float]:
         """One episode's fault from the scene's generator: (vehicle, channel, effectiveness,
-        onset [s]); onset = inf where the episode has none. Always four draws, so that what a
+        onset [s]); onset = inf where the episode has none. Always five draws, so that what a
         scene draws next does not depend on whether it failed."""
         fails, vehicle, channel, factor, onset = rng.random(5)
         if fails >= self.probability:

@@ -322,8 +322,45 @@ DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
 }
 
 
+#: Conditions that change within an episode and between episodes (what no fixed gain is tuned
+#: for): ``realistic``'s sensors and instruments; a current that swings like a tide (±0.15 m/s
+#: over a minute) over a 0.18 m/s drift, sheared with depth and turned by a vortex about the
+#: middle of the 65 m space (Γ = 20 m²/s, core 15 m: about 0.13 m/s at its edge); ±30 % mass and
+#: inertia and ±45 % damping; an acoustic link 0.2 s late and 5 % lossy that gets later and
+#: lossier with range (5 ms and 0.5 % per metre) and loses 90 % of a pair's messages in bursts
+#: (one in a hundred periods starts one, ten periods long on average); and in half the
+#: episodes one escort's thruster channel drops to 30-70 % of its thrust between 5 and 25 s.
+VARYING = DisturbanceConfig(
+    current=CurrentField(
+        uniform=(0.15, 0.1, 0.0),
+        gust=(0.15, 0.1, 0.0),
+        gust_frequency=2 * np.pi / 60,
+        shear=0.005,
+        shear_depth=30.0,
+        vortex_strength=20.0,
+        vortex_center=(32.5, 32.5, 0.0),
+        vortex_core=15.0,
+    ),
+    noise=POOL_VISUAL_NOISE,
+    mismatch=ModelMismatch(mass=0.3, inertia=0.3, damping=0.45),
+    actuator_lag=0.1,
+    acoustic=AcousticLink(
+        delay=0.2,
+        dropout=0.05,
+        range_delay=0.005,
+        range_dropout=0.005,
+        burst_enter=0.01,
+        burst_exit=0.1,
+        burst_dropout=0.9,
+    ),
+    onboard=ONBOARD["realistic"],
+    fault=ThrusterFault(probability=0.5),
+)
+DISTURBANCE_PRESETS["varying"] = VARYING
+
+
 def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
-    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``) or the config itself."""
+    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``, ``varying``) or the config itself."""
     if isinstance(preset, DisturbanceConfig):
         return preset
     if preset not in DISTURBANCE_PRESETS:
