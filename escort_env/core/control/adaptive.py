@@ -274,6 +274,9 @@ class Gains:
         cross_delay: τ_ref [s]: behind an acoustic link of nominal delay τ the weight is
             κ / (1 + τ/τ_ref) (the spring acts on neighbours' positions τ old, and a delayed stiff
             spring loses its phase margin); None: no scheduling.
+        cross_schedule: what τ is: ``"nominal"``, the link's configured delay, or ``"measured"``,
+            the mean age of the messages the vehicle holds from the others, each tick (what the
+            link really does: lateness, losses and range as they come).
         lag_response: T_r [s], the response time thruster-lag compensation gives the thrust
             (``actuation.LagCompensator``; it acts where the scenario has a thruster lag); None:
             none (the paper).
@@ -301,6 +304,7 @@ class Gains:
     cross_weight: float = 0.5
     cross_length: float | None = 10.0
     cross_delay: float | None = 0.05
+    cross_schedule: str = "nominal"
     lag_response: float | None = 0.02
     output_scale: float = 1.0
 
@@ -310,6 +314,8 @@ class Gains:
         require_nonnegative(self, ("gamma", "guard_stiffness", "guard_damping", "adapt_floor", "adapt_sigma"))
         if self.adapt_start not in ("nominal", "zero"):
             raise ValueError(f"Gains.adapt_start must be 'nominal' or 'zero', got {self.adapt_start!r}")
+        if self.cross_schedule not in ("nominal", "measured"):
+            raise ValueError(f"Gains.cross_schedule must be 'nominal' or 'measured', got {self.cross_schedule!r}")
         if self.adapt_bound is not None:
             require_nonnegative(self, ("adapt_bound",))
         if self.cross_length is not None:
@@ -333,8 +339,8 @@ class Gains:
         require_positive(self, ("output_scale",))
         require_at_most(self, "output_scale", 10.0, "", "ten times what the law asks for")
 
-    def delay_weight(self, delay: float) -> float:
-        """The factor 1 / (1 + τ/τ_ref) on κ for a link of nominal delay τ [s] (1 without scheduling)."""
+    def delay_weight(self, delay: float | Array) -> float | Array:
+        """The factor 1 / (1 + τ/τ_ref) on κ for a link of delay τ [s] (1 without scheduling)."""
         return 1.0 if self.cross_delay is None else 1.0 / (1.0 + delay / self.cross_delay)
 
     def cross_scale(self, distance: Array) -> Array:

@@ -93,6 +93,15 @@ class RGSAPFExpert(AdaptiveTracker):
         self.last_beta = np.zeros((num_scenes, len(formation.edges)))
         self.cross_factor = gains.delay_weight(link_delay)
 
+    def _delay_factor(self, obs: ExpertInput) -> float | Array:
+        """κ's delay factor (``Gains.delay_weight``): on the link's nominal delay, or per view on
+        the mean age of the messages it holds from the other vehicles (B, 1, 1)."""
+        age = obs.message_age
+        if self.gains.cross_schedule != "measured" or age is None or age.shape[-1] < 2:
+            return self.cross_factor
+        mean_age = np.add.reduce(age, axis=-1) / (age.shape[-1] - 1)  # its own entry is 0
+        return self.gains.delay_weight(mean_age)[:, None, None]
+
     def act(self, obs: ExpertInput) -> Array:
         """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""
         g = self.gains
@@ -126,7 +135,7 @@ class RGSAPFExpert(AdaptiveTracker):
         )
         self.last_beta = beta
         c = self._rows
-        kappa = self.cross_factor * g.cross_scale(obs.distance)[:, None, None]
+        kappa = self._delay_factor(obs) * g.cross_scale(obs.distance)[:, None, None]
         tau_bar = self.estimator.tick(
             obs.pitch[:, c],
             obs.yaw[:, c],
