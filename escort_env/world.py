@@ -55,12 +55,13 @@ class World:
         self.guidance = Guidance(
             self.formation, scenario.route, scenario.planner, scenario.reconfig, B, dt, cfg.sim.collision_radius
         )
+        self._limits = np.asarray(cfg.sim.actuator_limits, dtype=float)  # [N, N·m, N·m]
         self.autopilot = TargetAutopilot(
             scenario.autopilot,
             B,
             dt,
             parameter_vector(cfg.vehicle),
-            np.asarray(cfg.sim.actuator_limits, dtype=float),
+            self._limits,
             scenario.disturbances.actuator_lag,
         )
         #: the autopilot's last τ̄ (B, 3) (zero before its first tick of an episode)
@@ -348,8 +349,7 @@ class World:
                 tau[:, hov] = self.autopilot_tau
         time = sim.state.time
         if self.fault is not None:  # a failed channel delivers a fraction of the saturated command
-            limits = np.asarray(self.config.sim.actuator_limits, dtype=float)
-            tau = np.minimum(np.maximum(tau, -limits), limits) * self.fault.effectiveness(time)
+            tau = np.minimum(np.maximum(tau, -self._limits), self._limits) * self.fault.effectiveness(time)
         sim.step(tau)
         self.guide = self.guidance.step(time, sim.obstacles)
         # The HOV's acceleration over the last period, as its IMU would report it.

@@ -121,8 +121,7 @@ class SafetyLayer:
             along = direction * np.sum(u[:, mine] * accel[:, k[mine]], axis=-1)
             worsening = sign[:, mine] * along > 0.0
             bound = np.where(worsening, scale[:, mine], 1.0)  # (B, l_mine)
-            for column, edge_bound in zip(k[mine], bound.T):
-                factor[:, column] = np.minimum(factor[:, column], edge_bound)
+            np.minimum.at(factor, (slice(None), k[mine]), bound)  # an agent on several edges: their least
         return factor
 
     @staticmethod

@@ -158,10 +158,7 @@ class AcousticChannel:
         self._sent.append(np.array(message, copy=True))
         self._sent = self._sent[-(int(np.max(delay)) + 1) :]
         if self._held is None:
-            self._held = np.zeros((B, n, n, m))
-            self._ever = np.zeros((B, n, n), dtype=bool)
-            self.age = np.zeros((B, n, n), dtype=np.int64)
-            self._count = np.zeros(B, dtype=np.int64)
+            self._allocate(B, n, m)
         self._count += 1  # messages sent since each scene's reset
         arrived = np.zeros((B, n, n), dtype=bool)
         due_rows = self._count > delay  # a message sent `delay` periods ago is due now
@@ -178,8 +175,14 @@ class AcousticChannel:
                 due = self._sent[0]
             # (B, 1, n, m): sender j's message, for every receiver
             self._held = np.where(arrived[..., None], due[:, None, :, :], self._held)
+        return self._received(message, arrived, delay[:, None, None] if per_scene else delay)
+
+    def _received(self, message: Array, arrived: Array, delay: Array | int) -> Received:
+        """What every receiver holds once this period's arrivals (B, n, n) are in ``_held``:
+        ages (``delay`` periods where a message came, one more elsewhere), oneself always fresh."""
+        n = message.shape[1]
         eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, delay[:, None, None] if per_scene else delay, self.age + 1)
+        self.age = np.where(arrived, delay, self.age + 1)
         self.age[:, eye] = 0
         arrived |= eye  # a vehicle always knows its own state
         self._ever |= arrived
@@ -226,10 +229,4 @@ class AcousticChannel:
         for d in np.unique(delay[arrived]):
             b, i, j = np.nonzero(arrived & (delay == d))
             self._held[b, i, j] = self._sent[-(int(d) + 1)][b, j]
-        eye = np.eye(n, dtype=bool)
-        self.age = np.where(arrived, delay, self.age + 1)
-        self.age[:, eye] = 0
-        arrived |= eye
-        self._ever |= arrived
-        held = np.where(eye[None, :, :, None], message[:, None, :, :], self._held)
-        return Received(held=held, arrived=arrived, ever=self._ever.copy(), age=self.age)
+        return self._received(message, arrived, delay)
