@@ -113,7 +113,7 @@ def make_expert(
 
     # what the expert knows of the plant: its nominal vehicle and thruster lag
     d = spec.scenario.disturbances
-    nominal = {"vehicle": spec.config.vehicle, "actuator_lag": d.actuator_lag, "link_delay": d.acoustic.delay}
+    nominal = {"vehicle": spec.config.vehicle, "actuator_lag": d.nominal_lag, "link_delay": d.acoustic.delay}
 
     def build(scenes: int) -> FormationPolicy:
         return policy_class(

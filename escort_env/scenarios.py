@@ -320,6 +320,8 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
     head, _, rest = path.partition(".")
     if head == "actuator_lag" and not rest:
         return dataclasses.replace(d, actuator_lag=float(value))
+    if head == "assumed_lag" and not rest:  # null: the controllers know the true lag
+        return dataclasses.replace(d, assumed_lag=None if value is None else float(value))
     if head == "onboard" and not rest:  # a graded set of instruments by name
         if value not in ONBOARD:
             raise ValueError(f"unknown onboard sensors {value!r}; expected one of {sorted(ONBOARD)} or onboard.* keys")
@@ -330,7 +332,7 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
         )
     raise ValueError(
         f"unknown scenario key 'disturbances.{path}'; expected a preset name, actuator_lag, "
-        "current.*, noise.*, mismatch.*, acoustic.*, onboard.* or fault.*"
+        "assumed_lag, current.*, noise.*, mismatch.*, acoustic.*, onboard.* or fault.*"
     )
 
 

@@ -62,7 +62,7 @@ class World:
             dt,
             parameter_vector(cfg.vehicle),
             self._limits,
-            scenario.disturbances.actuator_lag,
+            scenario.disturbances.nominal_lag,  # what the autopilot believes; the plant's is set below
         )
         #: the autopilot's last τ̄ (B, 3) (zero before its first tick of an episode)
         self.autopilot_tau = np.zeros((B, 3))

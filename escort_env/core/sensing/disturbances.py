@@ -237,6 +237,9 @@ class DisturbanceConfig:
         noise: sensor noise on relative measurements.
         mismatch: per-episode model mismatch (controllers keep nominal values).
         actuator_lag: first-order lag of the thrusters [s] (0: none).
+        assumed_lag: the lag the controllers' compensators assume [s] (``control.actuation``);
+            None: the true ``actuator_lag``. A thruster slower than its data sheet (fouled,
+            worn, cold) is one the controllers do not know about.
         acoustic: delay and dropout of neighbour and broadcast messages (agents' observations).
         onboard: each vehicle's AHRS, gyros, DVL and how often its position is fixed
             (``onboard.OnboardSensors``; the default: exact, a fix every tick).
@@ -251,11 +254,20 @@ class DisturbanceConfig:
     acoustic: AcousticLink = AcousticLink()
     onboard: OnboardSensors = OnboardSensors()
     fault: ThrusterFault = ThrusterFault()
+    assumed_lag: float | None = None
 
     def __post_init__(self) -> None:
         coerce_fields(self)
         require_nonnegative(self, ("actuator_lag",))
         require_at_most(self, "actuator_lag", 60.0, "s", "thrusters that answer after a minute")
+        if self.assumed_lag is not None:
+            require_nonnegative(self, ("assumed_lag",))
+            require_at_most(self, "assumed_lag", 60.0, "s", "thrusters that answer after a minute")
+
+    @property
+    def nominal_lag(self) -> float:
+        """The thruster lag the controllers compensate [s]: ``assumed_lag``, or the true one."""
+        return self.actuator_lag if self.assumed_lag is None else self.assumed_lag
         if not isinstance(self.acoustic, AcousticLink):
             raise ValueError(f"DisturbanceConfig.acoustic must be an AcousticLink, got {type(self.acoustic).__name__}")
         if not isinstance(self.onboard, OnboardSensors):
