@@ -116,7 +116,7 @@ def test_presets_and_errors():
     assert sc.disturbances.noise.position_std == 0.3 and sc.disturbances.actuator_lag == 0.1
     with pytest.raises(ValueError, match="valid keys of noise"):
         make_scenario("spiral").with_overrides(["disturbances.noise.sigma=1"])
-    assert set(DISTURBANCE_PRESETS) == {"none", "pool", "mild", "realistic", "harsh", "varying"}
+    assert set(DISTURBANCE_PRESETS) == {"none", "pool", "mild", "realistic", "harsh", "varying", "varying-exact"}
 
 
 def test_expert_on_delayed_views_keeps_the_formation_by_dead_reckoning():

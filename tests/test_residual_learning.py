@@ -242,6 +242,29 @@ def test_message_ages_are_each_agents_view_of_the_link_in_seconds():
     np.testing.assert_array_equal(fresh.reset()[:, -(n - 1) :], 0.0)
 
 
+def test_navigation_state_is_each_agents_own_filter_sigma_and_last_fix_innovation():
+    plain = _venv(max_cycles=400)
+    venv = _venv(max_cycles=400, navigation_state=True, message_ages=True)
+    n = venv.task.world.sim.num_vehicles
+    assert venv.observation_space.shape[0] == plain.observation_space.shape[0] + n - 1 + 4
+    obs = venv.reset()
+    state = obs.reshape(venv.num_scenes, venv.agents_per_scene, -1)[..., -4:]
+    np.testing.assert_array_equal(state[..., 1:], 0.0)  # no fix has been compared yet
+    for _ in range(30):  # 1.5 s: every vehicle has had a fix under realistic (one a second)
+        obs, *_ = venv.step(np.zeros((venv.num_envs, 3)))
+    nav = venv.task.world.navigation
+    state = obs.reshape(venv.num_scenes, venv.agents_per_scene, -1)[..., -4:]
+    vehicles = venv.task.vehicles
+    np.testing.assert_allclose(state[..., 0], nav.position_std()[:, vehicles].astype(np.float32))
+    np.testing.assert_allclose(state[..., 1:], nav.innovation[:, vehicles].astype(np.float32))
+    assert np.all(state[..., 0] > 0) and np.all(np.abs(state[..., 1:]).max(axis=-1) > 0)
+    # the innovation is what a fix found against the dead reckoning: of the fixes' own size
+    assert 0.02 < float(np.sqrt(np.mean(state[..., 1:] ** 2))) < 0.5
+    exact = _venv(max_cycles=40, navigation_state=True, overrides=())
+    assert exact.task.world.navigation is None
+    np.testing.assert_array_equal(exact.reset()[:, -4:], 0.0)
+
+
 def test_message_ages_travel_from_the_training_config_to_its_environments():
     from training.envs import EnvOptions, make_venv
 

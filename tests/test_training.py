@@ -294,3 +294,26 @@ def test_normalization_statistics_read_alike_from_both_formats():
         np.testing.assert_array_equal(data["obs_var"], norm.obs_rms.var)
         assert data["settings"]["clip_obs"] == norm.clip_obs and data["settings"]["epsilon"] == norm.epsilon
     assert read_normalization(ev.POLICY_ROOT) is None  # no statistics there
+
+
+def test_the_expert_baseline_is_the_residual_s_own_expert_with_its_gains():
+    """A residual on a tuned expert is measured against that tuned expert, not the default."""
+    from escort_env.policy import make_expert
+    from escort_env.scenarios import make_scenario
+    from escort_env.tools.episode import run_scenario
+
+    cfg = TrainConfig(gains="tuned-realistic", overrides=("disturbances=realistic",), episode_seconds=6.0)
+    tuned = ev.expert_baseline(cfg, [3], 6.0)
+    default = ev.expert_baseline(TrainConfig(overrides=("disturbances=realistic",), episode_seconds=6.0), [3], 6.0)
+    scenario = make_scenario("spiral").with_overrides(["disturbances=realistic", "duration=6"])
+    core = run_scenario(scenario, lambda spec, b: make_expert(spec, b, gains="tuned-realistic"), [3], progress=False)
+    assert tuned["formation_rmse_m"] != default["formation_rmse_m"]
+    assert tuned["formation_rmse_m"] == pytest.approx(core[0][0]["formation_rmse_m"], rel=1e-9)
+
+
+def test_a_run_s_own_hov_autopilot_travels_to_its_evaluations():
+    from training.envs import EnvOptions
+
+    options = EnvOptions(overrides=("disturbances=varying", "autopilot=tuned-varying"), gains="tuned-varying")
+    assert options.autopilot_overrides() == ("autopilot=tuned-varying",)
+    assert EnvOptions(overrides=("disturbances=harsh",)).autopilot_overrides() == ()

@@ -96,6 +96,11 @@ class EnvOptions(ResidualOptions):
             if self.escort_policy is not None:
                 raise ValueError(f"{where}.escort_policy needs mode='residual' (its escorts are residual policies)")
 
+    def autopilot_overrides(self) -> tuple[str, ...]:
+        """This run's ``autopilot=`` overrides (its HOV's gains): an evaluation under other
+        disturbances keeps them, so that a residual on a tuned expert flies the tuned HOV."""
+        return tuple(o for o in self.overrides if str(o).startswith("autopilot="))
+
     # ------------------------------------------------------------------ what it builds
     def spec(self, evaluation: bool = False) -> EscortSpec:
         """The task: the training one, or with ``evaluation`` fixed-length episodes (a contact is

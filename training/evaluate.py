@@ -113,14 +113,21 @@ def evaluate_model(model, cfg, seeds: Sequence[int], seconds: float) -> dict:
 
 def expert_baseline(cfg, seeds: Sequence[int], seconds: float) -> dict:
     """What ``evaluate_model`` reports, for the expert alone (zero residual) on the same episodes:
-    the reference line of the learning curves."""
+    the reference line of the learning curves. The expert is the residual's own: its gain preset
+    (``cfg.gains``; a residual on a tuned expert is measured against that tuned expert)."""
     return _evaluate_on(cfg, seeds, seconds, None)
 
 
 def _evaluate_on(cfg, seeds: Sequence[int], seconds: float, model) -> dict:
     seeds = list(seeds)
     if model is None:  # the expert: a zero residual
-        expert = EnvOptions(mode="residual", scenario=cfg.scenario, overrides=cfg.overrides, episode_seconds=seconds)
+        expert = EnvOptions(
+            mode="residual",
+            scenario=cfg.scenario,
+            overrides=cfg.overrides,
+            episode_seconds=seconds,
+            gains=getattr(cfg, "gains", "default"),
+        )
         venv, act = make_venv(expert, len(seeds), evaluation=True), None
     else:
         venv = make_venv(cfg.env_options().replace(episode_seconds=seconds), len(seeds), evaluation=True)
@@ -196,6 +203,7 @@ def evaluate(
             venv, act = make_venv(expert, episodes, evaluation=True), None
         else:
             options = EnvOptions.from_config(cfg, strict=False)
+            overrides = [*overrides, *options.autopilot_overrides()]  # the run's own HOV
             options = options.replace(scenario=scenario, overrides=overrides, episode_seconds=seconds)
             venv = make_venv(options, episodes, evaluation=True)
             norm = frozen_normalization(folder, venv, trust_unverified)
@@ -234,22 +242,21 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
             for name, r in by_policy.items():
                 cells = [_fmt(*confidence_interval([e[k] for e in r["episodes"]])) for k in METRICS]
                 lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Against the expert, paired by seed: the mean difference policy − expert [95 % paired bootstrap CI] "
-        "(negative: lower than the expert's); * where the interval excludes zero; and the change of the mean "
-        "RMSEs in per cent:",
-        "",
-        "| scenario | disturbances | policy | "
-        + " | ".join(f"Δ {h}" for h in HEADERS)
-        + " | formation RMSE | tracking RMSE |",
-        "|---|---|---|" + "---:|" * (len(HEADERS) + 2),
-    ]
+    for reference in ("expert", "expert-tuned"):
+        lines += _paired_table(results, reference)
+    return "\n".join(lines) + "\n"
+
+
+def _paired_table(results: dict, reference: str) -> list[str]:
+    """The paired comparison of every other policy against ``reference`` (where it ran)."""
+    rows = []
     for scenario, by_preset in results.items():
         for preset, by_policy in by_preset.items():
-            ref = by_policy["expert"]["episodes"]
+            if reference not in by_policy:
+                continue
+            ref = by_policy[reference]["episodes"]
             for name, r in by_policy.items():
-                if name == "expert":
+                if name == reference or (reference == "expert-tuned" and name == "expert"):
                     continue
                 cells = []
                 for k in METRICS:
@@ -259,8 +266,21 @@ def markdown_table(results: dict, seed: int, episodes: int, seconds: float) -> s
                 for k in ("formation_rmse_m", "tracking_rmse_m"):
                     a, b = _mean([e[k] for e in r["episodes"]]), _mean([e[k] for e in ref])
                     cells.append(f"{100 * (a - b) / b:+.1f} %" if a is not None and b is not None and b > 0 else "-")
-                lines.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+                rows.append(f"| {scenario} | {preset} | {name} | " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    return [
+        "",
+        f"Against the {reference}, paired by seed: the mean difference policy − {reference} [95 % paired bootstrap "
+        f"CI] (negative: lower than the {reference}'s); * where the interval excludes zero; and the change of the "
+        "mean RMSEs in per cent:",
+        "",
+        "| scenario | disturbances | policy | "
+        + " | ".join(f"Δ {h}" for h in HEADERS)
+        + " | formation RMSE | tracking RMSE |",
+        "|---|---|---|" + "---:|" * (len(HEADERS) + 2),
+        *rows,
+    ]
 
 
 def plot_error_vs_time(by_policy: dict, path: Path, title: str) -> Path:

@@ -60,7 +60,9 @@ def residual_curves(
     # once (checked against its manifest first); each point's environment gets the folder's statistics
     model, _ = load_policy(folder, trust_unverified=trust_unverified)
     for axis, x in tqdm(jobs, desc="residual robustness", disable=not progress):
-        options = trained.replace(scenario=scenario, overrides=(*overrides, *AXES[axis][1](x)), episode_seconds=seconds)
+        # the run's own HOV autopilot, then the sweep's overrides and the axis's
+        point = (*trained.autopilot_overrides(), *overrides, *AXES[axis][1](x))
+        options = trained.replace(scenario=scenario, overrides=point, episode_seconds=seconds)
         venv = make_venv(options, len(seeds), evaluation=True)
         norm = frozen_normalization(folder, venv, trust_unverified)
         venv = norm if norm is not None else venv

@@ -37,6 +37,7 @@ import gymnasium
 import numpy as np
 
 from ..core.renamed import RESIDUAL_BOUNDS, renamed_attributes, renamed_keywords
+from ..core.sensing.navigation import DeadReckoningFilter
 from ..policy import make_expert
 from ..task.escort_task import OBSERVATION_BOUND, EscortTask
 from ..task.spec import EscortSpec
@@ -86,6 +87,10 @@ class ResidualOptions:
             other vehicle is [s] (n − 1 values, the vehicles in index order; zeros without an
             acoustic link): how late the acoustic link is running, which sets how much gain the
             loop can take (a delay the expert is not tuned for wants less).
+        navigation_state: append each agent's own navigation filter's state (4 values, metres):
+            its σ of a position coordinate and the innovation of its last position fix (held
+            between fixes): how far off its own position may be and how far off the last fix
+            found it (zeros without the dead-reckoning filter).
         history: observations per row, the newest last: a window of the last ``history``
             decisions' observations (each as above), so that a memoryless policy can see lag and
             delay act; at an episode's start the window is filled with its first observation.
@@ -112,6 +117,7 @@ class ResidualOptions:
     include_expert_action: bool = True
     hov_is_agent: bool = False
     message_ages: bool = False
+    navigation_state: bool = False
     history: int = 1
     safety_margin: float = 0.0
     residual_penalty: float = 0.0
@@ -219,6 +225,7 @@ class ResidualVecEnv(BatchVecEnv):
         others = np.array([[j for j in range(n) if j != int(i)] for i in self.task.vehicles], dtype=np.int64)
         self._age_index = (self.task.vehicles[:, None], others)
         size += (n - 1) if cfg.message_ages else 0
+        size += 4 if cfg.navigation_state else 0
         #: the agent-type flag's column in an observation row (its newest window entry); None
         #: without ``hov_is_agent``
         self.agent_type_column = None
@@ -261,7 +268,8 @@ class ResidualVecEnv(BatchVecEnv):
         if theirs.get("mode", "residual") != "residual" or theirs.get("hov_is_agent", False):
             raise ValueError(f"{folder}: escort_policy must be a residual policy trained without the HOV as an agent")
         defaults = ResidualConfig()  # for a run's config written before a field existed
-        for key in ("residual_form", "residual_bound", "decision_period", "history", "message_ages"):
+        keys = ("residual_form", "residual_bound", "decision_period", "history", "message_ages", "navigation_state")
+        for key in keys:
             mine, other = getattr(cfg, key), theirs.get(key, getattr(defaults, key))
             if mine != other:
                 raise ValueError(f"{folder} was trained with {key}={other!r}; this environment has {key}={mine!r}")
@@ -300,8 +308,24 @@ class ResidualVecEnv(BatchVecEnv):
             out[..., col : col + 1] = self._agent_type
             col += 1
         if self.config.message_ages:
-            out[..., col:] = self._message_ages()
+            ages = self._message_ages()
+            out[..., col : col + ages.shape[-1]] = ages
+            col += ages.shape[-1]
+        if self.config.navigation_state:
+            out[..., col : col + 4] = self._navigation_state()
         return out
+
+    def _navigation_state(self) -> Array:
+        """(B, A, 4) float32 [m]: each agent's filter σ of a position coordinate and its last
+        fix's innovation (zeros without the dead-reckoning filter)."""
+        nav = self.task.world.navigation
+        B, A = self.num_scenes, self.agents_per_scene
+        out = np.zeros((B, A, 4), dtype=np.float32)
+        if isinstance(nav, DeadReckoningFilter):
+            vehicles = self.task.vehicles
+            out[..., 0] = nav.position_std()[:, vehicles]
+            out[..., 1:] = nav.innovation[:, vehicles]
+        return np.clip(out, -OBSERVATION_BOUND, OBSERVATION_BOUND)
 
     def _message_ages(self) -> Array:
         """(B, A, n − 1) float32 [s]: the age of each agent's held message from every other

@@ -22,6 +22,7 @@ clear water at that range.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -338,7 +339,8 @@ DISTURBANCE_PRESETS: dict[str, DisturbanceConfig] = {
 #: for): ``realistic``'s sensors and instruments; a current that swings like a tide (±0.15 m/s
 #: over a minute) over a 0.18 m/s drift, sheared with depth and turned by a vortex about the
 #: middle of the 65 m space (Γ = 20 m²/s, core 15 m: about 0.13 m/s at its edge); ±30 % mass and
-#: inertia and ±45 % damping; an acoustic link 0.2 s late and 5 % lossy that gets later and
+#: inertia and ±45 % damping; thrusters that answer in 0.15 s where the controllers compensate
+#: 0.1 s (half again slower than their data sheet); an acoustic link 0.2 s late and 5 % lossy that gets later and
 #: lossier with range (5 ms and 0.5 % per metre) and loses 90 % of a pair's messages in bursts
 #: (one in a hundred periods starts one, ten periods long on average); and in half the
 #: episodes one escort's thruster channel drops to 30-70 % of its thrust between 5 and 25 s.
@@ -355,7 +357,8 @@ VARYING = DisturbanceConfig(
     ),
     noise=POOL_VISUAL_NOISE,
     mismatch=ModelMismatch(mass=0.3, inertia=0.3, damping=0.45),
-    actuator_lag=0.1,
+    actuator_lag=0.15,
+    assumed_lag=0.1,
     acoustic=AcousticLink(
         delay=0.2,
         dropout=0.05,
@@ -369,10 +372,15 @@ VARYING = DisturbanceConfig(
     fault=ThrusterFault(probability=0.5),
 )
 DISTURBANCE_PRESETS["varying"] = VARYING
+#: The same changing conditions with exact navigation (no sensor noise, exact instruments, a fix
+#: every tick): what is left is what control can do about them (the link, the current, the lag,
+#: the mismatch, the fault), not what the instruments allow.
+DISTURBANCE_PRESETS["varying-exact"] = dataclasses.replace(VARYING, noise=SensorNoise(), onboard=EXACT_ONBOARD)
 
 
 def make_disturbances(preset: str | DisturbanceConfig) -> DisturbanceConfig:
-    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``, ``varying``) or the config itself."""
+    """A preset by name (``none``, ``mild``, ``pool``, ``realistic``, ``harsh``, ``varying``,
+    ``varying-exact``) or the config itself."""
     if isinstance(preset, DisturbanceConfig):
         return preset
     if preset not in DISTURBANCE_PRESETS:

@@ -72,6 +72,9 @@ class DeadReckoningFilter:
         self.velocity: Array | None = None  # u + ĉ (B, n, 3)
         self.state: Array | None = None  # x̂ (B, n, 3, k): per axis (p, c[, ċ])
         self.covariance: Array | None = None  # P (B, n, k, k), shared by the three axes
+        #: the last fix's innovation z_p − p̂⁻ of each vehicle (B, n, 3) [m], held between fixes
+        #: (zeros at an episode's start): how far the dead reckoning had drifted when it was fixed
+        self.innovation: Array | None = None
         self._input: Array | None = None  # the last u (B, n, 3)
         self._outage: Array | None = None  # seconds since each DVL's last reading (B, n)
 
@@ -93,6 +96,7 @@ class DeadReckoningFilter:
         if mask is None or self.state is None:
             self.state, self.covariance = np.zeros((B, n, 3, k)), np.zeros((B, n, k, k))
             self._input, self._outage = np.zeros((B, n, 3)), np.zeros((B, n))
+            self.innovation = np.zeros((B, n, 3))
         rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         P = np.zeros((B, n, k, k))
         P[..., 0, 0] = _variance(position_std, B)
@@ -108,6 +112,7 @@ class DeadReckoningFilter:
         self.state[rows], self.covariance[rows] = x[rows], P[rows]
         self._input[rows] = relative[rows]
         self._outage[rows] = 0.0
+        self.innovation[rows] = 0.0
         return self._publish()
 
     def _publish(self) -> tuple[Array, Array]:
@@ -165,7 +170,11 @@ class DeadReckoningFilter:
         self.covariance = P
         # a fix reads p; the velocity over ground, less u, reads c
         rp = _variance(position_std, B)
-        self._correct(0, position - self.state[..., 0], rp, fix)
+        innovation = position - self.state[..., 0]
+        self.innovation = (
+            innovation if fix is None else np.where(np.asarray(fix, dtype=bool)[..., None], innovation, self.innovation)
+        )
+        self._correct(0, innovation, rp, fix)
         if velocity is not None and velocity_std is not None:
             rv = _variance(velocity_std, B)
             self._correct(1, velocity - u_new - self.state[..., 1], rv, dvl)  # z_v − u needs this tick's u
