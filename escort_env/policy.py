@@ -20,7 +20,7 @@ from .tuned import resolve_gains
 
 Array = np.ndarray
 
-__all__ = ["FormationPolicy", "PerReceiverPolicy", "drives_hov", "make_expert"]
+__all__ = ["FormationPolicy", "PerReceiverPolicy", "drives_hov", "make_expert", "make_velocity_expert"]
 
 
 class FormationPolicy(Protocol):
@@ -129,3 +129,11 @@ def make_expert(
     if spec.acoustic:
         return PerReceiverPolicy(build(num_scenes * receivers), receivers)
     return build(num_scenes)
+
+
+def make_velocity_expert(spec: Any, num_scenes: int, gains: Gains | str = "default") -> FormationPolicy:
+    """The expert for ``action_mode="velocity"``: its reference velocity as the action
+    (``core.control.velocity_loop.VelocityExpert``), per receiver behind an acoustic link."""
+    from .core.control.velocity_loop import VelocityExpert
+
+    return make_expert(spec, num_scenes, gains, policy_class=VelocityExpert, max_speed=spec.max_speed)

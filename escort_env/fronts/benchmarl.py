@@ -80,7 +80,7 @@ class EscortTaskClass(_common.TaskClass):
         return False  # BenchMARL's videos would need torchvision; escort-env renders with its own tools
 
     def max_steps(self, env) -> int:
-        return int(env.max_cycles)
+        return int(env.task.spec.max_steps)  # environment steps (decisions in velocity mode)
 
     def group_map(self, env) -> dict[str, list[str]]:
         return env.group_map

@@ -76,7 +76,7 @@ class EscortParallelEnv(ParallelEnv):
         self.scenario = spec.scenario
         self.config = spec.config
         self.formation = spec.formation
-        self.max_cycles = spec.max_cycles
+        self.max_cycles = spec.max_steps  # environment steps (control ticks in force mode)
         self.hov_is_agent = spec.hov_is_agent
         self.reward_weights = spec.reward_weights
         self.layout = self.task.layout

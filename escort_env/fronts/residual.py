@@ -214,6 +214,10 @@ class ResidualVecEnv(BatchVecEnv):
             spec = spec.replace(hov_is_agent=True)
         elif spec.hov_is_agent:
             raise ValueError("a residual spec with hov_is_agent needs ResidualConfig.hov_is_agent=True")
+        if spec.action_mode != "force":
+            raise ValueError(
+                f"the residual is added to the expert's τ̄: it needs action_mode='force', got {spec.action_mode!r}"
+            )
         self.task = EscortTask(spec, cfg.num_scenes, cfg.record_metrics)
         B, A = self.task.num_scenes, self.task.num_agents
         self.num_escorts = spec.formation.num_vehicles - 1

@@ -18,6 +18,7 @@ from typing import Sequence
 import gymnasium
 import numpy as np
 
+from ..core.control.velocity_loop import VelocityLoop
 from ..core.renamed import AUTOPILOT_RESIDUAL, renamed_keywords
 from ..core.rules.observation import ObservationLayout, global_state, neighbour_table, observe, state_size
 from ..core.rules.predicates import hov_escorted, step_outcome
@@ -83,6 +84,10 @@ class EscortTask:
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.state_space = gymnasium.spaces.Box(-bound, bound, (state_size(n, len(formation.edges)),), np.float32)
         self.record_metrics = bool(record_metrics)
+        #: the agents' inner loop in velocity mode (None in force mode)
+        self.velocity_loop = None
+        if spec.action_mode == "velocity":
+            self.velocity_loop = VelocityLoop(spec.config.vehicle, self.limits, spec.max_speed, spec.velocity_gain)
         self.steps = np.zeros(B, dtype=np.int64)
         self.history = History()
         self._episode_start = np.zeros(B, dtype=np.int64)  # index into history where each episode began
@@ -166,12 +171,72 @@ class EscortTask:
         observe: bool = True,
         waypoint_gain: Array | None = None,
     ) -> StepResult:
-        """One control period with the agents' actions (B, A, 3) in [−1, 1] (already validated).
+        """One step with the agents' actions (B, A, 3) in [−1, 1] (already validated): one control
+        period of τ̄ in force mode, ``decision_period`` periods of a held velocity command in
+        velocity mode (``EscortSpec.action_mode``; ``_decide``).
         ``autopilot_residual`` (with ``hov_is_agent``): the HOV's action is added to its autopilot's
         τ̄ instead of replacing it (a residual agent; its control reward term sees the residual).
         ``observe=False``: the result's ``observation`` is None (a caller that holds its action
         over several periods asks ``observe()`` only where it needs one). ``waypoint_gain``
-        (B,): a factor on the HOV autopilot's k_t for this period (``World.advance``)."""
+        (B,): a factor on the HOV autopilot's k_t for this period (``World.advance``); these two
+        are force mode's."""
+        if self.velocity_loop is not None:
+            if autopilot_residual or waypoint_gain is not None:
+                raise ValueError("autopilot_residual and waypoint_gain act on τ̄: they need action_mode='force'")
+            return self._decide(normalised, observe)
+        return self._tick(normalised, autopilot_residual, observe, waypoint_gain)
+
+    def _velocity_command(self, action: Array) -> Array:
+        """The velocity loop's normalised τ̄ (B, A, 3) for the held velocity actions, on what each
+        agent's vehicle measures of itself now."""
+        w, v = self.world, self.vehicles
+        pitch, yaw, body_velocity, _ = w.motion
+        return self.velocity_loop.command(action, pitch[:, v], yaw[:, v], body_velocity[:, v], w.measured[1][:, v])
+
+    def _decide(self, action: Array, observe: bool) -> StepResult:
+        """Velocity mode: ``decision_period`` control periods with the velocity ``action`` held.
+        A scene's rewards are summed over the periods up to the one its episode ends in; that
+        period's termination, truncation and reason are reported, and its other outcomes are the
+        decision's (contact and goal at any period, the last edge and tracking errors). A scene
+        whose episode ended within the decision is stepped on to the decision's end (at most
+        ``decision_period`` − 1 periods, which its episode metrics include) and reset by the front."""
+        B = self.num_scenes
+        ended = np.zeros(B, dtype=bool)
+        terminated, truncated = np.zeros(B, dtype=bool), np.zeros(B, dtype=bool)
+        reason = np.zeros(B, dtype=np.int64)
+        reward, terms, contact, reached, r = None, {}, None, None, None
+        for _ in range(self.spec.decision_period):
+            r = self._tick(self._velocity_command(action), False, False, None)
+            live = ~ended
+            gained = np.where(live[:, None], r.reward, 0.0)
+            reward = gained if reward is None else reward + gained
+            for key, value in r.reward_terms.items():
+                part = np.where(live.reshape((B,) + (1,) * (value.ndim - 1)), value, 0.0)
+                terms[key] = part if key not in terms else terms[key] + part
+            contact = r.contact.copy() if contact is None else contact | (r.contact & live[:, None])
+            reached = r.goal_reached.copy() if reached is None else reached | (r.goal_reached & live)
+            now = live & (r.terminated | r.truncated)
+            terminated[now], truncated[now], reason[now] = r.terminated[now], r.truncated[now], r.reason[now]
+            ended |= now
+            if ended.all():
+                break
+        return StepResult(
+            observation=self.observe() if observe else None,
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            reward_terms=terms,
+            edge_error_max=r.edge_error_max,
+            tracking_error=r.tracking_error,
+            contact=contact,
+            goal_reached=reached,
+            reason=reason,
+        )
+
+    def _tick(
+        self, normalised: Array, autopilot_residual: bool, observe: bool, waypoint_gain: Array | None
+    ) -> StepResult:
+        """One control period (``step`` in force mode)."""
         w, spec = self.world, self.spec
         w.advance(normalised * self.limits, spec.hov_is_agent, autopilot_residual and spec.hov_is_agent, waypoint_gain)
         self.steps += 1

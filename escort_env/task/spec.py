@@ -22,13 +22,15 @@ from ..core.rules.reward import RewardWeights
 from ..core.validation import coerce_fields, require_work_budget
 from ..scenarios import Scenario, make_scenario
 
-__all__ = ["EscortSpec"]
+__all__ = ["ACTION_MODES", "EscortSpec"]
 
 
 #: observation slots for obstacles beyond this would make every observation huge for no sensor's sake
 MAX_OBSTACLE_SLOTS = 256
 
 
+#: what an action can mean (``EscortSpec.action_mode``)
+ACTION_MODES = ("force", "velocity")
 #: old keyword names (``core.renamed``)
 RENAMED = {"target_is_agent": "hov_is_agent"}
 
@@ -49,6 +51,16 @@ class EscortSpec:
         max_edge_error: an episode ends when an edge error exceeds this [m] (``inf``: never).
         terminate_on_contact: an episode ends at any contact (off: the contact is penalised and
             the episode goes on — fixed-length evaluation episodes).
+        action_mode: what an action means: ``force`` (the default: τ̄ as a fraction of the
+            actuator limits, one control tick per step) or ``velocity`` (the hand point's velocity
+            as a fraction of ``max_speed``, held for ``decision_period`` ticks and tracked by
+            each vehicle's own loop, ``core.control.velocity_loop``).
+        decision_period: control ticks per step in velocity mode.
+        max_speed: the hand speed an action of ±1 commands on each axis in velocity mode [m/s].
+        velocity_gain: the velocity loop's gain k_a [kg/s] (bandwidth k_a / m: 1.5 /s on the
+            nominal 10 kg vehicle; on the spiral the velocity expert's formation RMSE is 2 m at
+            8 kg/s, 5 mm at 15, and at 30 some held commands end in a limit cycle of the vehicle's
+            attitude, 0.34 m/s off).
     """
 
     scenario: Scenario
@@ -59,6 +71,10 @@ class EscortSpec:
     sensor_range: float = 30.0
     max_edge_error: float = 20.0
     terminate_on_contact: bool = True
+    action_mode: str = "force"
+    decision_period: int = 10
+    max_speed: float = 1.5
+    velocity_gain: float = 15.0
 
     def __post_init__(self) -> None:
         coerce_fields(self)
@@ -84,6 +100,17 @@ class EscortSpec:
             object.__setattr__(self, name, float(value))
         for name in ("hov_is_agent", "terminate_on_contact"):
             object.__setattr__(self, name, bool(getattr(self, name)))
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        v = self.decision_period
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 1000:
+            raise ValueError(f"decision_period must be an integer in [1, 1000] control ticks, got {v!r}")
+        object.__setattr__(self, "decision_period", int(v))
+        for name, unit, top in (("max_speed", "m/s", 50.0), ("velocity_gain", "kg/s", 1e5)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float, np.floating)) and 0 < value <= top):
+                raise ValueError(f"{name} must be a number in (0, {top:g}] {unit}, got {value!r}")
+            object.__setattr__(self, name, float(value))
 
     @classmethod
     def make(
@@ -146,8 +173,23 @@ class EscortSpec:
 
     @property
     def control_dt(self) -> float:
-        """The control period [s]: one environment step."""
+        """The control period [s]: one environment step in force mode."""
         return self.config.sim.control_dt
+
+    @property
+    def ticks_per_step(self) -> int:
+        """Control ticks per environment step: 1 in force mode, ``decision_period`` in velocity mode."""
+        return self.decision_period if self.action_mode == "velocity" else 1
+
+    @property
+    def max_steps(self) -> int:
+        """Environment steps per episode: ``max_cycles`` control ticks in steps of ``ticks_per_step``."""
+        return -(-self.max_cycles // self.ticks_per_step)
+
+    @property
+    def step_dt(self) -> float:
+        """Simulated seconds per environment step [s]."""
+        return self.ticks_per_step * self.control_dt
 
     @property
     def actuator_limits(self) -> tuple[float, float, float]:

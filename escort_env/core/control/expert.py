@@ -102,8 +102,9 @@ class RGSAPFExpert(AdaptiveTracker):
         mean_age = np.add.reduce(age, axis=-1) / (age.shape[-1] - 1)  # its own entry is 0
         return self.gains.delay_weight(mean_age)[:, None, None]
 
-    def act(self, obs: ExpertInput) -> Array:
-        """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""
+    def reference(self, obs: ExpertInput) -> tuple[Array, Array, Array, Array]:
+        """The formation law's reference (eq. 46b): v_f, v̇_f (B, m, 3) of the controlled vehicles,
+        the spring term Rᵀβ and β (``formation_reference``)."""
         g = self.gains
         hov = self.formation.target_index
         p, p_dot = obs.hand_position, obs.hand_velocity
@@ -119,7 +120,7 @@ class RGSAPFExpert(AdaptiveTracker):
             w_dot = (
                 v_d_dot if obs.target_accel is None else np.where(np.isnan(obs.target_accel), v_d_dot, obs.target_accel)
             )
-        v_f, v_f_dot, rt_beta, beta = formation_reference(
+        return formation_reference(
             p,
             p_dot,
             self.formation.edges,
@@ -133,6 +134,12 @@ class RGSAPFExpert(AdaptiveTracker):
             g.pinv_damping,
             self._incidence,
         )
+
+    def act(self, obs: ExpertInput) -> Array:
+        """τ̄ (B, m, 3) for the controlled vehicles (escorts first, then the HOV if controlled)."""
+        g = self.gains
+        p_dot = obs.hand_velocity
+        v_f, v_f_dot, rt_beta, beta = self.reference(obs)
         self.last_beta = beta
         c = self._rows
         kappa = self._delay_factor(obs) * g.cross_scale(obs.distance)[:, None, None]
