@@ -133,3 +133,35 @@ def test_random_velocity_commands_under_harsh_keep_everything_finite():
     for _ in range(spec.max_steps):
         r = task.step(rng.choice([-1.0, 1.0], (3, task.num_agents, 3)))
         assert np.all(np.isfinite(r.observation)) and np.all(np.isfinite(r.reward))
+
+
+def test_a_scratch_run_trains_and_evaluates_in_velocity_mode(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from training.envs import make_venv
+    from training.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        mode="scratch",
+        action_mode="velocity",
+        decision_period=10,
+        num_scenes=1,
+        episode_seconds=2.0,
+        n_steps=16,
+        batch_size=64,
+        n_epochs=1,
+        total_steps=256,
+        eval_every=128,
+        eval_seeds=(50,),
+        eval_seconds=2.0,
+        progress_bar=False,
+        torch_threads=1,
+        out=str(tmp_path / "run"),
+    )
+    venv = make_venv(cfg, 2)
+    assert venv.task.spec.action_mode == "velocity" and venv.task.spec.decision_period == 10
+    assert venv.task.spec.max_steps == 20  # 2 s in decisions of 0.1 s
+    train(cfg)
+    rows = (tmp_path / "run" / "evaluations.csv").read_text().splitlines()
+    assert len(rows) >= 2 and (tmp_path / "run" / "final" / "model.zip").is_file()
+    with pytest.raises(ValueError, match="action_mode"):
+        TrainConfig(mode="residual", action_mode="velocity")

@@ -27,7 +27,7 @@ from escort_env.core.rules.reward import RewardWeights
 from escort_env.core.validation import coerce_fields
 from escort_env.fronts.residual import ResidualConfig, ResidualOptions, ResidualVecEnv
 from escort_env.fronts.vector import BatchVecEnv, EscortVecEnv
-from escort_env.task.spec import EscortSpec
+from escort_env.task.spec import ACTION_MODES, EscortSpec
 
 __all__ = ["MODES", "EnvOptions", "frozen_escorts", "make_venv"]
 
@@ -55,6 +55,10 @@ class EnvOptions(ResidualOptions):
         max_edge_error: a training episode ends when an edge error exceeds it [m] (``inf``: never).
         terminate_on_contact: a training episode ends at a contact (else the contact is penalised
             and the episode goes on).
+        action_mode: what a scratch policy's action means (``EscortSpec.action_mode``): ``force``
+            (τ̄, one decision per control tick) or ``velocity`` (a hand velocity held for
+            ``decision_period`` ticks and tracked by each vehicle's own loop); a residual acts
+            on τ̄ and needs ``force``.
     """
 
     mode: str = "residual"
@@ -65,6 +69,7 @@ class EnvOptions(ResidualOptions):
     reward: dict = field(default_factory=lambda: {"escort": 2.0})
     max_edge_error: float = 5.0
     terminate_on_contact: bool = True
+    action_mode: str = "force"
 
     #: the old names of fields (``escort_env.core.renamed``), which a saved config may still use
     RENAMED: ClassVar[dict[str, str]] = ENV_OPTIONS
@@ -89,6 +94,10 @@ class EnvOptions(ResidualOptions):
         RewardWeights(**self.reward)  # validates the values
         if not self.max_edge_error > 0:
             raise ValueError(f"{where}.max_edge_error must be > 0 m, got {self.max_edge_error!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"{where}.action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if self.mode == "residual" and self.action_mode != "force":
+            raise ValueError(f"{where}.action_mode={self.action_mode!r} needs mode='scratch' (a residual acts on τ̄)")
         if self.mode != "residual":
             for name in ("residual_gate", "residual_penalty", "safety_margin"):
                 if getattr(self, name) > 0:
@@ -116,6 +125,8 @@ class EnvOptions(ResidualOptions):
             }
         probe = EscortSpec.make(self.scenario, list(self.overrides), 1)
         cycles = self.max_cycles or max(1, round(self.episode_seconds / probe.control_dt))
+        if self.action_mode == "velocity":
+            task |= {"action_mode": "velocity", "decision_period": int(self.decision_period)}
         return probe.replace(max_cycles=int(cycles), hov_is_agent=bool(self.hov_is_agent), **task)
 
     def replace(self, **changes: Any) -> EnvOptions:
