@@ -318,10 +318,8 @@ def _override_disturbances(d: DisturbanceConfig, path: str, value: Any) -> Distu
     if not path:
         return make_disturbances(value)
     head, _, rest = path.partition(".")
-    if head == "actuator_lag" and not rest:
-        return dataclasses.replace(d, actuator_lag=float(value))
-    if head == "assumed_lag" and not rest:  # null: the controllers know the true lag
-        return dataclasses.replace(d, assumed_lag=None if value is None else float(value))
+    if head in ("actuator_lag", "assumed_lag") and not rest:  # assumed_lag=null: the true lag
+        return dataclasses.replace(d, **{head: value})  # DisturbanceConfig checks and converts it
     if head == "onboard" and not rest:  # a graded set of instruments by name
         if value not in ONBOARD:
             raise ValueError(f"unknown onboard sensors {value!r}; expected one of {sorted(ONBOARD)} or onboard.* keys")

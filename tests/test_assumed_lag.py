@@ -40,7 +40,7 @@ def test_an_assumed_lag_changes_the_closed_loop_and_a_true_one_restores_it():
     assert np.isfinite(wrong) and wrong != known
 
 
-@pytest.mark.parametrize("value", ["-0.1", "61", "nan"])
+@pytest.mark.parametrize("value", ["-0.1", "61", "nan", "abc", "true", "[0.1]"])
 def test_an_impossible_assumed_lag_is_refused(value):
     with pytest.raises(ValueError, match="assumed_lag"):
         make_scenario("spiral").with_overrides([f"disturbances.assumed_lag={value}"])

@@ -90,12 +90,16 @@ def coerce_fields(obj: Any) -> None:
     that number; a bool field takes ``True`` or ``False`` only (``"no"`` or ``"false"`` as a
     string would otherwise read as true); anything else — a bool for a number, an unparsable
     string, a list, None, an integer beyond 64 bits — is a ``ValueError`` that names the field
-    and what it got."""
+    and what it got. An optional field (``float | None``, ``int | None``) takes None too."""
     for f in dataclasses.fields(obj):
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+        optional = kind.endswith(" | None")
+        kind = kind.removesuffix(" | None")
         if kind not in ("float", "int", "bool"):
             continue
         value = getattr(obj, f.name)
+        if optional and value is None:
+            continue
         where = f"{type(obj).__name__}.{f.name}"
         if kind == "bool":
             if not isinstance(value, (bool, np.bool_)):
