@@ -41,22 +41,12 @@ ROWS = {
 CONSTANTS = (0.0, -0.17, -0.33, -0.5, -0.67, -0.9)
 
 
-def per_seed(cfg, act) -> np.ndarray:
-    """Formation RMSE [m] of one 10 s episode per held-out seed."""
-    seeds = problem.ADAPT_HELD_OUT
-    env = problem.make_venv(cfg, len(seeds), evaluation=True)
-    env.seed(seeds[0])
-    obs = env.reset()
-    while True:
-        obs, _, dones, infos = env.step(act(obs))
-        if dones.any():
-            A = env.agents_per_scene
-            return np.array([infos[b * A]["episode_metrics"]["formation_rmse_m"] for b in range(env.num_scenes)])
-
-
 def constants_levels() -> dict:
     cfg = problem._config(0, problem.DELAY_DRAWN)
-    runs = {a: per_seed(cfg, lambda o, a=a: np.full((o.shape[0], 3), a)) for a in CONSTANTS}
+    seeds = problem.ADAPT_HELD_OUT
+    runs = {
+        a: problem.formation_rmse_per_seed(cfg, lambda o, a=a: np.full((o.shape[0], 3), a), seeds) for a in CONSTANTS
+    }
     table = np.array(list(runs.values()))
     best = min(runs, key=lambda a: runs[a].mean())
     return {

@@ -74,8 +74,8 @@ def _venv(cfg: TrainConfig, num_scenes: int, evaluation: bool):
     return make_venv(cfg, num_scenes, evaluation=evaluation)
 
 
-def _formation_rmse(cfg: TrainConfig, act, seeds: list[int] = HELD_OUT) -> float:
-    """Mean formation RMSE [m] of one 10 s episode on each held-out seed, ``act(obs) -> actions``."""
+def formation_rmse_per_seed(cfg: TrainConfig, act, seeds: list[int] = HELD_OUT) -> np.ndarray:
+    """Formation RMSE [m] of one 10 s episode on each held-out seed (S,), ``act(obs) -> actions``."""
     env = _venv(cfg, len(seeds), evaluation=True)
     env.seed(seeds[0])
     obs = env.reset()
@@ -83,7 +83,12 @@ def _formation_rmse(cfg: TrainConfig, act, seeds: list[int] = HELD_OUT) -> float
         obs, _, dones, infos = env.step(act(obs))
         if dones.any():
             A = env.agents_per_scene
-            return float(np.mean([infos[b * A]["episode_metrics"]["formation_rmse_m"] for b in range(env.num_scenes)]))
+            return np.array([infos[b * A]["episode_metrics"]["formation_rmse_m"] for b in range(env.num_scenes)])
+
+
+def _formation_rmse(cfg: TrainConfig, act, seeds: list[int] = HELD_OUT) -> float:
+    """Mean formation RMSE [m] over the held-out seeds (``formation_rmse_per_seed``)."""
+    return float(np.mean(formation_rmse_per_seed(cfg, act, seeds)))
 
 
 def train_briefly(
