@@ -19,7 +19,13 @@ from ..config import EscortConfig
 from ..core.control.formation import Formation
 from ..core.renamed import renamed_attributes, renamed_keywords, renamed_kwargs
 from ..core.rules.reward import RewardWeights
-from ..core.validation import coerce_fields, require_work_budget
+from ..core.validation import (
+    coerce_fields,
+    require_at_least,
+    require_at_most,
+    require_positive,
+    require_work_budget,
+)
 from ..scenarios import Scenario, make_scenario
 
 __all__ = ["ACTION_MODES", "EscortSpec"]
@@ -102,15 +108,12 @@ class EscortSpec:
             object.__setattr__(self, name, bool(getattr(self, name)))
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        v = self.decision_period
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 1000:
-            raise ValueError(f"decision_period must be an integer in [1, 1000] control ticks, got {v!r}")
-        object.__setattr__(self, "decision_period", int(v))
-        for name, unit, top in (("max_speed", "m/s", 50.0), ("velocity_gain", "kg/s", 1e5)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float, np.floating)) and 0 < value <= top):
-                raise ValueError(f"{name} must be a number in (0, {top:g}] {unit}, got {value!r}")
-            object.__setattr__(self, name, float(value))
+        # coerce_fields has checked their types: only the ranges are left
+        require_at_least(self, "decision_period", 1, "control ticks", "a decision of no control tick")
+        require_at_most(self, "decision_period", 1000, "control ticks", "one velocity held for 10 s at 10 ms")
+        require_positive(self, ("max_speed", "velocity_gain"))
+        require_at_most(self, "max_speed", 50.0, "m/s", "a hand point faster than any vehicle")
+        require_at_most(self, "velocity_gain", 1e5, "kg/s", "a loop far beyond any thruster's bandwidth")
 
     @classmethod
     def make(
